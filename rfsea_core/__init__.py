@@ -10,16 +10,17 @@ Pure Python (numpy/scipy); no ROS imports.  The stable API::
 
 from .errors import BagError, InputError, ParameterError, RfseaError, SampleRejected
 from .factory import OBSERVER_KINDS, make_observer
-from .kalman import KalmanDesign, KalmanObserver, RtsSmoother, kalman_observer, thesis_kalman_observer
+from .kalman import (KalmanDesign, KalmanObserver, ObserverHealth, RtsSmoother, kalman_observer,
+                     thesis_kalman_observer)
 from .model import (StateSpace, continuous_state_space, discretize_zoh, load_position_per_torque,
                     transfer_functions)
-from .observers import LinearObserver, load_force_observer
+from .observers import LinearObserver, ObserverRecord, RecentSamples, load_force_observer
 from .params import ActuatorParams, load_params
 from .plant import AxisPlant, SensorModel, SimulationResult, StagePlant, simulate
 
 __all__ = [
     "ActuatorParams", "AxisPlant", "BagError", "InputError", "KalmanDesign", "KalmanObserver",
-    "LinearObserver", "OBSERVER_KINDS", "ParameterError", "RfseaError", "RtsSmoother",
+    "LinearObserver", "OBSERVER_KINDS", "ObserverHealth", "ObserverRecord", "ParameterError", "RecentSamples", "RfseaError", "RtsSmoother",
     "SampleRejected", "SensorModel", "SimulationResult", "StagePlant", "StateSpace",
     "continuous_state_space", "discretize_zoh", "kalman_observer", "load_force_observer",
     "load_params", "load_position_per_torque", "make_observer", "simulate",

@@ -26,7 +26,10 @@ def make_observer(kind: str, params: ActuatorParams, dt: float = 1e-3, **setting
 
     kalman: ``force_bandwidth_hz``, ``motor_angle_noise_std``, ``spring_deformation_noise_std``;
     kalman_thesis: ``process_noise``, ``measurement_noise``; lfo/lfo_thesis: ``cutoff_hz``;
-    smoother: as kalman.  All take ``reset_after_s``.
+    smoother: as kalman.  All take ``reset_after_s`` and ``interval_resolution_s``; the Kalman
+    kinds (and the smoother) also the robustness settings of
+    :class:`rfsea_core.kalman.KalmanObserver` (``gate_sigma``, ``outlier_run_limit``,
+    ``lost_torque_factor``, ``initial_std_n``, ``settled_tolerance``).
     """
     if not isinstance(params, ActuatorParams):
         raise ParameterError(f"params must be ActuatorParams (see load_params), got {type(params).__name__}")

@@ -17,6 +17,30 @@ Riccati solution spans ~14 decades.  Every design is therefore done in scaled
 coordinates where each state is expressed as the force it stands for
 (theta_m Ks/Nm, x_s Ks, velocities divided by a model frequency), which brings
 the condition numbers to a few decades; results are mapped back to SI.
+
+A real stream is not the design's regular one: samples are lost in runs,
+stamps jitter, readings get corrupted.  :class:`KalmanObserver` is therefore
+a time-varying Kalman filter that carries its covariance, with a fast path:
+
+- While the covariance is at its steady state and samples come about one
+  interval apart, a step is the steady-state filter in plain Python floats
+  (a few microseconds).
+- Across lost samples the torque of the lost ticks is unknown.  It is taken
+  on the straight line between the torques around the gap, and the deviation
+  from that line is modelled as a random input (two smooth shapes over the
+  gap plus independent ticks, scaled by how curved the torque has been
+  recently, :meth:`KalmanDesign.transition`), so the covariance grows as the
+  uncertainty does.  The filter then runs with its full covariance (numpy)
+  until the covariance is back at its steady state.
+- Every reading passes an innovation gate: one whose normalized innovation
+  squared exceeds ``gate_sigma ** 2`` is rejected (``SampleRejected("outlier")``)
+  and treated as lost; after ``outlier_run_limit`` rejections in a row the
+  observer restarts from the reading (the model, not the sensor, lost track).
+- A (re)start initializes at the static equilibrium of the first reading with
+  a wide covariance, so the filter converges in a few samples.
+- ``estimate_std`` is the covariance's force entry, inflated when the recent
+  innovations are larger than the covariance predicts (a model or noise
+  mismatch), so it is never a constant that lies.
 """
 
 from __future__ import annotations
@@ -25,15 +49,17 @@ import math
 import numbers
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Literal, Sequence
+from operator import mul
+from typing import Literal, NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from .errors import ParameterError, RfseaError
-from .model import continuous_state_space
-from .observers import Discretization, LinearObserver, _check_interval, _validated_columns
+from .errors import ParameterError, RfseaError, SampleRejected
+from .model import continuous_state_space, zoh
+from .observers import (RESTART, IntervalGrid, ObserverRecord, SampleClock, check_interval,
+                        check_observer_timing, check_sample, run_streaming, validated_columns)
 from .params import ActuatorParams
 
 ForceModel = Literal["constant", "integrated_random_walk", "double_integrated_random_walk"]
@@ -54,15 +80,74 @@ _VELOCITY_SCALE_FREQUENCY = 2.0 * math.pi * 10.0
 #: design regular when the quanta and noise are configured to zero.
 _MEASUREMENT_FLOOR_N = 1e-3
 
+#: Index of the force d_l in every state vector.
+FORCE = 4
+
+#: Sample intervals within this factor of the nominal one (jitter) keep the steady-state
+#: covariance; longer ones mean lost samples and a covariance that grows.
+JITTER_BAND = (0.5, 1.5)
+
+
+class ScaledModel(NamedTuple):
+    """The continuous design model in scaled coordinates (see module docstring).
+
+    ``A`` (n, n), ``B`` (n, 1) motor torque input, ``C`` (2, n) picks the scaled
+    readings, ``Qc`` (n, n) process-noise intensity, ``R`` (2, 2) per-sample
+    measurement variance.
+    """
+
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+    Qc: NDArray[np.float64]
+    R: NDArray[np.float64]
+
+
+class Transition(NamedTuple):
+    """How the scaled state moves over one sample interval (see :meth:`KalmanDesign.transition`).
+
+    ``x(t + h) = A x + b_previous tau_{k-1} + b_current tau_k + (lost-torque deviation)``;
+    the deviation of the lost ticks' torques from the straight line enters as
+    ``lost_shapes @ e`` (e ~ N(0, I) per unit torque std, two smooth shapes)
+    plus a covariance ``lost_independent`` (per unit variance, independent ticks).
+    ``lost_ticks`` is the number of lost samples (0 without a gap).
+    """
+
+    A: NDArray[np.float64]
+    b_previous: NDArray[np.float64]
+    b_current: NDArray[np.float64]
+    lost_shapes: NDArray[np.float64]
+    lost_independent: NDArray[np.float64]
+    lost_ticks: int
+
+
+class SteadyState(NamedTuple):
+    """Scaled steady-state gain K and prior/posterior covariances."""
+
+    gain: NDArray[np.float64]
+    prior: NDArray[np.float64]
+    posterior: NDArray[np.float64]
+
+
+def lost_torque_shapes(fractions: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The two smooth shapes of a lost torque's deviation from the chord, at fractions of the gap.
+
+    A bump 4 f (1 - f) and an S-curve f (1 - f) (1 - 2 f) scaled to the
+    same peak 1: what a smooth torque does between two known samples (the
+    parabola of its curvature, and a change of that curvature).
+    """
+    f = np.asarray(fractions, dtype=float)
+    return np.column_stack([4.0 * f * (1.0 - f), 6.0 * math.sqrt(3.0) * f * (1.0 - f) * (1.0 - 2.0 * f)])
+
 
 @dataclass(frozen=True)
 class KalmanDesign:
-    """A steady-state Kalman observer design, in SI units.
+    """A Kalman observer design, in SI units.
 
     Attributes
     ----------
     params : ActuatorParams
-    force_model : {"constant", "integrated_random_walk"}
+    force_model : {"constant", "integrated_random_walk", "double_integrated_random_walk"}
     process_noise_density : tuple of float
         Diagonal continuous-time process-noise intensity per state (SI units
         squared per second), length 5, 6 or 7 to match ``force_model``.
@@ -83,11 +168,11 @@ class KalmanDesign:
         if self.force_model not in FORCE_MODEL_ORDER:
             raise ParameterError(f"parameter 'force_model' must be one of {', '.join(FORCE_MODEL_ORDER)}, "
                                  f"got {self.force_model!r}")
-        _check_interval(self.dt)
+        check_interval(self.dt)
         n = self.n_states
         _check_nonnegative("process_noise", self.process_noise_density, n)
         _check_nonnegative("measurement_noise", self.measurement_variance, 2)
-        if not any(v > 0 for v in self.process_noise_density[4:]):
+        if not any(v > 0 for v in self.process_noise_density[FORCE:]):
             raise ParameterError("parameter 'process_noise' must let the external force vary "
                                  "(its force entries are all zero)")
         p = self.params
@@ -101,18 +186,18 @@ class KalmanDesign:
         return 4 + FORCE_MODEL_ORDER[self.force_model]
 
     # -- scaled continuous model -----------------------------------------
-    def continuous_scaled(self) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
-        """(A, B, C, Qc, R) in scaled coordinates; C maps to scaled [theta_m, x_s]."""
-        return tuple(m.copy() for m in self._continuous)  # type: ignore[return-value]
+    def continuous_scaled(self) -> ScaledModel:
+        """The continuous model in scaled coordinates (copies)."""
+        return ScaledModel(*(m.copy() for m in self._continuous))
 
     @cached_property
-    def _continuous(self) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
+    def _continuous(self) -> ScaledModel:
         n = self.n_states
         mech = continuous_state_space(self.params)
         a = np.zeros((n, n))
         a[:4, :4] = mech.A
-        a[:4, 4] = mech.B[:, 1]          # d_l drives the mechanics
-        for i in range(4, n - 1):
+        a[:4, FORCE] = mech.B[:, 1]      # d_l drives the mechanics
+        for i in range(FORCE, n - 1):
             a[i, i + 1] = 1.0            # each force derivative integrates into the one before
         b = np.zeros((n, 1))
         b[:4, 0] = mech.B[:, 0]
@@ -125,28 +210,31 @@ class KalmanDesign:
         r = np.diag(np.asarray(self.measurement_variance) * s[:2] ** 2)
         floor = _MEASUREMENT_FLOOR_N**2
         r = np.maximum(r, np.diag([floor, floor]))
-        return a_scaled, b_scaled, c, q, r
+        return ScaledModel(a_scaled, b_scaled, c, q, r)
 
     def discrete_input(self, interval: float) -> tuple[NDArray, NDArray]:
-        """(Ad, Bd) over ``interval`` seconds, zero-order-hold input (one small matrix exponential)."""
-        a, b = self._continuous[0], self._continuous[1]
-        n = a.shape[0]
-        aug = np.zeros((n + 1, n + 1))
-        aug[:n, :n] = a
-        aug[:n, n:] = b
-        phi = linalg.expm(aug * interval)
-        return phi[:n, :n], phi[:n, n:]
+        """(Ad, Bd) over ``interval`` seconds, zero-order-hold input (:func:`rfsea_core.model.zoh`).
+
+        A zero interval (stamps closer than the interval grid's resolution) is
+        the identity.
+        """
+        model = self._continuous
+        if interval == 0.0:
+            return np.eye(self.n_states), np.zeros((self.n_states, 1))
+        return zoh(model.A, model.B, interval)
 
     def discrete_scaled(self, interval: float) -> tuple[NDArray, NDArray, NDArray]:
         """(Ad, Bd, Qd) over ``interval`` seconds: ZOH input, Van Loan noise integral.
 
-        Ad and Bd come from :meth:`discrete_input`; the Van Loan block is used
-        for Qd only, with the noise normalised first (Qd is linear in Qc), so
-        that huge intensities (the thesis's 1e20) do not swamp the transition.
+        The Van Loan block is used for Qd only, with the noise normalised
+        first (Qd is linear in Qc), so that huge intensities (the thesis's
+        1e20) do not swamp the transition.
         """
-        a, q = self._continuous[0], self._continuous[3]
+        a, q = self._continuous.A, self._continuous.Qc
         ad, bd = self.discrete_input(interval)
         n = a.shape[0]
+        if interval == 0.0:
+            return ad, bd, np.zeros((n, n))
         scale = float(np.max(np.abs(q))) or 1.0
         block = np.zeros((2 * n, 2 * n))
         block[:n, :n] = -a
@@ -156,66 +244,76 @@ class KalmanDesign:
         qd = scale * (phi[n:, n:].T @ phi[:n, n:])
         return ad, bd, 0.5 * (qd + qd.T)
 
-    def steady_state(self, interval: float | None = None) -> "SteadyState":
+    def steady_state(self, interval: float | None = None) -> SteadyState:
         """Steady-state gain and covariances for samples ``interval`` apart (default: the nominal dt)."""
-        ad, bd, qd = self.discrete_scaled(self.dt if interval is None else interval)
-        _, _, c, _, r = self.continuous_scaled()
+        ad, _, qd = self.discrete_scaled(self.dt if interval is None else interval)
+        c, r = self._continuous.C, self._continuous.R
         try:
             prior = linalg.solve_discrete_are(ad.T, c.T, qd, r)
         except (np.linalg.LinAlgError, ValueError) as err:
             raise ParameterError(f"Kalman design failed ({err}); check 'process_noise' and "
                                  "'measurement_noise'") from err
         prior = 0.5 * (prior + prior.T)
-        gain = prior @ c.T @ np.linalg.inv(c @ prior @ c.T + r)
-        i_kc = np.eye(ad.shape[0]) - gain @ c
-        posterior = i_kc @ prior @ i_kc.T + gain @ r @ gain.T   # Joseph form
-        return SteadyState(gain, 0.5 * (prior + prior.T), 0.5 * (posterior + posterior.T))
+        gain, posterior = measurement_update(prior, c, r)
+        return SteadyState(gain, prior, posterior)
 
-    def transition(self, interval: float) -> tuple[NDArray, NDArray, NDArray]:
-        """(Ad, B_previous, B_current): x(t + interval) = Ad x + B_previous tau_{k-1} + B_current tau_k.
+    def transition(self, interval: float) -> Transition:
+        """The motion over ``interval`` seconds from one accepted sample to the next.
 
         Within about one nominal interval (jitter) the previous sample's torque
-        is held (zero-order hold; B_current = 0), which is what a drive does.
+        is held (zero-order hold; ``b_current`` = 0), which is what a drive does.
         An interval of m >= 2 nominal intervals means m - 1 samples were lost:
-        their torques are unknown, and are taken on a straight line between
-        the torques of the samples around the gap, tau_{k-1} + j/m (tau_k -
-        tau_{k-1}), each held for one nominal interval.  (With this
-        transmission 1 mN m is ~8 N at the load, so holding tau_{k-1} across a
-        gap costs newtons whenever the torque moves.)
+        their torques are unknown.  They are taken on the straight line
+        between the torques of the samples around the gap, tau_{k-1} + j/m
+        (tau_k - tau_{k-1}), each held for one nominal interval, and their
+        deviation from it is a random input: the two smooth shapes of
+        :func:`lost_torque_shapes` (``lost_shapes``, one column each) and
+        independent ticks (``lost_independent``).  With this transmission
+        1 mN m is ~8 N at the load, so what the lost torques did matters.
         """
         m = max(1, int(round(interval / self.dt)))
+        n = self.n_states
         if m == 1:
             ad, bd = self.discrete_input(interval)
-            return ad, bd[:, 0], np.zeros(ad.shape[0])
+            return Transition(ad, bd[:, 0], np.zeros(n), np.zeros((n, 2)), np.zeros((n, n)), 0)
         step_a, step_b = self.discrete_input(self.dt)
         last_a, last_b = self.discrete_input(interval - (m - 1) * self.dt)
-        n = step_a.shape[0]
+        shapes = lost_torque_shapes(np.arange(m) / m)
         ad, b_previous, b_current = np.eye(n), np.zeros(n), np.zeros(n)
+        lost_shapes, lost_independent = np.zeros((n, 2)), np.zeros((n, n))
         for j in range(m):
             a, b = (step_a, step_b[:, 0]) if j < m - 1 else (last_a, last_b[:, 0])
             fraction = j / m
-            ad, b_previous, b_current = a @ ad, a @ b_previous + (1.0 - fraction) * b, a @ b_current + fraction * b
-        return ad, b_previous, b_current
+            ad = a @ ad
+            b_previous = a @ b_previous + (1.0 - fraction) * b
+            b_current = a @ b_current + fraction * b
+            lost_shapes = a @ lost_shapes + np.outer(b, shapes[j])
+            lost_independent = a @ lost_independent @ a.T
+            if j > 0:
+                lost_independent += np.outer(b, b)
+        return Transition(ad, b_previous, b_current, lost_shapes, lost_independent, m - 1)
 
-    def discretization(self, interval: float, gain: NDArray) -> Discretization:
-        """Fused observer matrices over ``interval`` with the given scaled gain."""
-        ad, b_previous, b_current = self.transition(interval)
-        c = self._continuous[2]
-        i_kc = np.eye(ad.shape[0]) - gain @ c
-        measurement_scale = self.scales[:2]
-        # z = posterior of the previous sample; the next posterior is F z + G w
-        f = i_kc @ ad
-        g = np.column_stack([gain * measurement_scale[None, :], i_kc @ b_previous, i_kc @ b_current])
-        return Discretization(f, g, f[4], g[4], estimate_index=4)
+    def initial_covariance(self, initial_std_n: float) -> NDArray[np.float64]:
+        """Covariance of a (re)start (scaled): the readings' own variance for the positions,
+        ``initial_std_n`` for the velocities and the force, a tenth of it for the force's
+        derivatives (a human force changes by tens of newtons in tenths of a second).
+
+        Every scaled state is a force (N), so one spread serves velocities and force alike.
+        """
+        n = self.n_states
+        spread = np.full(n, float(initial_std_n))
+        spread[FORCE + 1:] *= 0.1
+        covariance = np.diag(spread**2)
+        covariance[:2, :2] = self._continuous.R
+        return covariance
 
 
-@dataclass(frozen=True)
-class SteadyState:
-    """Scaled steady-state gain K and prior/posterior covariances."""
-
-    gain: NDArray[np.float64]
-    prior: NDArray[np.float64]
-    posterior: NDArray[np.float64]
+def measurement_update(prior: NDArray, c: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+    """(gain, posterior) of a Kalman update from a prior covariance (Joseph form, symmetrized)."""
+    gain = prior @ c.T @ np.linalg.inv(c @ prior @ c.T + r)
+    i_kc = np.eye(prior.shape[0]) - gain @ c
+    posterior = i_kc @ prior @ i_kc.T + gain @ r @ gain.T
+    return gain, 0.5 * (posterior + posterior.T)
 
 
 def _check_nonnegative(name: str, values: Sequence[float], length: int) -> None:
@@ -224,6 +322,13 @@ def _check_nonnegative(name: str, values: Sequence[float], length: int) -> None:
     for v in values:
         if isinstance(v, bool) or not (isinstance(v, numbers.Real) and math.isfinite(v) and v >= 0):
             raise ParameterError(f"parameter '{name}' values must be finite and >= 0, got {v!r}")
+
+
+def _check_positive(name: str, value: object, *, integer: bool = False) -> None:
+    kind = numbers.Integral if integer else numbers.Real
+    if isinstance(value, bool) or not isinstance(value, kind) or not (math.isfinite(value) and value > 0):
+        raise ParameterError(f"parameter '{name}' must be a finite {'integer' if integer else 'number'} > 0, "
+                             f"got {value!r}")
 
 
 def encoder_measurement_variance(params: ActuatorParams, motor_angle_noise_std: float = 0.0,
@@ -256,94 +361,417 @@ def bandwidth_process_noise(params: ActuatorParams, dt: float, force_bandwidth_h
     return (0.0,) * (3 + order) + (intensity,)
 
 
-class KalmanObserver(LinearObserver):
-    """Steady-state Kalman observer of the external force (streams and runs in batch).
+class IntervalModel(NamedTuple):
+    """Everything a full step over one grid interval needs (scaled), cached per grid point.
+
+    ``fused`` is [A | b_previous | b_current] (the mean's prediction from
+    [x, tau_{k-1}, tau_k]); ``lost_smooth`` and ``lost_independent`` are the
+    covariances per unit lost-torque variance of the transition's shapes and
+    ticks; ``steady_prior`` is A P+ A' + Qd from the steady posterior.
+    """
+
+    transition: Transition
+    fused: NDArray[np.float64]
+    process_noise: NDArray[np.float64]
+    lost_smooth: NDArray[np.float64]
+    lost_independent: NDArray[np.float64]
+    steady_prior: NDArray[np.float64]
+
+    @property
+    def lost_ticks(self) -> int:
+        return self.transition.lost_ticks
+
+    def blend(self, other: "IntervalModel", fraction: float) -> "IntervalModel":
+        """Linear interpolation a fraction of the way to ``other`` (same number of lost ticks)."""
+        mixed = [a + fraction * (b - a) for a, b in zip(self[1:], other[1:])]
+        t, u = self.transition, other.transition
+        transition = Transition(*(a + fraction * (b - a) for a, b in zip(t[:5], u[:5])), t.lost_ticks)
+        return IntervalModel(transition, *mixed)
+
+
+class FastRows(NamedTuple):
+    """The steady-state filter over one interval, as plain floats: prediction rows and gain columns."""
+
+    prediction: tuple[tuple[float, ...], ...]   # rows of [A | b_previous]
+    gain_angle: tuple[float, ...]               # K[:, 0]
+    gain_spring: tuple[float, ...]              # K[:, 1]
+
+
+class ObserverHealth(NamedTuple):
+    """How far a Kalman observer's estimate can be trusted right now.
+
+    ``estimate_std`` standard deviation of the last estimate, N (inflated by
+    ``innovation_ratio`` when that exceeds 1); ``innovation_ratio`` recent
+    mean normalized innovation squared per reading (about 1 when the model
+    and the noise assumptions hold); ``settled`` True when the covariance is
+    at its steady state (no recent gap, restart or outlier);
+    ``outliers_in_a_row`` rejected readings since the last accepted one;
+    ``outliers``, ``restarts``, ``bridged_gaps`` counts since construction.
+    """
+
+    estimate_std: float
+    innovation_ratio: float
+    settled: bool
+    outliers_in_a_row: int
+    outliers: int
+    restarts: int
+    bridged_gaps: int
+
+
+class KalmanObserver:
+    """Time-varying Kalman observer of the external force (streams and runs in batch).
+
+    Parameters
+    ----------
+    design : KalmanDesign
+    name : str
+    reset_after_s : float
+        A stamp gap longer than this restarts the observer, s.
+    gate_sigma : float
+        Innovation gate: a reading whose normalized innovation squared exceeds
+        ``gate_sigma**2`` is rejected as an outlier.
+    outlier_run_limit : int
+        After this many outliers in a row the observer restarts from the reading.
+    lost_torque_factor : float
+        Scale of the lost-torque deviation (:meth:`KalmanDesign.transition`)
+        relative to what the recent torque curvature predicts (1: the
+        parabola of the RMS curvature).
+    initial_std_n : float
+        Spread of the velocity and force states at a (re)start, N (scaled).
+    settled_tolerance : float
+        The covariance counts as back at its steady state, and the fast path
+        takes over, when every variance is within this fraction of its steady
+        value (0: never; the filter then always carries its full covariance).
+    interval_resolution_s : float
+        Resolution of the interval grid, s.
 
     ``force_std`` is the steady-state posterior standard deviation of the
-    estimate, N.  A sample interval other than the nominal one gets the gain
-    that belongs to it (:meth:`step_design`, computed once per rounded
-    interval): the nominal gain applied over a much longer interval would make
-    the filter unstable (spectral radius above 1 from about 3 dt here).
+    estimate (N, the design's figure); ``estimate_std`` the current one.
     Build with :func:`kalman_observer` or :func:`thesis_kalman_observer`.
     """
 
-    #: Intervals up to this many nominal intervals get the one-step gain (see :meth:`step_design`).
-    ONE_STEP_LIMIT = 4.0
+    #: Weight of a new sample in the running innovation and torque-curvature means.
+    INNOVATION_SMOOTHING = 0.01
+    CURVATURE_SMOOTHING = 0.01
 
-    def __init__(self, design: KalmanDesign, *, name: str, reset_after_s: float = 0.25) -> None:
+    def __init__(self, design: KalmanDesign, *, name: str, reset_after_s: float = 0.25,
+                 gate_sigma: float = 8.0, outlier_run_limit: int = 25, lost_torque_factor: float = 2.0,
+                 initial_std_n: float = 100.0, settled_tolerance: float = 1e-2,
+                 interval_resolution_s: float = 1e-5) -> None:
+        check_observer_timing(design.dt, reset_after_s, interval_resolution_s)
+        if isinstance(settled_tolerance, bool) or not (isinstance(settled_tolerance, numbers.Real)
+                                                        and 0.0 <= settled_tolerance < 1.0):
+            raise ParameterError(f"parameter 'settled_tolerance' must be in [0, 1), got {settled_tolerance!r}")
+        self.settled_tolerance = float(settled_tolerance)
+        _check_positive("gate_sigma", gate_sigma)
+        _check_positive("outlier_run_limit", outlier_run_limit, integer=True)
+        _check_positive("lost_torque_factor", lost_torque_factor)
+        _check_positive("initial_std_n", initial_std_n)
         self.design = design
+        self.name = name
+        self.dt = design.dt
+        self.gate_sigma = float(gate_sigma)
+        self.outlier_run_limit = int(outlier_run_limit)
+        self.lost_torque_factor = float(lost_torque_factor)
+        model = design.continuous_scaled()
+        self._c, self._r = model.C, model.R
+        self._scales = design.scales
+        self._scale_angle, self._scale_spring = float(design.scales[0]), float(design.scales[1])
+        self._n = design.n_states
         self.steady = design.steady_state()
-        self._step_designs: dict[int, SteadyState] = {int(round(design.dt * 1e9)): self.steady}
-        force_std = math.sqrt(max(self.steady.posterior[4, 4], 0.0))
-        super().__init__(lambda interval: design.discretization(interval, self.step_design(interval).gain),
-                         design.dt, name=name, reset_after_s=reset_after_s, force_std=force_std)
-        c, r = design.continuous_scaled()[2:5:2]
-        prior = self.steady.prior
-        i_ck = np.eye(2) - c @ self.steady.gain
-        residual_cov = i_ck @ (c @ prior @ c.T + r) @ i_ck.T
-        #: Steady-state standard deviation of :meth:`measurement_residual`, N (force units).
-        self.residual_std = tuple(float(v) for v in np.sqrt(np.diag(residual_cov)))
-
-    def step_design(self, interval: float) -> SteadyState:
-        """Gain and covariances of a step over ``interval`` seconds (cached per interval).
-
-        Up to :attr:`ONE_STEP_LIMIT` nominal intervals (jitter, a few dropped
-        samples): the exact Kalman gain of that one step from the steady-state
-        posterior, P- = Ad P+ Ad^T + Qd.  Longer: the steady-state design for
-        samples that far apart, which stays stable even when such intervals
-        repeat (a stream slower than configured).
-        """
-        key = int(round(interval * 1e9))
-        if key in self._step_designs:
-            return self._step_designs[key]
-        if interval <= self.ONE_STEP_LIMIT * self.dt:
-            ad, _, qd = self.design.discrete_scaled(interval)
-            _, _, c, _, r = self.design.continuous_scaled()
-            prior = ad @ self.steady.posterior @ ad.T + qd
-            gain = prior @ c.T @ np.linalg.inv(c @ prior @ c.T + r)
-            i_kc = np.eye(ad.shape[0]) - gain @ c
-            posterior = i_kc @ prior @ i_kc.T + gain @ r @ gain.T
-            result = SteadyState(gain, 0.5 * (prior + prior.T), 0.5 * (posterior + posterior.T))
-        else:
-            result = self.design.steady_state(interval)
-        self._step_designs[key] = result
-        return result
-
-    def measurement_residual(self, motor_angle: float, spring_deformation: float) -> tuple[float, float]:
-        """Measurement minus the filtered estimate of it, in force units (N), after ``update``.
-
-        Divided by :attr:`residual_std` it has unit variance when the model
-        and the noise assumptions hold: the innovation-health figure.
-        """
-        if self._state is None:
-            return (math.nan, math.nan)
-        s = self.design.scales
-        return (motor_angle * s[0] - self._state[0], spring_deformation * s[1] - self._state[1])
-
-    def state_history(self, motor_angle: ArrayLike, spring_deformation: ArrayLike,
-                      motor_torque: ArrayLike, stamps_ns: ArrayLike | None = None) -> NDArray[np.float64]:
-        """Filtered scaled states, one row per sample (runs the same step as ``run``)."""
-        columns, stamps = _validated_columns(motor_angle, spring_deformation, motor_torque, stamps_ns)
+        self.force_std = math.sqrt(max(self.steady.posterior[FORCE, FORCE], 0.0))
+        self._initial_covariance = design.initial_covariance(initial_std_n)
+        nominal_ns = int(round(self.dt * 1e9))
+        self.grid = IntervalGrid(nominal_ns, int(round(interval_resolution_s * 1e9)))
+        self.clock = SampleClock(nominal_ns, int(reset_after_s * 1e9))
+        self._band_ns = (JITTER_BAND[0] * nominal_ns, JITTER_BAND[1] * nominal_ns)
+        self._models: dict[int, IntervalModel] = {}
+        self._fast: dict[int, FastRows] = {}
+        self._gate = self.gate_sigma**2
+        self._steady_variances = self.steady.posterior.diagonal().copy()
+        self._r_diagonal = self._r.diagonal().copy()
+        self._r_angle, self._r_spring = (float(v) for v in self._r_diagonal)
+        s_inverse = np.linalg.inv(self.steady.prior[:2, :2] + self._r)
+        self._nominal_fast = self._fast_rows(self.grid.nominal_key)
+        self._s_inverse = (float(s_inverse[0, 0]), float(s_inverse[0, 1]), float(s_inverse[1, 1]))
+        self.outliers = self.restarts = self.bridged_gaps = 0
+        self.recorder: list | None = None
         self.reset()
-        states = np.empty((columns.shape[0], self.design.n_states))
-        for k, (angle, deformation, torque) in enumerate(columns.tolist()):
-            self.update(angle, deformation, torque, None if stamps is None else int(stamps[k]))
-            states[k] = self._state
-        return states
+
+    # -- state -----------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget all samples; the next one initializes the observer."""
+        self._x: list[float] | None = None
+        self._covariance: NDArray[np.float64] | None = None     # None: the steady posterior
+        self.clock.last_ns = None
+        self._previous_torque = 0.0
+        self._torques = (0.0, 0.0)           # tau_{k-2}, tau_{k-1} of regularly spaced samples
+        self._regular_run = 0
+        self._curvature_ms = 0.0             # running mean of squared second differences of the torque
+        self._innovation_mean = 1.0
+        self._outlier_run = 0
+        self.estimate = math.nan
+
+    @property
+    def estimate_std(self) -> float:
+        """Standard deviation of the last estimate, N (NaN before the first sample).
+
+        The covariance's force entry, times sqrt(innovation_ratio) when the
+        recent innovations are larger than the covariance predicts.
+        """
+        if self._x is None:
+            return math.nan
+        variance = (self.steady.posterior if self._covariance is None else self._covariance)[FORCE, FORCE]
+        return math.sqrt(max(variance, 0.0) * max(1.0, self._innovation_mean))
+
+    @property
+    def health(self) -> ObserverHealth:
+        """The observer's trust figures now (see :class:`ObserverHealth`)."""
+        return ObserverHealth(self.estimate_std, self._innovation_mean, self._covariance is None,
+                              self._outlier_run, self.outliers, self.restarts, self.bridged_gaps)
+
+    def state(self) -> NDArray[np.float64]:
+        """The current posterior state in SI units ([theta_m, x_s, theta_m', x_s', d_l, ...])."""
+        if self._x is None:
+            raise RfseaError("the observer has no state before its first sample")
+        return np.asarray(self._x) / self._scales
+
+    # -- streaming ---------------------------------------------------------------
+    def update(self, motor_angle: float, spring_deformation: float, motor_torque: float,
+               stamp_ns: int | None = None) -> float:
+        """Use one sample; return the external-force estimate at it, N.
+
+        Raises :class:`SampleRejected` (state untouched) for a non-finite or
+        absurd value, a stamp not after the previous one, or a reading the
+        innovation gate refuses (``outlier``; the sample then counts as lost).
+        A gap longer than ``reset_after_s``, a clock that went back by more
+        than that, or ``outlier_run_limit`` outliers in a row restart the
+        observer from this sample instead.
+        """
+        check_sample(motor_angle, spring_deformation, motor_torque)
+        if self._x is None:
+            return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
+        interval = self.clock.advance(stamp_ns)
+        if interval == RESTART:
+            self.restarts += 1
+            return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
+        y_angle, y_spring = motor_angle * self._scale_angle, spring_deformation * self._scale_spring
+        try:
+            if self._covariance is None and self._band_ns[0] <= interval <= self._band_ns[1]:
+                self._fast_step(interval, y_angle, y_spring)
+            else:
+                self._full_step(interval, y_angle, y_spring, motor_torque)
+        except SampleRejected:
+            self.outliers += 1
+            self._outlier_run += 1
+            if self._outlier_run < self.outlier_run_limit:
+                raise
+            self.restarts += 1
+            estimate = self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
+            # the readings disagreed with the model for a whole run: until the innovations say
+            # otherwise, the estimate's spread is that of a reading at the gate
+            self._innovation_mean = 0.5 * self._gate
+            return estimate
+        self._outlier_run = 0
+        self.clock.accept(stamp_ns, interval)
+        self._track_torque(motor_torque, interval)
+        self._previous_torque = motor_torque
+        self.estimate = self._x[FORCE]
+        return self.estimate
+
+    def _fast_step(self, interval_ns: int, y_angle: float, y_spring: float) -> None:
+        """The steady-state filter over an interval within the jitter band (covariance stays steady)."""
+        if interval_ns == self.grid.nominal_ns:
+            rows = self._nominal_fast
+        else:
+            rows = self._fast_between(interval_ns)
+        augmented = self._x + [self._previous_torque]
+        predicted = [sum(map(mul, row, augmented)) for row in rows.prediction]
+        nu_angle, nu_spring = y_angle - predicted[0], y_spring - predicted[1]
+        s00, s01, s11 = self._s_inverse
+        nis = s00 * nu_angle * nu_angle + 2.0 * s01 * nu_angle * nu_spring + s11 * nu_spring * nu_spring
+        if not nis <= self._gate:
+            raise SampleRejected("outlier", f"reading {math.sqrt(nis):.1f} sigma off the prediction "
+                                            f"(gate {self.gate_sigma:g})")
+        self._innovation_mean += self.INNOVATION_SMOOTHING * (0.5 * nis - self._innovation_mean)
+        self._x = [p + ka * nu_angle + ks * nu_spring
+                   for p, ka, ks in zip(predicted, rows.gain_angle, rows.gain_spring)]
+        if self.recorder is not None:
+            self.recorder.append((interval_ns, predicted, None, list(self._x), None))
+
+    def _full_step(self, interval_ns: int, y_angle: float, y_spring: float, motor_torque: float) -> None:
+        """A Kalman step with the full covariance (after gaps, restarts and outliers, until settled)."""
+        model = self._model_between(interval_ns)
+        covariance = self.steady.posterior if self._covariance is None else self._covariance
+        predicted = model.fused.dot(np.array(self._x + [self._previous_torque, motor_torque]))
+        a = model.transition.A
+        prior = a.dot(covariance).dot(a.T)
+        prior += model.process_noise
+        if model.lost_ticks:
+            smooth, rough = self._lost_torque_std(model.lost_ticks)
+            prior += smooth * smooth * model.lost_smooth + rough * rough * model.lost_independent
+        (p00, p01), (_, p11) = prior[:2, :2].tolist()
+        s00, s01, s11 = p00 + self._r_angle, p01, p11 + self._r_spring
+        determinant = s00 * s11 - s01 * s01
+        i00, i01, i11 = s11 / determinant, -s01 / determinant, s00 / determinant
+        nu_angle, nu_spring = y_angle - float(predicted[0]), y_spring - float(predicted[1])
+        nis = i00 * nu_angle * nu_angle + 2.0 * i01 * nu_angle * nu_spring + i11 * nu_spring * nu_spring
+        if not nis <= self._gate:
+            raise SampleRejected("outlier", f"reading {math.sqrt(nis):.1f} sigma off the prediction "
+                                            f"(gate {self.gate_sigma:g})")
+        self._innovation_mean += self.INNOVATION_SMOOTHING * (0.5 * nis - self._innovation_mean)
+        gain = prior[:, :2].dot(np.array([[i00, i01], [i01, i11]]))
+        self._x = (predicted + gain.dot(np.array([nu_angle, nu_spring]))).tolist()
+        # Joseph form with C = [I 0]: (I - K C) P- (I - K C)' + K R K'
+        reduced = prior - gain.dot(prior[:2, :])
+        posterior = reduced - reduced[:, :2].dot(gain.T) + (gain * self._r_diagonal).dot(gain.T)
+        posterior += posterior.T
+        posterior *= 0.5
+        if model.lost_ticks:
+            self.bridged_gaps += 1
+        settled = (not model.lost_ticks and self._band_ns[0] <= interval_ns <= self._band_ns[1]
+                   and self._is_settled(posterior))
+        self._covariance = None if settled else posterior
+        if self.recorder is not None:
+            self.recorder.append((interval_ns, predicted.tolist(), prior, list(self._x),
+                                  None if settled else posterior))
+
+    def _is_settled(self, posterior: NDArray[np.float64]) -> bool:
+        """Whether every variance is within ``settled_tolerance`` (relative) of its steady value."""
+        tolerance = self.settled_tolerance
+        if abs(posterior[FORCE, FORCE] / self._steady_variances[FORCE] - 1.0) > tolerance:
+            return False      # the usual answer, at the price of one element
+        return bool(np.abs(posterior.diagonal() / self._steady_variances - 1.0).max() <= tolerance)
+
+    def _lost_torque_std(self, lost_ticks: int) -> tuple[float, float]:
+        """(smooth, rough): spreads of the lost torques' deviation from the chord, N m.
+
+        From the running RMS second difference c of the torque (per sample):
+        a smooth torque deviates from the chord over m intervals by about
+        c m^2 / 8 at the middle (its parabola), ``lost_torque_factor`` times
+        that is the smooth spread; c / sqrt(6) is the spread of a white-noise
+        torque with that second difference, per lost tick.
+        """
+        c = math.sqrt(self._curvature_ms)
+        m = lost_ticks + 1
+        return self.lost_torque_factor * c * m * m / 8.0, c / math.sqrt(6.0)
+
+    def _track_torque(self, motor_torque: float, interval_ns: int) -> None:
+        if interval_ns != self.grid.nominal_ns and not self._band_ns[0] <= interval_ns <= self._band_ns[1]:
+            self._regular_run = 0
+        else:
+            self._regular_run += 1
+        if self._regular_run >= 2:
+            second = motor_torque - 2.0 * self._torques[1] + self._torques[0]
+            self._curvature_ms += self.CURVATURE_SMOOTHING * (second * second - self._curvature_ms)
+        self._torques = (self._torques[1], motor_torque)
+
+    def _start(self, motor_angle: float, spring_deformation: float, motor_torque: float,
+                 stamp_ns: int | None) -> float:
+        """Initialize from this sample alone, with the wide initial covariance.
+
+        The mean is the plain guess: the measured positions, at rest, the
+        external force equal to the spring force (at a static equilibrium that
+        is exact, eq. 12, and the estimate stays there); the covariance lets
+        the next readings correct velocities and force within a few samples.
+        """
+        x = [0.0] * self._n
+        x[0], x[1] = motor_angle * self._scale_angle, spring_deformation * self._scale_spring
+        x[FORCE] = self.design.params.spring_stiffness * spring_deformation
+        self._x = x
+        self._covariance = self._initial_covariance.copy()
+        self.clock.last_ns = stamp_ns
+        self._previous_torque = motor_torque
+        self._torques = (motor_torque, motor_torque)
+        self._regular_run = 0
+        self._innovation_mean = 1.0
+        self._outlier_run = 0
+        self.estimate = x[FORCE]
+        if self.recorder is not None:
+            self.recorder.append((None, None, None, list(x), self._covariance))
+        return self.estimate
+
+    # -- interval models -----------------------------------------------------------
+    def interval_model(self, key: int) -> IntervalModel:
+        """The cached :class:`IntervalModel` of a grid point."""
+        model = self._models.get(key)
+        if model is None:
+            interval = self.grid.seconds(key, self.dt)
+            t = self.design.transition(interval)
+            qd = self.design.discrete_scaled(interval)[2]
+            prior = t.A @ self.steady.posterior @ t.A.T + qd
+            fused = np.hstack([t.A, t.b_previous[:, None], t.b_current[:, None]])
+            model = self._models[key] = IntervalModel(t, fused, qd, t.lost_shapes @ t.lost_shapes.T,
+                                                      t.lost_independent, 0.5 * (prior + prior.T))
+        return model
+
+    def _model_between(self, interval_ns: int) -> IntervalModel:
+        key, fraction = self.grid.position(interval_ns)
+        lower = self.interval_model(key)
+        if fraction == 0.0:
+            return lower
+        upper = self.interval_model(key + 1)
+        if lower.lost_ticks != upper.lost_ticks:   # the grid points straddle a tick boundary
+            return lower if fraction < 0.5 else upper
+        return lower.blend(upper, fraction)
+
+    def _fast_rows(self, key: int) -> FastRows:
+        rows = self._fast.get(key)
+        if rows is None:
+            model = self.interval_model(key)
+            gain, _ = measurement_update(model.steady_prior, self._c, self._r)
+            t = model.transition
+            fused = np.hstack([t.A, t.b_previous[:, None]])
+            rows = self._fast[key] = FastRows(tuple(tuple(float(v) for v in row) for row in fused),
+                                              tuple(float(v) for v in gain[:, 0]),
+                                              tuple(float(v) for v in gain[:, 1]))
+        return rows
+
+    def _fast_between(self, interval_ns: int) -> FastRows:
+        key, fraction = self.grid.position(interval_ns)
+        lower = self._fast_rows(key)
+        if fraction == 0.0:
+            return lower
+        upper = self._fast_rows(key + 1)
+
+        def mix(a: Sequence[float], b: Sequence[float]) -> list[float]:
+            return [u + fraction * (v - u) for u, v in zip(a, b)]
+        return FastRows([mix(a, b) for a, b in zip(lower.prediction, upper.prediction)],  # type: ignore[arg-type]
+                        mix(lower.gain_angle, upper.gain_angle),                          # type: ignore[arg-type]
+                        mix(lower.gain_spring, upper.gain_spring))                        # type: ignore[arg-type]
+
+    # -- batch -----------------------------------------------------------------------
+    def run(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
+            stamps_ns: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Estimate over whole arrays (same step as :meth:`update`); starts afresh.
+
+        Raises :class:`InputError` on arrays of different lengths, non-finite
+        values or stamps that do not increase.  A reading the innovation gate
+        rejects repeats the previous estimate (see :meth:`run_detailed`).
+        """
+        return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
+
+    def run_detailed(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
+                     stamps_ns: ArrayLike | None = None) -> ObserverRecord:
+        """As :meth:`run`, with the standard deviation and the rejected samples (:class:`ObserverRecord`)."""
+        columns, stamps = validated_columns(motor_angle, spring_deformation, motor_torque, stamps_ns)
+        self.reset()
+        return run_streaming(self.update, columns, stamps, lambda: self.estimate_std)
 
 
 def kalman_observer(params: ActuatorParams, dt: float = 1e-3, *, force_bandwidth_hz: float = 20.0,
                     force_model: ForceModel = "double_integrated_random_walk",
                     motor_angle_noise_std: float = 0.0, spring_deformation_noise_std: float = 0.0,
-                    reset_after_s: float = 0.25) -> KalmanObserver:
+                    **options: float) -> KalmanObserver:
     """The default observer: a double-integrated random walk for the force, physically tuned.
 
     R comes from the encoder quanta (quantum^2/12) plus any known white noise,
     Q from one knob, the force bandwidth (see :func:`bandwidth_process_noise`).
     ``force_model`` may also be ``"integrated_random_walk"`` (one state fewer:
-    less overshoot on force steps, more lag on fast forces).
+    less overshoot on force steps, more lag on fast forces).  ``options`` go
+    to :class:`KalmanObserver` (``reset_after_s``, ``gate_sigma``, ...).
     """
-    _check_interval(dt)
+    check_interval(dt)
     for name, value in (("motor_angle_noise_std", motor_angle_noise_std),
                         ("spring_deformation_noise_std", spring_deformation_noise_std)):
         if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (value >= 0 and math.isfinite(value)):
@@ -354,43 +782,45 @@ def kalman_observer(params: ActuatorParams, dt: float = 1e-3, *, force_bandwidth
                              f"got {force_model!r}")
     q = bandwidth_process_noise(params, dt, force_bandwidth_hz, variance, FORCE_MODEL_ORDER[force_model])
     design = KalmanDesign(params, force_model, q, variance, dt)
-    return KalmanObserver(design, name="kalman", reset_after_s=reset_after_s)
+    return KalmanObserver(design, name="kalman", **options)
 
 
 def thesis_kalman_observer(params: ActuatorParams, dt: float = 1e-3, *,
                            process_noise: Sequence[float] = THESIS_PROCESS_NOISE,
                            measurement_noise: Sequence[float] = THESIS_MEASUREMENT_NOISE,
-                           reset_after_s: float = 0.25) -> KalmanObserver:
+                           **options: float) -> KalmanObserver:
     """The thesis's observer: constant-force model, 5 + 2 hand-set intensities.
 
     ``process_noise`` and ``measurement_noise`` are continuous-time
     intensities in SI units as in eqs. (47)-(48); the per-sample measurement
-    variance is intensity / dt.
+    variance is intensity / dt.  ``options`` as for :func:`kalman_observer`.
     """
-    _check_interval(dt)
+    check_interval(dt)
     measurement, process = tuple(measurement_noise), tuple(process_noise)
     _check_nonnegative("measurement_noise", measurement, 2)
     _check_nonnegative("process_noise", process, 5)
     design = KalmanDesign(params, "constant", tuple(float(v) for v in process),
                           (float(measurement[0]) / dt, float(measurement[1]) / dt), dt)
-    return KalmanObserver(design, name="kalman_thesis", reset_after_s=reset_after_s)
+    return KalmanObserver(design, name="kalman_thesis", **options)
 
 
 class RtsSmoother:
     """Rauch-Tung-Striebel smoother over a whole record (offline: no lag).
 
-    Runs the forward :class:`KalmanObserver` (same step as streaming), then
-    the backward pass with the steady-state smoother gain
-    J = P+ Ad^T (P-)^-1 of each sample interval (P+ the steady-state posterior
-    of the gain the forward pass used over that interval).
+    Runs the forward :class:`KalmanObserver` (same step as streaming) and
+    keeps, per accepted sample, what the forward pass predicted and its
+    covariances (the steady ones by reference while it was settled); the
+    backward pass is then the textbook recursion with J = P+_k A' (P-_{k+1})^-1
+    and needs nothing else of the forward filter.  Segments between restarts
+    are smoothed apart; rejected samples repeat the previous smoothed value.
     """
 
     name = "smoother"
+    force_std = None
 
     def __init__(self, forward: KalmanObserver) -> None:
         self.forward = forward
         self.dt = forward.dt
-        self.force_std = None
 
     def update(self, *args: object, **kwargs: object) -> float:
         raise RfseaError("the smoother needs the whole record: call run() on arrays "
@@ -399,47 +829,53 @@ class RtsSmoother:
     def run(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
             stamps_ns: ArrayLike | None = None) -> NDArray[np.float64]:
         """Smoothed external force, N, one value per sample."""
-        filtered = self.forward.state_history(motor_angle, spring_deformation, motor_torque, stamps_ns)
-        torque = np.asarray(motor_torque, dtype=float)
-        n = filtered.shape[0]
+        return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
+
+    def run_detailed(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
+                     stamps_ns: ArrayLike | None = None) -> ObserverRecord:
+        """As :meth:`run`, with the rejected samples (the std is NaN: not computed)."""
         forward = self.forward
-        if stamps_ns is None:
-            intervals_ns = np.full(max(n - 1, 0), forward._nominal_ns, dtype=np.int64)
+        forward.recorder = steps = []
+        try:
+            record = forward.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns)
+        finally:
+            forward.recorder = None
+        smoothed = smooth_states(forward, steps)[:, FORCE]
+        force = np.full(record.force.shape, np.nan)
+        accepted_index = np.flatnonzero(record.accepted)
+        force[accepted_index] = smoothed
+        # rejected samples repeat the previous smoothed value
+        last = np.maximum.accumulate(np.where(record.accepted, np.arange(force.size), -1))
+        force = np.where(last >= 0, force[last.clip(min=0)], np.nan)
+        return ObserverRecord(force, np.full(force.shape, np.nan), record.accepted)
+
+
+def smooth_states(forward: KalmanObserver, steps: list) -> NDArray[np.float64]:
+    """RTS backward pass over the steps a forward pass recorded; smoothed scaled states, one row per step.
+
+    Each step is ``(interval_ns, predicted, prior, posterior_x, posterior)``:
+    ``interval_ns`` None at a (re)start, ``prior``/``posterior`` None where
+    the forward filter was settled (the steady covariances of that interval).
+    """
+    n = len(steps)
+    states = np.array([step[3] for step in steps]) if n else np.zeros((0, forward.design.n_states))
+    smoothed = states.copy()
+    steady_posterior = forward.steady.posterior
+    gains: dict[int, NDArray] = {}
+    for k in range(n - 2, -1, -1):
+        interval_ns, predicted, prior, _, _ = steps[k + 1]
+        if interval_ns is None:
+            continue                      # a restart: segments are smoothed apart
+        posterior = steps[k][4]
+        model = forward._model_between(interval_ns)
+        a = model.transition.A
+        if prior is None and posterior is None:      # both settled: one gain per interval
+            gain = gains.get(interval_ns)
+            if gain is None:
+                gain = gains[interval_ns] = linalg.solve(model.steady_prior, a @ steady_posterior,
+                                                         assume_a="pos").T
         else:
-            intervals_ns = np.diff(np.asarray(stamps_ns, dtype=np.int64))
-        design = forward.design
-        models: dict[int, tuple[NDArray, NDArray, NDArray]] = {}
-        gains: dict[tuple[int, int], NDArray] = {}
-
-        def model(key: int) -> tuple[NDArray, NDArray, NDArray]:
-            if key not in models:
-                models[key] = design.transition(forward.interval_of_key(key))
-            return models[key]
-
-        def model_between(interval_ns: int) -> tuple[NDArray, NDArray, NDArray]:
-            # the forward pass interpolates between grid intervals: so does the prediction here
-            if interval_ns == forward._nominal_ns:
-                return model(forward._nominal_key)
-            key, fraction = forward.grid_position(interval_ns)
-            if fraction == 0.0:
-                return model(key)
-            return tuple(a + fraction * (b - a) for a, b in zip(model(key), model(key + 1)))  # type: ignore[return-value]
-
-        smoothed = filtered.copy()
-        keys = [forward.interval_key(v) for v in intervals_ns.tolist()]
-        for k in range(n - 2, -1, -1):
-            if intervals_ns[k] > forward._reset_after_ns:
-                continue  # the forward filter restarted here: segments are smoothed apart
-            # gain J = P+ Ad^T (P-)^-1: P+ from the step that ended at k, P- over the interval k -> k+1
-            before = keys[k - 1] if k > 0 and intervals_ns[k - 1] <= forward._reset_after_ns else forward._nominal_key
-            pair = (before, keys[k])
-            if pair not in gains:
-                posterior = forward.step_design(forward.interval_of_key(before)).posterior
-                interval = forward.interval_of_key(keys[k])
-                ad = model(keys[k])[0]
-                prior = ad @ posterior @ ad.T + design.discrete_scaled(interval)[2]
-                gains[pair] = linalg.solve(prior, ad @ posterior, assume_a="pos").T
-            ad, b_previous, b_current = model_between(intervals_ns[k])
-            predicted = ad @ filtered[k] + b_previous * torque[k] + b_current * torque[k + 1]
-            smoothed[k] = filtered[k] + gains[pair] @ (smoothed[k + 1] - predicted)
-        return smoothed[:, 4].copy()
+            p = steady_posterior if posterior is None else posterior
+            gain = linalg.solve(model.steady_prior if prior is None else prior, a @ p, assume_a="pos").T
+        smoothed[k] = states[k] + gain @ (smoothed[k + 1] - np.asarray(predicted))
+    return smoothed

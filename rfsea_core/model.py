@@ -90,20 +90,29 @@ def continuous_state_space(params: ActuatorParams) -> StateSpace:
     return StateSpace(a, b, c, np.zeros((4, 2)))
 
 
-def discretize_zoh(system: StateSpace, dt: float) -> StateSpace:
-    """Exact zero-order-hold discretization over ``dt`` seconds.
+def zoh(a: NDArray[np.float64], b: NDArray[np.float64], dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(Ad, Bd) of x' = A x + B u over ``dt`` seconds with u held (zero-order hold), exactly.
 
-    Uses the matrix exponential of the augmented matrix [[A, B], [0, 0]] dt, so
-    that x[k+1] = Ad x[k] + Bd u[k] is exact for inputs held over each interval.
+    The matrix exponential of the augmented matrix [[A, B], [0, 0]] dt; the
+    one discretization of the package (plant, observers).
     """
     if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not (dt > 0.0 and math.isfinite(dt)):
         raise InputError(f"sample interval must be > 0 s and finite, got {dt!r}")
-    n, m = system.B.shape
+    n, m = b.shape
     augmented = np.zeros((n + m, n + m))
-    augmented[:n, :n] = system.A
-    augmented[:n, n:] = system.B
+    augmented[:n, :n] = a
+    augmented[:n, n:] = b
     phi = expm(augmented * dt)
-    return StateSpace(phi[:n, :n], phi[:n, n:], system.C, system.D)
+    return phi[:n, :n], phi[:n, n:]
+
+
+def discretize_zoh(system: StateSpace, dt: float) -> StateSpace:
+    """Exact zero-order-hold discretization of a :class:`StateSpace` over ``dt`` seconds (:func:`zoh`).
+
+    x[k+1] = Ad x[k] + Bd u[k] is exact for inputs held over each interval.
+    """
+    ad, bd = zoh(system.A, system.B, dt)
+    return StateSpace(ad, bd, system.C, system.D)
 
 
 def mechanical_energy(params: ActuatorParams, state: ArrayLike) -> NDArray[np.float64]:

@@ -1,41 +1,46 @@
-"""External-force observers: load force observer, Kalman observers, RTS smoother.
+"""External-force observers: what they share, and the load force observer.
 
 Every observer takes, per sample ``k``, the measured motor angle theta_m [rad],
 spring deformation x_s [m] and the motor torque tau_m [N m] applied from that
 sample on (see :mod:`rfsea_core.plant` for the timing), and returns the
-estimate of the external force d_l [N] at that sample.
+estimate of the external force d_l [N] at that sample.  ``update`` streams one
+sample; ``run`` takes whole arrays and loops over the same ``update``, so
+streaming and batch agree exactly.
 
-All of them are discrete linear time-invariant filters for a given sample
-interval, so they share one step (:class:`LinearObserver`), in the standard discrete
-state-space form::
+What every observer shares (this module):
+
+- :func:`check_sample`: a sample with a NaN, an infinity or a physically
+  absurd value is rejected (:class:`SampleRejected`) before any arithmetic,
+  so no estimate is ever non-finite.
+- :class:`IntervalGrid`: irregular stamps.  Each sample interval gets its own
+  discretization, exact on a grid of intervals ``interval_resolution_s``
+  apart (10 us by default) up to four nominal intervals and 1 % apart beyond
+  (so that a stream with long, ever-different gaps meets a bounded number of
+  grid points), interpolated linearly in between (relative error ~1e-4: a few
+  microseconds of timing error would cost newtons here, since the observer
+  differentiates the motion).  Grid points are discretized when first met
+  and cached: nothing is prepared up front.
+- :class:`SampleClock`: a stamp that is not after the previous one is
+  rejected; a gap longer than ``reset_after_s``, or a clock that went back
+  by more than that, restarts the observer from the new sample.
+
+The load force observer is a fixed linear filter, :class:`LinearObserver`,
+in the discrete state-space form::
 
     f_k = C z_k + D w_k,    z_{k+1} = A z_k + B w_k,    w_k = [theta_m_k, x_s_k, tau_m_{k-1}, tau_m_k]
 
-(tau_m_k matters only across dropped samples, see :mod:`rfsea_core.kalman`)
-
-fused into one matrix so that a streamed sample costs one small matrix-vector
-product in plain Python floats (cheaper than numpy at this size).  ``run`` on
-arrays loops over the same step, so streaming and batch agree exactly.
-
-Irregular stamps: the matrices are discretized exactly on a grid of
-intervals (cached), ``interval_resolution_s`` apart (10 us by default) up to
-four nominal intervals and 1 % apart beyond (so that a stream with long,
-ever-different gaps meets a bounded number of grid points), and
-interpolated linearly in between (relative error ~1e-4: a few microseconds of
-timing error would cost newtons here, since the observer differentiates the
-motion).  The first irregular interval prepares the whole jitter band (0.5 to
-1.5 dt) at once, so that a jittery stream does not pay a discretization now
-and then while it runs.  A gap longer than ``reset_after_s`` restarts the observer from the new
-sample.
+fused into one matrix so that a streamed sample costs one small
+matrix-vector product in plain Python floats (cheaper than numpy at this
+size).  The Kalman observers (:mod:`rfsea_core.kalman`) carry a covariance as
+well and have a step of their own.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-from functools import lru_cache
 from operator import mul
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,231 +56,146 @@ LINEAR_GRID_LIMIT = 4
 LOG_GRID_RATIO = 1.01
 _LOG_STEP = math.log(LOG_GRID_RATIO)
 
+#: Readings beyond these magnitudes are physically impossible for any SEA
+#: (a million motor turns, a spring deformed by 10 m, a 10 kN m motor): such a
+#: sample is corrupt and rejected as ``implausible``.  They are far outside
+#: anything real and far inside the range where arithmetic would overflow.
+PLAUSIBLE_MOTOR_ANGLE = 2.0 * math.pi * 1e6      # rad
+PLAUSIBLE_SPRING_DEFORMATION = 10.0              # m
+PLAUSIBLE_MOTOR_TORQUE = 1e4                     # N m
 
-class Discretization(NamedTuple):
-    """Matrices of one observer for one sample interval (see module docstring).
 
-    ``A`` (n, n), ``B`` (n, 4), ``C`` (n,), ``D`` (4,): the estimate is
-    ``C @ z + D @ w`` and the next state ``A @ z + B @ w``.  When the estimate
-    is one component of the next state (a Kalman filter's force state),
-    ``estimate_index`` names it and the step saves computing it twice.
+def check_sample(motor_angle: float, spring_deformation: float, motor_torque: float) -> None:
+    """Raise :class:`SampleRejected` for a non-finite (``not_finite``) or absurd (``implausible``) sample."""
+    if not (-PLAUSIBLE_MOTOR_ANGLE <= motor_angle <= PLAUSIBLE_MOTOR_ANGLE
+            and -PLAUSIBLE_SPRING_DEFORMATION <= spring_deformation <= PLAUSIBLE_SPRING_DEFORMATION
+            and -PLAUSIBLE_MOTOR_TORQUE <= motor_torque <= PLAUSIBLE_MOTOR_TORQUE):
+        values = (motor_angle, spring_deformation, motor_torque)
+        if all(-_INF < v < _INF for v in values):
+            raise SampleRejected("implausible", f"sample {values} is physically impossible "
+                                                "(a corrupt reading)")
+        raise SampleRejected("not_finite", "sample has a NaN or infinite value")
+
+
+class ObserverRecord(NamedTuple):
+    """What :meth:`run_detailed` returns, one entry per input sample.
+
+    ``force`` is the estimate, N (a rejected sample repeats the previous
+    estimate, NaN before the first); ``std`` its standard deviation, N (NaN
+    for observers without a covariance); ``accepted`` False where the sample
+    was rejected (an outlier of the Kalman observers' innovation gate).
     """
 
-    A: NDArray[np.float64]
-    B: NDArray[np.float64]
-    C: NDArray[np.float64]
-    D: NDArray[np.float64]
-    estimate_index: int | None = None
+    force: NDArray[np.float64]
+    std: NDArray[np.float64]
+    accepted: NDArray[np.bool_]
 
 
-class LinearObserver:
-    """Streaming and batch external-force estimation with one shared step.
+class IntervalGrid:
+    """Sample intervals on a grid: linear up to :data:`LINEAR_GRID_LIMIT` nominal intervals, geometric beyond.
 
-    Parameters
-    ----------
-    discretize : callable
-        ``discretize(dt_seconds) -> Discretization``.
-    dt : float
-        Nominal sample interval, s.
-    reset_after_s : float
-        A stamp gap longer than this restarts the observer.
-    force_std : float or None
-        Standard deviation of the estimate, N (Kalman observers), else None.
-    interval_resolution_s : float
-        Stamp intervals are rounded to this for the discretization, s.
+    Grid point ``k`` of the linear part is ``k * resolution_ns``; beyond it,
+    neighbouring points are :data:`LOG_GRID_RATIO` apart.  An observer caches
+    one discretization per grid point it meets and interpolates linearly in
+    between.
     """
 
-    def __init__(self, discretize: Callable[[float], Discretization], dt: float, *,
-                 name: str, reset_after_s: float = 0.25, force_std: float | None = None,
-                 interval_resolution_s: float = 1e-5) -> None:
-        _check_interval(dt)
-        if not (isinstance(reset_after_s, numbers.Real) and math.isfinite(reset_after_s) and reset_after_s > dt):
-            raise ParameterError(f"parameter 'reset_after_s' must exceed dt = {dt} s, got {reset_after_s!r}")
-        if not (isinstance(interval_resolution_s, (int, float)) and 1e-9 <= interval_resolution_s <= dt):
-            raise ParameterError("parameter 'interval_resolution_s' must be between 1 ns and dt, "
-                                 f"got {interval_resolution_s!r}")
-        self.name = name
-        self.dt = float(dt)
-        self.force_std = force_std
-        self._discretize = discretize
-        self._nominal_ns = int(round(self.dt * 1e9))
-        self._reset_after_ns = int(reset_after_s * 1e9)
-        self._resolution_ns = int(round(interval_resolution_s * 1e9))
-        # the grid: linear steps up to the linear limit, then geometric steps of LOG_GRID_RATIO
-        self._linear_keys = -(-LINEAR_GRID_LIMIT * self._nominal_ns // self._resolution_ns)
-        self._linear_limit_ns = self._linear_keys * self._resolution_ns
-        self._nominal_key = self.interval_key(self._nominal_ns)
-        self._rows_for_interval = lru_cache(maxsize=4096)(self._rows_for_key)
-        self._jitter_band_ready = False
-        nominal = discretize(self.dt)
-        self._nominal_rows = _fused_rows(nominal)
-        self._nominal = nominal
-        self._estimate_index = nominal.estimate_index
-        self.reset()
+    def __init__(self, nominal_ns: int, resolution_ns: int) -> None:
+        self.nominal_ns = int(nominal_ns)
+        self.resolution_ns = int(resolution_ns)
+        self._linear_keys = -(-LINEAR_GRID_LIMIT * self.nominal_ns // self.resolution_ns)
+        self._linear_limit_ns = self._linear_keys * self.resolution_ns
+        self.nominal_key = self.nearest(self.nominal_ns)
 
-    # -- streaming -------------------------------------------------------
-    def reset(self) -> None:
-        """Forget all samples; the next one initializes the observer."""
-        self._state: list[float] | None = None
-        self._last_stamp_ns: int | None = None
-        self._previous_torque = 0.0
-        self.estimate = math.nan
-
-    def update(self, motor_angle: float, spring_deformation: float, motor_torque: float,
-               stamp_ns: int | None = None) -> float:
-        """Use one sample; return the external-force estimate at it, N.
-
-        Raises :class:`SampleRejected` (state untouched) for non-finite values
-        or a stamp not after the previous one; a stamp more than
-        ``reset_after_s`` *before* the previous one (a bag played again, a
-        restarted clock) restarts the observer instead, like a long gap.
-        """
-        if not (-_INF < motor_angle < _INF and -_INF < spring_deformation < _INF
-                and -_INF < motor_torque < _INF):
-            raise SampleRejected("not_finite", "sample has a NaN or infinite value")
-        if self._state is None:
-            return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
-        if stamp_ns is None:
-            rows = self._nominal_rows
-            if self._last_stamp_ns is not None:
-                self._last_stamp_ns += self._nominal_ns
-        else:
-            last = self._last_stamp_ns
-            if last is None:
-                rows = self._nominal_rows
-            else:
-                interval = stamp_ns - last
-                if interval < -self._reset_after_ns:
-                    # time went back by more than a gap: a new recording or a restarted clock
-                    return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
-                if interval <= 0:
-                    kind = "duplicate_stamp" if interval == 0 else "stamp_out_of_order"
-                    raise SampleRejected(kind, f"stamp {stamp_ns} ns is not after the previous "
-                                               f"sample's {last} ns")
-                if interval > self._reset_after_ns:
-                    return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
-                if interval == self._nominal_ns:
-                    rows = self._nominal_rows
-                else:
-                    rows = self._rows_between(interval)
-            self._last_stamp_ns = stamp_ns
-        augmented = self._state + [motor_angle, spring_deformation, self._previous_torque, motor_torque]
-        values = [sum(map(mul, row, augmented)) for row in rows]
-        self.estimate = values.pop() if self._estimate_index is None else values[self._estimate_index]
-        self._state = values
-        self._previous_torque = motor_torque
-        return self.estimate
-
-    def _start(self, motor_angle: float, spring_deformation: float, motor_torque: float,
-               stamp_ns: int | None) -> float:
-        """Initialize as if the sample, its torque included, had been held for ever (filter at rest)."""
-        d = self._nominal
-        w = np.array([motor_angle, spring_deformation, motor_torque, motor_torque])
-        z = np.linalg.solve(np.eye(d.A.shape[0]) - d.A, d.B @ w)
-        self._state = [float(v) for v in z]
-        self._last_stamp_ns = stamp_ns
-        self._previous_torque = motor_torque
-        self.estimate = float(d.C @ z + d.D @ w)
-        return self.estimate
-
-    def _rows_between(self, interval_ns: int) -> list[list[float]] | tuple[tuple[float, ...], ...]:
-        """Rows for any interval: a grid point's, or linear interpolation of its two neighbours'."""
-        key, fraction = self.grid_position(interval_ns)
-        lower = self._grid_rows(key)
-        if fraction == 0.0:
-            return lower
-        upper = self._grid_rows(key + 1)
-        return [[a + fraction * (b - a) for a, b in zip(row_a, row_b)] for row_a, row_b in zip(lower, upper)]
-
-    def _grid_rows(self, key: int) -> tuple[tuple[float, ...], ...]:
-        return self._nominal_rows if key == self._nominal_key else self._rows_for_interval(key)
-
-    def grid_position(self, interval_ns: int) -> tuple[int, float]:
+    def position(self, interval_ns: int) -> tuple[int, float]:
         """(k, f): the interval lies a fraction f of the way from grid point k to k + 1."""
         interval_ns = int(interval_ns)
         if interval_ns <= self._linear_limit_ns:
-            key, remainder = divmod(interval_ns, self._resolution_ns)
-            return key, remainder / self._resolution_ns
+            key, remainder = divmod(interval_ns, self.resolution_ns)
+            return key, remainder / self.resolution_ns
         steps = math.log(interval_ns / self._linear_limit_ns) / _LOG_STEP
         key = self._linear_keys + int(steps)
-        lower, upper = self._grid_ns(key), self._grid_ns(key + 1)
+        lower, upper = self.nanoseconds(key), self.nanoseconds(key + 1)
         return key, min(max((interval_ns - lower) / (upper - lower), 0.0), 1.0)
 
-    def _grid_ns(self, key: int) -> float:
+    def nanoseconds(self, key: int) -> float:
+        """The interval of a grid point, ns."""
         if key <= self._linear_keys:
-            return float(key * self._resolution_ns)
+            return float(key * self.resolution_ns)
         return self._linear_limit_ns * math.exp((key - self._linear_keys) * _LOG_STEP)
 
-    def interval_key(self, interval_ns: int) -> int:
+    def nearest(self, interval_ns: int) -> int:
         """The grid point nearest to an interval."""
-        key, fraction = self.grid_position(interval_ns)
+        key, fraction = self.position(interval_ns)
         return key + (fraction >= 0.5)
 
-    def interval_of_key(self, key: int) -> float:
-        """Seconds of a grid point (the exact nominal interval for the nominal key)."""
-        return self.dt if key == self._nominal_key else self._grid_ns(key) * 1e-9
-
-    def _rows_for_key(self, key: int) -> tuple[tuple[float, ...], ...]:
-        if not self._jitter_band_ready:
-            self._jitter_band_ready = True
-            self.prepare_intervals(0.5 * self.dt, 1.5 * self.dt)
-        return _fused_rows(self._discretize(self.interval_of_key(key)))
-
-    def prepare_intervals(self, shortest_s: float, longest_s: float) -> int:
-        """Discretize every grid interval in [shortest_s, longest_s] now; returns how many.
-
-        Called explicitly, it replaces the automatic preparation of the jitter band.
-        """
-        self._jitter_band_ready = True
-        keys = range(max(self.interval_key(int(shortest_s * 1e9)), 1), self.interval_key(int(longest_s * 1e9)) + 1)
-        for key in keys:
-            if key != self._nominal_key:
-                self._rows_for_interval(key)
-        return len(keys)
-
-    # -- batch -----------------------------------------------------------
-    def run(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-            stamps_ns: ArrayLike | None = None) -> NDArray[np.float64]:
-        """Estimate over whole arrays (same step as :meth:`update`); starts afresh.
-
-        Raises :class:`InputError` on arrays of different lengths, non-finite
-        values or stamps that do not increase.
-        """
-        columns, stamps = _validated_columns(motor_angle, spring_deformation, motor_torque, stamps_ns)
-        self.reset()
-        update = self.update
-        out = np.empty(columns.shape[0])
-        if stamps is None:
-            for k, (angle, deformation, torque) in enumerate(columns.tolist()):
-                out[k] = update(angle, deformation, torque)
-        else:
-            for k, ((angle, deformation, torque), stamp) in enumerate(zip(columns.tolist(), stamps.tolist())):
-                out[k] = update(angle, deformation, torque, stamp)
-        return out
+    def seconds(self, key: int, nominal_s: float) -> float:
+        """Seconds of a grid point; exactly ``nominal_s`` for the nominal point."""
+        return nominal_s if key == self.nominal_key else self.nanoseconds(key) * 1e-9
 
 
-def _fused_rows(d: Discretization) -> tuple[tuple[float, ...], ...]:
-    """Rows of [[A, B], [C, D]] as tuples of floats: the next state, then the estimate.
+#: What :meth:`SampleClock.advance` returns when the observer must restart.
+RESTART = -1
 
-    The estimate row is left out when the estimate is a state (``estimate_index``),
-    and so is a last input column of zeros (the current torque, unused without
-    a gap): the step's ``map`` stops at the shorter row.
+
+class SampleClock:
+    """The stamps of a stream: intervals between accepted samples, restarts, rejections.
+
+    ``advance(stamp_ns)`` returns the interval since the last accepted sample
+    (ns; the nominal one when stamps are not given) or :data:`RESTART`; it
+    raises :class:`SampleRejected` (``duplicate_stamp``,
+    ``stamp_out_of_order``) for a stamp not after the last one, unless the
+    clock went back by more than ``reset_after_ns`` (a bag played again, a
+    restarted clock), which restarts like a long gap.  ``accept`` records the
+    stamp of a sample that was used.
     """
-    fused = np.hstack([d.A, d.B])
-    if d.estimate_index is None:
-        fused = np.vstack([fused, np.hstack([d.C, d.D])[None, :]])
-    if not fused[:, -1].any():
-        fused = fused[:, :-1]
-    return tuple(tuple(float(v) for v in row) for row in fused)
+
+    def __init__(self, nominal_ns: int, reset_after_ns: int) -> None:
+        self.nominal_ns = nominal_ns
+        self.reset_after_ns = reset_after_ns
+        self.last_ns: int | None = None
+
+    def advance(self, stamp_ns: int | None) -> int:
+        last = self.last_ns
+        if stamp_ns is None or last is None:
+            return self.nominal_ns
+        interval = stamp_ns - last
+        if interval == self.nominal_ns:
+            return interval
+        if interval > self.reset_after_ns or interval < -self.reset_after_ns:
+            return RESTART
+        if interval <= 0:
+            kind = "duplicate_stamp" if interval == 0 else "stamp_out_of_order"
+            raise SampleRejected(kind, f"stamp {stamp_ns} ns is not after the previous sample's {last} ns")
+        return interval
+
+    def accept(self, stamp_ns: int | None, interval_ns: int) -> None:
+        if stamp_ns is not None:
+            self.last_ns = stamp_ns
+        elif self.last_ns is not None:
+            self.last_ns += interval_ns
 
 
-def _check_interval(dt: float) -> None:
+def check_interval(dt: float, name: str = "dt") -> float:
+    """A sample interval in seconds (finite, > 0), or ParameterError naming it."""
     if not (isinstance(dt, numbers.Real) and not isinstance(dt, bool) and math.isfinite(dt) and dt > 0):
-        raise ParameterError(f"parameter 'dt' must be a finite number of seconds > 0, got {dt!r}")
+        raise ParameterError(f"parameter '{name}' must be a finite number of seconds > 0, got {dt!r}")
+    return float(dt)
 
 
-def _validated_columns(motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-                       stamps_ns: ArrayLike | None) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
+def check_observer_timing(dt: float, reset_after_s: float, interval_resolution_s: float) -> None:
+    """The timing settings every observer takes, checked together."""
+    check_interval(dt)
+    if not (isinstance(reset_after_s, numbers.Real) and math.isfinite(reset_after_s) and reset_after_s > dt):
+        raise ParameterError(f"parameter 'reset_after_s' must exceed dt = {dt} s, got {reset_after_s!r}")
+    if not (isinstance(interval_resolution_s, (int, float)) and 1e-9 <= interval_resolution_s <= dt):
+        raise ParameterError("parameter 'interval_resolution_s' must be between 1 ns and dt, "
+                             f"got {interval_resolution_s!r}")
+
+
+def validated_columns(motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
+                      stamps_ns: ArrayLike | None) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
+    """The batch inputs of ``run`` as an (n, 3) array and int64 stamps, or InputError saying what is wrong."""
     arrays = [np.asarray(a, dtype=float) for a in (motor_angle, spring_deformation, motor_torque)]
     names = ("motor_angle", "spring_deformation", "motor_torque")
     for name, a in zip(names, arrays):
@@ -303,6 +223,220 @@ def _validated_columns(motor_angle: ArrayLike, spring_deformation: ArrayLike, mo
     return np.column_stack(arrays), stamps
 
 
+def run_streaming(update: Callable[..., float], columns: NDArray[np.float64],
+                  stamps: NDArray[np.int64] | None,
+                  std: Callable[[], float]) -> ObserverRecord:
+    """Loop ``update`` over validated columns; rejected samples repeat the previous estimate."""
+    n = columns.shape[0]
+    force = np.empty(n)
+    spread = np.empty(n)
+    accepted = np.ones(n, dtype=bool)
+    last, last_std = math.nan, math.nan
+    stamp_list = [None] * n if stamps is None else stamps.tolist()
+    for k, ((angle, deformation, torque), stamp) in enumerate(zip(columns.tolist(), stamp_list)):
+        try:
+            last = update(angle, deformation, torque, stamp)
+            last_std = std()
+        except SampleRejected:
+            accepted[k] = False
+        force[k] = last
+        spread[k] = last_std
+    return ObserverRecord(force, spread, accepted)
+
+
+class RecentSamples:
+    """The last ``duration_s`` of a stream's samples, to bring a new observer up to date.
+
+    A node that rebuilds its observer at run time (new settings) runs the new
+    one over these samples before it takes over (:meth:`warm`), so the switch
+    carries no start-up transient: the new observer has seen what the old one
+    saw.  Bounded: ``duration_s / dt`` samples.
+    """
+
+    def __init__(self, duration_s: float, dt: float) -> None:
+        from collections import deque
+        check_interval(duration_s, "duration_s")
+        check_interval(dt)
+        self._samples: deque[tuple[float, float, float, int | None]] = deque(
+            maxlen=max(1, int(round(duration_s / dt))))
+
+    def add(self, motor_angle: float, spring_deformation: float, motor_torque: float,
+            stamp_ns: int | None = None) -> None:
+        """Keep one accepted sample (the oldest one goes when full)."""
+        self._samples.append((motor_angle, spring_deformation, motor_torque, stamp_ns))
+
+    def __len__(self) -> int:
+        return len(self._samples)
+
+    def warm(self, observer: "Streaming") -> float:
+        """Reset ``observer`` and feed it every kept sample; returns its estimate after the last (NaN if none)."""
+        observer.reset()
+        for motor_angle, spring_deformation, motor_torque, stamp_ns in self._samples:
+            try:
+                observer.update(motor_angle, spring_deformation, motor_torque, stamp_ns)
+            except SampleRejected:
+                pass
+        return observer.estimate
+
+
+class Streaming(Protocol):
+    """What every streaming observer offers (the load force observer and the Kalman observers)."""
+
+    name: str
+    dt: float
+    estimate: float
+
+    @property
+    def estimate_std(self) -> float: ...
+
+    def reset(self) -> None: ...
+
+    def update(self, motor_angle: float, spring_deformation: float, motor_torque: float,
+               stamp_ns: int | None = None) -> float: ...
+
+
+class Discretization(NamedTuple):
+    """Matrices of a linear observer for one sample interval (see module docstring).
+
+    ``A`` (n, n), ``B`` (n, 4), ``C`` (n,), ``D`` (4,): the estimate is
+    ``C @ z + D @ w`` and the next state ``A @ z + B @ w``.
+    """
+
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+    D: NDArray[np.float64]
+
+
+class LinearObserver:
+    """Streaming and batch external-force estimation by a fixed linear filter, one shared step.
+
+    Parameters
+    ----------
+    discretize : callable
+        ``discretize(dt_seconds) -> Discretization``.
+    dt : float
+        Nominal sample interval, s.
+    name : str
+        The observer's name (``lfo``...).
+    reset_after_s : float
+        A stamp gap longer than this restarts the observer.
+    interval_resolution_s : float
+        Resolution of the interval grid, s (see :class:`IntervalGrid`).
+    """
+
+    #: No covariance: the standard deviation of the estimate is unknown.
+    force_std: float | None = None
+
+    def __init__(self, discretize: Callable[[float], Discretization], dt: float, *,
+                 name: str, reset_after_s: float = 0.25, interval_resolution_s: float = 1e-5) -> None:
+        check_observer_timing(dt, reset_after_s, interval_resolution_s)
+        self.name = name
+        self.dt = float(dt)
+        self._discretize = discretize
+        nominal_ns = int(round(self.dt * 1e9))
+        self.grid = IntervalGrid(nominal_ns, int(round(interval_resolution_s * 1e9)))
+        self.clock = SampleClock(nominal_ns, int(reset_after_s * 1e9))
+        self._rows_by_key: dict[int, tuple[tuple[float, ...], ...]] = {}
+        nominal = discretize(self.dt)
+        self._nominal = nominal
+        self._nominal_rows = _fused_rows(nominal)
+        self._rows_by_key[self.grid.nominal_key] = self._nominal_rows
+        self.reset()
+
+    @property
+    def estimate_std(self) -> float:
+        """Standard deviation of the last estimate: unknown (NaN) for a fixed filter."""
+        return math.nan
+
+    # -- streaming -------------------------------------------------------
+    def reset(self) -> None:
+        """Forget all samples; the next one initializes the observer."""
+        self._state: list[float] | None = None
+        self.clock.last_ns = None
+        self._previous_torque = 0.0
+        self.estimate = math.nan
+
+    def update(self, motor_angle: float, spring_deformation: float, motor_torque: float,
+               stamp_ns: int | None = None) -> float:
+        """Use one sample; return the external-force estimate at it, N.
+
+        Raises :class:`SampleRejected` (state untouched) for a non-finite or
+        absurd value or a stamp not after the previous one (see
+        :class:`SampleClock` for restarts).
+        """
+        check_sample(motor_angle, spring_deformation, motor_torque)
+        if self._state is None:
+            return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
+        interval = self.clock.advance(stamp_ns)
+        if interval == RESTART:
+            return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
+        rows = self._nominal_rows if interval == self.grid.nominal_ns else self._rows_between(interval)
+        self.clock.accept(stamp_ns, interval)
+        augmented = self._state + [motor_angle, spring_deformation, self._previous_torque, motor_torque]
+        values = [sum(map(mul, row, augmented)) for row in rows]
+        self.estimate = values.pop()
+        self._state = values
+        self._previous_torque = motor_torque
+        return self.estimate
+
+    def _start(self, motor_angle: float, spring_deformation: float, motor_torque: float,
+               stamp_ns: int | None) -> float:
+        """Initialize as if the sample, its torque included, had been held for ever (filter at rest)."""
+        d = self._nominal
+        w = np.array([motor_angle, spring_deformation, motor_torque, motor_torque])
+        z = np.linalg.solve(np.eye(d.A.shape[0]) - d.A, d.B @ w)
+        self._state = [float(v) for v in z]
+        self.clock.last_ns = stamp_ns
+        self._previous_torque = motor_torque
+        self.estimate = float(d.C @ z + d.D @ w)
+        return self.estimate
+
+    def _rows_between(self, interval_ns: int) -> tuple[tuple[float, ...], ...] | list[list[float]]:
+        """Rows for any interval: a grid point's, or linear interpolation of its two neighbours'."""
+        key, fraction = self.grid.position(interval_ns)
+        lower = self._grid_rows(key)
+        if fraction == 0.0:
+            return lower
+        upper = self._grid_rows(key + 1)
+        return [[a + fraction * (b - a) for a, b in zip(row_a, row_b)] for row_a, row_b in zip(lower, upper)]
+
+    def _grid_rows(self, key: int) -> tuple[tuple[float, ...], ...]:
+        rows = self._rows_by_key.get(key)
+        if rows is None:
+            rows = self._rows_by_key[key] = _fused_rows(self._discretize(self.grid.seconds(key, self.dt)))
+        return rows
+
+    # -- batch -----------------------------------------------------------
+    def run(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
+            stamps_ns: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Estimate over whole arrays (same step as :meth:`update`); starts afresh.
+
+        Raises :class:`InputError` on arrays of different lengths, non-finite
+        values or stamps that do not increase.
+        """
+        return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
+
+    def run_detailed(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
+                     stamps_ns: ArrayLike | None = None) -> ObserverRecord:
+        """As :meth:`run`, with the standard deviation and the rejected samples (:class:`ObserverRecord`)."""
+        columns, stamps = validated_columns(motor_angle, spring_deformation, motor_torque, stamps_ns)
+        self.reset()
+        return run_streaming(self.update, columns, stamps, lambda: math.nan)
+
+
+def _fused_rows(d: Discretization) -> tuple[tuple[float, ...], ...]:
+    """Rows of [[A, B], [C, D]] as tuples of floats: the next state, then the estimate.
+
+    A last input column of zeros (the current torque, unused by a filter that
+    ignores the torque) is left out: the step's ``map`` stops at the shorter row.
+    """
+    fused = np.vstack([np.hstack([d.A, d.B]), np.hstack([d.C, d.D])[None, :]])
+    if not fused[:, -1].any():
+        fused = fused[:, :-1]
+    return tuple(tuple(float(v) for v in row) for row in fused)
+
+
 # ---------------------------------------------------------------------------
 # Load force observer (eqs. 24-26)
 # ---------------------------------------------------------------------------
@@ -327,7 +461,7 @@ def load_force_observer(params: ActuatorParams, dt: float = 1e-3, *, cutoff_hz: 
     """
     if not (isinstance(cutoff_hz, (int, float)) and 0.0 < cutoff_hz and math.isfinite(cutoff_hz)):
         raise ParameterError(f"parameter 'cutoff_hz' must be a frequency > 0 Hz, got {cutoff_hz!r}")
-    _check_interval(dt)
+    check_interval(dt)
     if cutoff_hz >= 0.5 / dt:
         raise ParameterError(f"parameter 'cutoff_hz' ({cutoff_hz} Hz) must be below the Nyquist "
                              f"frequency {0.5 / dt:g} Hz of dt = {dt} s")

@@ -170,65 +170,115 @@ def test_discrete_process_noise_is_the_van_loan_integral(observers, name):
 
 # -- the filter against filterpy --------------------------------------------------------
 
-@pytest.mark.parametrize("name", ["kalman", "kalman_thesis"])
-def test_observer_is_filterpys_kalman_filter_in_steady_state(observers, drive_quantized, name):
-    """filterpy's KalmanFilter on the same scaled model, started at the steady
-    posterior covariance (the record starts at rest, so from x = 0): the gain
-    stays the steady one and the force estimates agree to rounding."""
-    obs = observers[name]
+def start_prior(obs, angle, deformation):
+    """What the observer starts from (its documented prior): measured positions, at rest,
+    the force equal to the spring force; the design's initial covariance."""
+    design = obs.design
+    x = np.zeros(design.n_states)
+    x[0], x[1] = angle * design.scales[0], deformation * design.scales[1]
+    x[4] = design.params.spring_stiffness * deformation
+    return x, design.initial_covariance(100.0)
+
+
+def filterpy_estimates(obs, sim, settle=False):
+    """filterpy's KalmanFilter on the same scaled model, started from the observer's prior."""
     design = obs.design
     n = design.n_states
     ad, bd, qd = design.discrete_scaled(DT)
-    _, _, c, _, r = design.continuous_scaled()
-    sim = drive_quantized
+    model = design.continuous_scaled()
     kf = KalmanFilter(dim_x=n, dim_z=2, dim_u=1)
-    kf.F, kf.B, kf.H, kf.Q, kf.R = ad, bd, c, qd, r
-    kf.x = np.zeros((n, 1))
-    kf.P = obs.steady.posterior.copy()
+    kf.F, kf.B, kf.H, kf.Q, kf.R = ad, bd, model.C, qd, model.R
+    x0, p0 = start_prior(obs, sim.motor_angle[0], sim.spring_deformation[0])
+    kf.x, kf.P = x0[:, None], p0
     readings = np.column_stack([sim.motor_angle, sim.spring_deformation]) * design.scales[:2]
     reference = np.empty(readings.shape[0])
-    reference[0] = 0.0
+    reference[0] = x0[4]
     for k in range(1, readings.shape[0]):
         kf.predict(u=np.array([[sim.motor_torque[k - 1]]]))
         kf.update(readings[k][:, None])
         reference[k] = kf.x[4, 0]
-    np.testing.assert_allclose(kf.K, obs.steady.gain, rtol=1e-8, atol=1e-10 * np.abs(kf.K).max())
-    estimate = obs.run(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
-    np.testing.assert_allclose(estimate, reference, rtol=0, atol=1e-6 * np.abs(reference).max())
+    return reference, kf
 
 
-def test_state_history_holds_the_run_estimate(observers, drive_quantized):
+@pytest.mark.parametrize("name", ["kalman", "kalman_thesis"])
+def test_observer_with_its_full_covariance_is_filterpys_kalman_filter(table1, drive_quantized, name):
+    """Never settling (the full covariance at every step), the observer is the textbook
+    Kalman filter: filterpy's, on the same scaled model, from the same prior, agrees to
+    rounding on the quantized case-B record, and its gain converges to the steady one."""
+    build = kalman_observer if name == "kalman" else thesis_kalman_observer
+    obs = build(table1, DT, settled_tolerance=0.0)
+    sim = drive_quantized
+    reference, kf = filterpy_estimates(obs, sim)
+    np.testing.assert_allclose(kf.K, obs.steady.gain, rtol=1e-6, atol=1e-8 * np.abs(kf.K).max())
+    record = obs.run_detailed(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
+    assert record.accepted.all()
+    np.testing.assert_allclose(record.force, reference, rtol=0, atol=1e-6 * np.abs(reference).max())
+    np.testing.assert_allclose(record.std[-1], math.sqrt(kf.P[4, 4]), rtol=1e-6)
+
+
+def test_the_fast_path_takes_over_once_the_covariance_has_settled(table1, drive_quantized):
+    """With the default tolerance the observer switches to the steady-state filter when every
+    variance is within 1 % of its steady value; the estimates then differ from the full
+    filter's by far less than the estimate's own spread (force_std ~ 0.6 N)."""
+    sim = drive_quantized
+    args = (sim.motor_angle, sim.spring_deformation, sim.motor_torque)
+    exact = kalman_observer(table1, DT, settled_tolerance=0.0).run(*args)
+    fast = kalman_observer(table1, DT)
+    estimate = fast.run(*args)
+    assert fast.health.settled
+    assert np.abs(estimate - exact).max() < 0.05 * fast.force_std
+    assert not np.array_equal(estimate, exact)        # it did switch
+
+
+def test_state_is_the_posterior_in_si_units(observers, drive_quantized):
     obs = observers["kalman"]
     sim = drive_quantized
-    history = obs.state_history(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
-    assert history.shape == (sim.motor_angle.size, 7)
-    np.testing.assert_array_equal(history[:, 4], obs.run(sim.motor_angle, sim.spring_deformation,
-                                                         sim.motor_torque))
+    estimate = obs.run(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
+    state = obs.state()
+    assert state.shape == (7,)
+    assert state[4] == estimate[-1]
+    assert state[0] == pytest.approx(sim.motor_angle[-1], abs=table1_quantum(obs, 0))
+    assert state[1] == pytest.approx(sim.spring_deformation[-1], abs=table1_quantum(obs, 1))
+
+
+def table1_quantum(obs, index):
+    p = obs.design.params
+    return (p.motor_angle_quantum, p.spring_deformation_quantum)[index]
+
+
+def test_state_before_the_first_sample_is_an_error(table1):
+    with pytest.raises(RfseaError, match="no state before its first sample"):
+        kalman_observer(table1, DT).state()
 
 
 def test_force_std_is_the_error_of_the_filter_on_its_own_model(observers):
     """Monte-Carlo: draw states and readings from the design's discrete model
     (process noise Qd, measurement noise R) and compare the filter's error
-    spread with force_std.  20000 samples with a ~10-sample error correlation:
-    the sample std is good to ~1.5 %, 8 % allowed."""
+    spread with force_std.  Ten records of 3 s (the model's quadruple
+    integral of white noise drifts to impossible positions over longer
+    records), the first second of each left out: 20000 errors with a
+    ~10-sample correlation, the sample std good to ~1.5 %, 8 % allowed."""
     obs = observers["kalman"]
     design = obs.design
     ad, bd, qd = design.discrete_scaled(DT)
-    _, _, c, _, r = design.continuous_scaled()
+    model = design.continuous_scaled()
     rng = np.random.default_rng(123)
-    n_samples, n = 20000, design.n_states
-    process = rng.multivariate_normal(np.zeros(n), qd, size=n_samples, method="eigh")
-    measurement = rng.normal(size=(n_samples, 2)) * np.sqrt(np.diag(r))
-    torque = 0.005 * np.sin(2 * np.pi * 3.0 * np.arange(n_samples) * DT)
-    x = np.zeros(n)
-    truth = np.empty(n_samples)
-    readings = np.empty((n_samples, 2))
-    for k in range(n_samples):
-        truth[k], readings[k] = x[4], c @ x + measurement[k]
-        x = ad @ x + bd[:, 0] * torque[k] + process[k]
-    estimate = obs.run(readings[:, 0] / design.scales[0], readings[:, 1] / design.scales[1], torque)
-    error = (estimate - truth)[1000:]
-    assert np.std(error) == pytest.approx(obs.force_std, rel=0.08)
+    n_samples, n = 3000, design.n_states
+    errors = []
+    for _ in range(10):
+        process = rng.multivariate_normal(np.zeros(n), qd, size=n_samples, method="eigh")
+        measurement = rng.normal(size=(n_samples, 2)) * np.sqrt(np.diag(model.R))
+        torque = 0.005 * np.sin(2 * np.pi * 3.0 * np.arange(n_samples) * DT)
+        x = np.zeros(n)
+        truth = np.empty(n_samples)
+        readings = np.empty((n_samples, 2))
+        for k in range(n_samples):
+            truth[k], readings[k] = x[4], model.C @ x + measurement[k]
+            x = ad @ x + bd[:, 0] * torque[k] + process[k]
+        record = obs.run_detailed(readings[:, 0] / design.scales[0], readings[:, 1] / design.scales[1], torque)
+        assert record.accepted.all()
+        errors.append((record.force - truth)[1000:])
+    assert np.std(np.concatenate(errors)) == pytest.approx(obs.force_std, rel=0.08)
 
 
 # -- behaviour on the thesis's simulation -------------------------------------------------
@@ -294,8 +344,10 @@ def test_an_extreme_design_still_gives_a_stable_filter(table1):
     # all process noise tiny and the readings all but ignored: the filter barely corrects, and
     # the model's own modes at s = 0 stay (to rounding) on the unit circle; nothing grows.
     obs = thesis_kalman_observer(table1, DT, process_noise=(1e-12,) * 5, measurement_noise=(1e20, 1e20))
-    assert np.all(np.isfinite(obs._nominal.A))
-    assert np.max(np.abs(np.linalg.eigvals(obs._nominal.A))) <= 1.0 + 1e-12
+    ad = obs.design.discrete_scaled(DT)[0]
+    closed_loop = (np.eye(5) - obs.steady.gain @ obs.design.continuous_scaled().C) @ ad
+    assert np.all(np.isfinite(closed_loop))
+    assert np.max(np.abs(np.linalg.eigvals(closed_loop))) <= 1.0 + 1e-12
 
 
 def test_a_design_the_riccati_solver_cannot_meet_is_a_parameter_error(table1, monkeypatch):
@@ -409,26 +461,43 @@ def test_smoother_beats_the_filter_on_quantized_data(table1, drive_quantized):
 
 
 def test_smoother_is_the_rts_recursion(table1, drive_quantized):
-    """An independent Rauch-Tung-Striebel pass (with the torque input) over the
-    forward filter's posteriors, using the steady covariance from the iterated
-    Riccati equation."""
+    """An independent Rauch-Tung-Striebel pass (with the torque input) over filterpy's
+    forward pass (its posterior and prior means and covariances) from the observer's prior;
+    the smoother run with its full covariance (settled_tolerance 0) must agree to rounding."""
     sim = drive_quantized
-    smoother = make_observer("smoother", table1, DT)
-    forward = smoother.forward
-    design = forward.design
+    smoother = make_observer("smoother", table1, DT, settled_tolerance=0.0)
+    design = smoother.forward.design
     ad, bd, qd = design.discrete_scaled(DT)
-    _, _, c, _, r = design.continuous_scaled()
-    prior = riccati_by_iteration(ad, c, qd, r)
-    gain = prior @ c.T @ np.linalg.inv(c @ prior @ c.T + r)
-    posterior = (np.eye(design.n_states) - gain @ c) @ prior
-    j = posterior @ ad.T @ np.linalg.inv(prior)
-    filtered = forward.state_history(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
-    smoothed = filtered.copy()
-    for k in range(filtered.shape[0] - 2, -1, -1):
-        predicted = ad @ filtered[k] + bd[:, 0] * sim.motor_torque[k]
-        smoothed[k] = filtered[k] + j @ (smoothed[k + 1] - predicted)
+    model = design.continuous_scaled()
+    n = design.n_states
+    kf = KalmanFilter(dim_x=n, dim_z=2, dim_u=1)
+    kf.F, kf.B, kf.H, kf.Q, kf.R = ad, bd, model.C, qd, model.R
+    x0, p0 = start_prior(smoother.forward, sim.motor_angle[0], sim.spring_deformation[0])
+    readings = np.column_stack([sim.motor_angle, sim.spring_deformation]) * design.scales[:2]
+    means, covariances = [x0], [p0]
+    predicted_means, predicted_covariances = [None], [None]
+    kf.x, kf.P = x0[:, None].copy(), p0.copy()
+    for k in range(1, readings.shape[0]):
+        kf.predict(u=np.array([[sim.motor_torque[k - 1]]]))
+        predicted_means.append(kf.x[:, 0].copy())
+        predicted_covariances.append(kf.P.copy())
+        kf.update(readings[k][:, None])
+        means.append(kf.x[:, 0].copy())
+        covariances.append(kf.P.copy())
+    smoothed = np.array(means)
+    for k in range(len(means) - 2, -1, -1):
+        gain = covariances[k] @ ad.T @ np.linalg.inv(predicted_covariances[k + 1])
+        smoothed[k] = means[k] + gain @ (smoothed[k + 1] - predicted_means[k + 1])
     result = smoother.run(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
     np.testing.assert_allclose(result, smoothed[:, 4], rtol=0, atol=1e-6 * np.abs(smoothed[:, 4]).max())
+
+
+def test_the_smoother_with_the_fast_path_is_close_to_the_full_one(table1, drive_quantized):
+    sim = drive_quantized
+    args = (sim.motor_angle, sim.spring_deformation, sim.motor_torque)
+    full = make_observer("smoother", table1, DT, settled_tolerance=0.0).run(*args)
+    fast = make_observer("smoother", table1, DT).run(*args)
+    assert np.abs(fast - full).max() < 0.05
 
 
 def test_smoother_does_not_stream(table1):
