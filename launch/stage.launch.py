@@ -4,9 +4,12 @@
                                           [observer:=kalman] [drive:=true]
 
 Every node reads the same parameter file (default: the installed
-config/rfsea.yaml).  The drivers start with autostart (configure + activate),
-which suits the simulated plant; on hardware, start them inactive and
-activate them with `ros2 lifecycle set`.
+config/rfsea.yaml).  Each driver estimates the external force of its axis in
+its own sampling loop (estimator:=<observer>), so no sample is lost between
+the encoders and the observer; force_estimator (source:=drivers) combines the
+two into /stage/external_force and offers the tare.  The drivers start with
+autostart (configure + activate), which suits the simulated plant; on
+hardware, start them inactive and activate them with `ros2 lifecycle set`.
 """
 
 import os
@@ -24,6 +27,7 @@ def generate_launch_description() -> LaunchDescription:
     default_params = os.path.join(get_package_share_directory("rfsea_ros"), "config", "rfsea.yaml")
     params_file = LaunchConfiguration("params_file")
     rate = ParameterValue(LaunchConfiguration("rate_hz"), value_type=float)
+    interval = ParameterValue(PythonExpression(["1.0 / ", LaunchConfiguration("rate_hz")]), value_type=float)
     arguments = [
         DeclareLaunchArgument("params_file", default_value=default_params,
                               description="ROS 2 parameter file with the x: and y: axis blocks"),
@@ -41,12 +45,12 @@ def generate_launch_description() -> LaunchDescription:
     drivers = [Node(package="rfsea_ros", executable="actuator_driver", name=f"actuator_driver_{axis}",
                     output="screen",
                     # a string on purpose: launch types values with YAML, which reads a bare y as true
-                    parameters=[params_file, {"axis": ParameterValue(axis, value_type=str), "autostart": True}])
+                    parameters=[params_file, {"axis": ParameterValue(axis, value_type=str), "autostart": True,
+                                              "estimator": LaunchConfiguration("observer"),
+                                              "sample_interval_s": interval}])
                for axis in ("x", "y")]
     estimator = Node(package="rfsea_ros", executable="force_estimator", name="force_estimator", output="screen",
-                     parameters=[params_file, {"observer": LaunchConfiguration("observer"),
-                                               "sample_interval_s": ParameterValue(PythonExpression(
-                                                   ["1.0 / ", LaunchConfiguration("rate_hz")]), value_type=float)}])
+                     parameters=[params_file, {"source": "drivers", "sample_interval_s": interval}])
     torque = Node(package="rfsea_ros", executable="torque_profile", name="torque_profile", output="screen",
                   parameters=[params_file, {"rate_hz": rate}], condition=IfCondition(LaunchConfiguration("drive")))
     return LaunchDescription([*arguments, sim_plant, *drivers, estimator, torque])

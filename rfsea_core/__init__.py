@@ -16,12 +16,12 @@ from .model import (StateSpace, continuous_state_space, discretize_zoh, load_pos
                     transfer_functions)
 from .observers import LinearObserver, ObserverRecord, RecentSamples, load_force_observer
 from .params import ActuatorParams, load_params
-from .plant import AxisPlant, SensorModel, SimulationResult, StagePlant, simulate
+from .plant import AxisPlant, EndStops, SensorModel, SimulationResult, StagePlant, simulate
 
 __all__ = [
     "ActuatorParams", "AxisPlant", "BagError", "InputError", "KalmanDesign", "KalmanObserver",
     "LinearObserver", "OBSERVER_KINDS", "ObserverHealth", "ObserverRecord", "ParameterError", "RecentSamples", "RfseaError", "RtsSmoother",
-    "SampleRejected", "SensorModel", "SimulationResult", "StagePlant", "StateSpace",
+    "EndStops", "SampleRejected", "SensorModel", "SimulationResult", "StagePlant", "StateSpace",
     "continuous_state_space", "discretize_zoh", "kalman_observer", "load_force_observer",
     "load_params", "load_position_per_torque", "make_observer", "simulate",
     "thesis_kalman_observer", "transfer_functions",

@@ -268,6 +268,10 @@ class RecentSamples:
     def __len__(self) -> int:
         return len(self._samples)
 
+    def samples(self) -> list[tuple[float, float, float, int | None]]:
+        """The kept samples, oldest first: (motor_angle, spring_deformation, motor_torque, stamp_ns)."""
+        return list(self._samples)
+
     def warm(self, observer: "Streaming") -> float:
         """Reset ``observer`` and feed it every kept sample; returns its estimate after the last (NaN if none)."""
         observer.reset()

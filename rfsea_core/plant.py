@@ -56,6 +56,44 @@ class SensorModel:
                 raise ParameterError(f"parameter '{name}' must be a finite number >= 0, got {value!r}")
 
 
+@dataclass(frozen=True)
+class EndStops:
+    """Hard mechanical stops of the load, symmetric about the start position.
+
+    Beyond ``travel_m`` the frame pushes the load back like a stiff, damped
+    contact (it only pushes, never pulls): F = -k (|x_l| - travel) - b v_l
+    towards the middle, while in contact.  The force acts on the load as an
+    external force does; a load cell between hand and load does not see it.
+
+    Attributes
+    ----------
+    travel_m : float
+        Load travel from the start position to either stop, m.
+    stiffness : float
+        Contact stiffness, N/m.
+    damping : float
+        Contact damping, N s/m.
+    """
+
+    travel_m: float = 0.1
+    stiffness: float = 2e5
+    damping: float = 5e3
+
+    def __post_init__(self) -> None:
+        for name in ("travel_m", "stiffness", "damping"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ParameterError(f"parameter '{name}' must be a finite number > 0, got {value!r}")
+
+    def force(self, load_position: float, load_velocity: float) -> float:
+        """The stops' force on the load, N (0 between them)."""
+        if load_position > self.travel_m:
+            return min(0.0, -self.stiffness * (load_position - self.travel_m) - self.damping * load_velocity)
+        if load_position < -self.travel_m:
+            return max(0.0, -self.stiffness * (load_position + self.travel_m) - self.damping * load_velocity)
+        return 0.0
+
+
 def quantize(value: ArrayLike, quantum: float) -> NDArray[np.float64]:
     """Round to the nearest multiple of ``quantum`` (no-op for quantum 0)."""
     v = np.asarray(value, dtype=float)
@@ -109,11 +147,14 @@ class AxisPlant:
         Noise generator.
     initial_state : array_like of 4, optional
         ``[theta_m, x_s, theta_m', x_s']`` at t = 0 (default at rest, zero).
+    end_stops : EndStops or None
+        Hard stops of the load (default none: free travel).  While the load
+        is in contact, every sub-step re-evaluates the stops' force.
     """
 
     def __init__(self, params: ActuatorParams, dt: float = 1e-3, *, substeps: int = 1,
                  sensors: SensorModel = SensorModel(), seed: int | np.random.Generator | None = 0,
-                 initial_state: ArrayLike | None = None) -> None:
+                 initial_state: ArrayLike | None = None, end_stops: EndStops | None = None) -> None:
         if isinstance(dt, bool) or not (isinstance(dt, numbers.Real) and dt > 0.0 and math.isfinite(dt)):
             raise ParameterError(f"parameter 'dt' must be a finite number > 0 s, got {dt!r}")
         if isinstance(substeps, bool) or not (isinstance(substeps, numbers.Integral) and substeps >= 1):
@@ -122,6 +163,7 @@ class AxisPlant:
         self.dt = float(dt)
         self.substeps = substeps
         self.sensors = sensors
+        self.end_stops = end_stops
         self._rng = np.random.default_rng(seed)
         self._sub = discretize_zoh(continuous_state_space(params), self.dt / substeps)
         self._full = discretize_zoh(continuous_state_space(params), self.dt)
@@ -174,14 +216,33 @@ class AxisPlant:
         return AxisSample(self.stamp_ns, float(angle), float(deformation), float(motor_torque),
                           float(load_cell), float(external_force), x.copy())
 
+    @property
+    def load_position(self) -> float:
+        """True load position x_l = x_s + theta_m / Nm, m."""
+        return float(self.state[1] + self.state[0] / self.params.transmission_ratio)
+
+    def _stop_force(self) -> float:
+        x, n = self.state, self.params.transmission_ratio
+        return self.end_stops.force(x[1] + x[0] / n, x[3] + x[2] / n) if self.end_stops else 0.0
+
     def _advance(self, motor_torque: float, forces: NDArray[np.float64]) -> None:
-        if np.all(forces == forces[0]):
+        if self.end_stops is not None and (self._stop_force() != 0.0 or self._near_stop()):
+            a, b = self._sub.A, self._sub.B
+            for force in forces:
+                self.state = a @ self.state + b @ np.array([motor_torque, force + self._stop_force()])
+        elif np.all(forces == forces[0]):
             self.state = self._full.A @ self.state + self._full.B @ np.array([motor_torque, forces[0]])
         else:
             a, b = self._sub.A, self._sub.B
             for force in forces:
                 self.state = a @ self.state + b @ np.array([motor_torque, force])
         self.sample_index += 1
+
+    def _near_stop(self) -> bool:
+        """Whether the load could reach a stop within this sample (then sub-steps check for contact)."""
+        x, n = self.state, self.params.transmission_ratio
+        reach = abs(x[3] + x[2] / n) * self.dt
+        return abs(x[1] + x[0] / n) + reach >= self.end_stops.travel_m  # type: ignore[union-attr]
 
 
 def simulate(params: ActuatorParams, n_samples: int, dt: float = 1e-3, *,

@@ -7,11 +7,22 @@ tau_m = Kt x actual current.  Only when active does it apply
 ``/stage/<a>/torque_command`` (N m) to the motor, within the torque and
 current limits, behind a command watchdog on the steady clock and a travel
 check on the load position; inactive, the current command is zero.
+Commands are kept one deep and a command older than the watchdog timeout
+when it is taken (its source stalled, or this node did) is dropped, never
+applied late.
+
+With ``estimator`` set to an observer (``kalman``, ``lfo``, ...) it also
+estimates the external force in its sampling loop, where every sample and
+the torque applied over it are known, and publishes
+``/stage/<a>/external_force``, ``/stage/<a>/spring_force`` and
+``/stage/<a>/external_force_std`` as ``force_estimator`` does (run
+``force_estimator -p source:=drivers`` for the combined topic and the tare).
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from typing import Any
 
@@ -19,22 +30,33 @@ from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
 
-from rfsea_core.errors import RfseaError
+from rfsea_core.errors import ParameterError, RfseaError
 from rfsea_core.hardware import CommandGuard, GuardedCommand
 
-from .backends import EncoderReading, make_backend
-from .conversions import FRAME_ID, joint_names, joint_states_topic, torque_command_topic
-from .node_support import (ERROR, OK, WARN, DiagnosticsPublisher, JointStatePublisher, axis_name, axis_params,
-                           current_values, data_subscription, declare, declare_axis_parameters, diagnostic_status,
-                           drive_limits, encoder_geometry, number, print_help, sensor_qos, spin_node, wants_help)
+from .backends import ActuatorBackend, EncoderReading, make_backend
+from .dataloop import DataLoop
+from .cdr import decode_float64
+from .conversions import FRAME_ID, JointSample, joint_names, joint_states_topic, torque_command_topic
+from .estimation import (ESTIMATOR_PARAMETERS, STREAMING_OBSERVERS, AxisEstimation, bias_topic,
+                         declare_estimator_parameters, estimator_settings)
+from .node_support import (ERROR, OK, WARN, DiagnosticsPublisher, JointStatePublisher,
+                           axis_name, axis_params, command_qos, current_values,
+                           declare_axis_parameters, diagnostic_status, drive_limits, encoder_geometry,
+                           latched_qos, number, print_help, sensor_qos, spin_node, wants_help, declare)
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
+_NO_COMMAND = GuardedCommand(0.0, 0.0, False, False, False)
 
 
 class ActuatorDriver(LifecycleNode):
-    """Driver of one axis (parameter ``axis``); the hardware is a :mod:`rfsea_ros.backends` backend."""
+    """Driver of one axis (parameter ``axis``); the hardware is a :mod:`rfsea_ros.backends` backend.
 
-    def __init__(self, *, axis: str | None = None, node_name: str | None = None, **kwargs: Any) -> None:
+    ``backend`` (an :class:`ActuatorBackend` object) overrides the ``backend``
+    parameter: the one-process ``stage`` hands its drivers the plant itself.
+    """
+
+    def __init__(self, *, axis: str | None = None, node_name: str | None = None,
+                 backend: ActuatorBackend | None = None, **kwargs: Any) -> None:
         super().__init__(node_name or "actuator_driver", **kwargs)
         declare(self, "axis", axis or "x", "axis this driver runs: x or y", read_only=True, dynamic_typing=True)
         self.axis = axis_name(self.get_parameter("axis").value)
@@ -42,27 +64,44 @@ class ActuatorDriver(LifecycleNode):
         declare(self, "autostart", False, "configure and activate on start (simulation; not for hardware)",
                 read_only=True)
         declare(self, "diagnostics_period_s", 1.0, "diagnostics period, s", read_only=True)
+        declare(self, "estimator", "none", "estimate the external force in the sampling loop: none or "
+                                           f"{', '.join(STREAMING_OBSERVERS)}", read_only=True)
+        declare_estimator_parameters(self, observer_default="kalman",
+                                     observer_text="(the estimator parameter selects the observer)", read_only=True)
         declare_axis_parameters(self, self.axis, encoder=True, limits=True)
+        self._backend_object = backend
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._backend = None
+        self._backend: ActuatorBackend | None = None
+        self._lock = threading.RLock()    # the data loop and the executor share the guard and the backend
+        self.estimation: AxisEstimation | None = None
         self._active = False
         self._reset_counters()
         if self.get_parameter("autostart").value:
-            from rclpy.lifecycle import TransitionCallbackReturn as Result
-            if self.trigger_configure() != Result.SUCCESS:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise RfseaError(f"axis {self.axis}: autostart failed to configure (see the log above)")
             self.trigger_activate()
 
     # -- lifecycle -----------------------------------------------------------
+    def build_settings(self, values: dict[str, Any]) -> Any:
+        """The estimator's settings, validated (None without an estimator).  They are read-only:
+        for run-time changes, use force_estimator (source joint_states)."""
+        estimator = values["estimator"]
+        if estimator == "none":
+            return None
+        if estimator not in STREAMING_OBSERVERS:
+            raise ParameterError(f"parameter 'estimator' must be none or one of {', '.join(STREAMING_OBSERVERS)}, "
+                                 f"got {estimator!r}")
+        return estimator_settings({**values, "observer": estimator}, axis_params(values, self.axis))
+
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         values = current_values(self)
         try:
             self.params = axis_params(values, self.axis)
             self.geometry = encoder_geometry(values, self.axis)
             self.guard = CommandGuard(drive_limits(values, self.axis), self.params.torque_constant)
-            period = number(self.get_parameter("diagnostics_period_s").value, "diagnostics_period_s",
-                            positive=True)
-            backend = make_backend(self.get_parameter("backend").value)
+            period = number(values["diagnostics_period_s"], "diagnostics_period_s", positive=True)
+            estimator_settings_ = self.build_settings(values)
+            backend = self._backend_object or make_backend(values["backend"])
         except RfseaError as err:
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE
@@ -71,35 +110,47 @@ class ActuatorDriver(LifecycleNode):
                 f"encoder geometry gives {self.geometry.motor_angle_per_count:.6g} rad and "
                 f"{self.geometry.spring_deformation_per_count:.6g} m per count, but the observers assume "
                 f"{self.params.motor_angle_quantum:.6g} rad and {self.params.spring_deformation_quantum:.6g} m")
-        qos = sensor_qos()
-        self._joint_pub = JointStatePublisher(self, joint_states_topic(self.axis), joint_names(self.axis), qos,
-                                              frame_id=FRAME_ID)
+        from geometry_msgs.msg import WrenchStamped
         from std_msgs.msg import Float64
+        loop = DataLoop(self)
+        self._joint_pub = JointStatePublisher(loop.node, self.resolve_topic_name(joint_states_topic(self.axis)),
+                                              joint_names(self.axis), sensor_qos(), frame_id=FRAME_ID)
         self._diagnostics = DiagnosticsPublisher(self)
-        self._command_sub = data_subscription(self, Float64, torque_command_topic(self.axis),
-                                              self._on_torque_command, qos)
+        loop.subscribe(Float64, torque_command_topic(self.axis), self._on_torque_command, command_qos(),
+                       with_info=True)
+        self._bias_sub = None
+        if estimator_settings_ is not None:
+            self.estimation = AxisEstimation(loop.node, self.axis, estimator_settings_, self.resolve_topic_name)
+            self._bias_sub = self.create_subscription(WrenchStamped, bias_topic(self.axis), self._on_bias,
+                                                      latched_qos())
         self._zero_position: float | None = None
         self._load_position = 0.0
-        self._last_command = GuardedCommand(0.0, 0.0, False, False, False)
+        self._last_command = _NO_COMMAND
         self._reset_counters()
-        backend.open(self, self.axis, self._on_reading)
+        backend.open(loop, self.axis, self._on_reading)
         self._backend = backend
-        self._watchdog_timer = self.create_timer(min(self.guard.limits.watchdog_timeout_s / 2, 0.05),
-                                                 self._enforce, clock=self._steady)
+        loop.every(min(self.guard.limits.watchdog_timeout_s / 2, 0.05), self._enforce)
+        self._loop = loop
+        loop.start()
         self._diag_timer = self.create_timer(period, self._publish_diagnostics, clock=self._steady)
-        self.get_logger().info(f"axis {self.axis} configured (backend {self.get_parameter('backend').value})")
+        estimating = f", estimator {estimator_settings_.observer}" if estimator_settings_ else ""
+        source = values["backend"] if self._backend_object is None else type(backend).__name__
+        self.get_logger().info(f"axis {self.axis} configured (backend {source}{estimating})")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
-        self.guard.reset(now_s=self._steady_s())   # no command within the timeout: watchdog ERROR
-        self._active = True
+        with self._lock:
+            self.guard.reset(now_s=self._steady_s())   # no command within the timeout: zero torque
+            self._commands_since_activation = 0
+            self._active = True
         self.get_logger().info(f"axis {self.axis} active: torque commands are applied")
         return super().on_activate(state)
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
-        self._active = False
-        self.guard.reset()
-        self._write(GuardedCommand(0.0, 0.0, False, False, False))
+        with self._lock:
+            self._active = False
+            self.guard.reset()
+            self._write(_NO_COMMAND)
         self.get_logger().info(f"axis {self.axis} inactive: zero torque")
         return super().on_deactivate(state)
 
@@ -118,7 +169,7 @@ class ActuatorDriver(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self) -> None:
-        """Zero current and close the hardware before the node goes (also on Ctrl-C)."""
+        """Zero current and close the hardware before the node goes (also on Ctrl-C and SIGTERM)."""
         self._active = False
         self._teardown()
         super().destroy_node()
@@ -126,22 +177,45 @@ class ActuatorDriver(LifecycleNode):
     def _teardown(self) -> None:
         if self._backend is None:
             return
-        self._backend.write_current(0.0)
-        self._backend.close()
-        self._backend = None
-        for timer in (self._watchdog_timer, self._diag_timer):
-            self.destroy_timer(timer)
-        self.destroy_subscription(self._command_sub)
-        self.destroy_publisher(self._joint_pub.publisher)
+        self._loop.stop()                 # no reading or command is handled after this
+        with self._lock:
+            self._active = False
+            self._backend.write_current(0.0)
+            self._backend.close()
+            self._backend = None
+        self.destroy_timer(self._diag_timer)
+        if self._bias_sub is not None:
+            self.destroy_subscription(self._bias_sub)
         self.destroy_publisher(self._diagnostics.publisher)
+        self.estimation = None
+        self._loop.destroy()
 
     # -- data path -----------------------------------------------------------
-    def _on_torque_command(self, msg: Any) -> None:
-        if not self._active:
-            self._commands_while_inactive += 1
-            return
-        self._commands += 1
-        self._saturations += self.guard.command(msg.data, self._steady_s())
+    def _on_torque_command(self, raw: bytes, info: dict[str, Any]) -> None:
+        """A torque command, applied from its arrival on; one older than the watchdog timeout is dropped."""
+        with self._lock:
+            if not self._active:
+                self._commands_while_inactive += 1
+                return
+            now = self._steady_s()
+            received = info.get("received_timestamp", 0)
+            age = max(0.0, (time.time_ns() - received) * 1e-9) if received else 0.0
+            if age > self.guard.limits.watchdog_timeout_s:
+                self._stale_commands += 1
+                return
+            try:
+                torque = decode_float64(raw)
+            except RfseaError:
+                self._malformed_commands += 1
+                return
+            self._commands += 1
+            self._commands_since_activation += 1
+            self._saturations += self.guard.command(torque, now - age)
+
+    def _on_bias(self, msg: Any) -> None:
+        if self.estimation is not None:
+            value = getattr(msg.wrench.force, self.axis)
+            self.estimation.bias = value if value == value else 0.0
 
     def _on_reading(self, reading: EncoderReading) -> None:
         motor_angle, spring_deformation = self.geometry.to_si(reading.motor_counts, reading.spring_counts)
@@ -153,24 +227,37 @@ class ActuatorDriver(LifecycleNode):
         torque = self.params.torque_constant * reading.motor_current
         self._joint_pub.publish(reading.stamp_ns, [motor_angle, spring_deformation],
                                 [torque, self.params.spring_stiffness * spring_deformation])
+        estimation = self.estimation
+        if estimation is not None:
+            estimation.on_sample(JointSample(reading.stamp_ns, motor_angle, spring_deformation, torque))
         self._enforce()
 
     def _enforce(self) -> None:
-        """Write the guarded command (on each sample and on the steady watchdog timer)."""
-        if self._backend is None:
-            return
-        if not self._active:
-            command = GuardedCommand(0.0, 0.0, False, False, False)
-        else:
-            command = self.guard.apply(self._steady_s(), self._load_position)
-            if command.watchdog_expired and not self._last_command.watchdog_expired:
-                self._watchdog_trips += 1
+        """Write the guarded command (on each sample and every half watchdog timeout)."""
+        with self._lock:
+            if self._backend is None:
+                return
+            if not self._active:
+                command = _NO_COMMAND
+            else:
+                command = self.guard.apply(self._steady_s(), self._load_position)
+                self._log_transitions(command)
+            self._write(command)
+
+    def _log_transitions(self, command: GuardedCommand) -> None:
+        last = self._last_command
+        if command.watchdog_expired and not last.watchdog_expired:
+            self._watchdog_trips += 1
+            if self._commands_since_activation:
                 self.get_logger().error(f"axis {self.axis}: no torque command for "
                                         f"{self.guard.limits.watchdog_timeout_s} s: torque set to zero")
-            if command.travel_blocked and not self._last_command.travel_blocked:
-                self.get_logger().warning(f"axis {self.axis}: load at {self._load_position:+.4f} m, past the "
-                                          f"travel limit; torque pushing further out is refused")
-        self._write(command)
+            else:
+                self.get_logger().info(f"axis {self.axis}: waiting for the first torque command (zero torque)")
+        elif last.watchdog_expired and not command.watchdog_expired:
+            self.get_logger().info(f"axis {self.axis}: torque commands arriving")
+        if command.travel_blocked and not last.travel_blocked:
+            self.get_logger().warning(f"axis {self.axis}: load at {self._load_position:+.4f} m, past the "
+                                      f"travel limit; torque pushing further out is refused")
 
     def _write(self, command: GuardedCommand) -> None:
         self._last_command = command
@@ -183,7 +270,8 @@ class ActuatorDriver(LifecycleNode):
     # -- diagnostics -----------------------------------------------------------
     def _reset_counters(self) -> None:
         self._readings = self._commands = self._commands_while_inactive = 0
-        self._saturations = self._watchdog_trips = 0
+        self._saturations = self._watchdog_trips = self._stale_commands = self._malformed_commands = 0
+        self._commands_since_activation = 0
         self._diag_readings = 0
         self._diag_time = time.monotonic()
 
@@ -192,8 +280,10 @@ class ActuatorDriver(LifecycleNode):
         rate = (self._readings - self._diag_readings) / max(now - self._diag_time, 1e-9)
         self._diag_readings, self._diag_time = self._readings, now
         command = self._last_command
-        if self._active and command.watchdog_expired:
+        if self._active and command.watchdog_expired and self._commands_since_activation:
             level, message = ERROR, "torque commands stopped: watchdog holds zero torque"
+        elif self._active and command.watchdog_expired:
+            level, message = OK, "active, waiting for torque commands (zero torque)"
         elif command.travel_blocked:
             level, message = WARN, "load past its travel limit"
         elif command.saturated:
@@ -208,8 +298,14 @@ class ActuatorDriver(LifecycleNode):
              "applied_torque_nm": f"{command.torque:.5f}", "current_a": f"{command.current:.4f}",
              "load_position_m": f"{self._load_position:.5f}", "saturations": self._saturations,
              "watchdog_trips": self._watchdog_trips, "commands": self._commands,
+             "stale_commands_dropped": self._stale_commands, "malformed_commands": self._malformed_commands,
              "commands_ignored_inactive": self._commands_while_inactive})
-        self._diagnostics.publish([status])
+        statuses = [status]
+        if self.estimation is not None:
+            level, message, values = self.estimation.status()
+            statuses.append(diagnostic_status(f"rfsea force_estimator {self.axis}", f"rfsea_{self.axis}",
+                                              level, message, values))
+        self._diagnostics.publish(statuses)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -220,7 +316,9 @@ def main(argv: list[str] | None = None) -> int:
         rows = [("axis", "x or y (default x); the node is named actuator_driver_<axis> from -p axis:=...; "
                          "with the axis only in a params file, name it too: -r __node:=actuator_driver_y"),
                 ("backend", "sim, or package.module:ClassName"),
-                ("autostart", "configure + activate at start (default false)")]
+                ("autostart", "configure + activate at start (default false)"),
+                ("estimator", "none (default), or an observer: " + ", ".join(STREAMING_OBSERVERS))]
+        rows += [(name, f"{text} (default {default})") for name, (default, text) in ESTIMATOR_PARAMETERS.items()]
         rows += [(f"<axis>.{k}", v) for k, v in PARAMETER_DOCS.items()]
         rows += [(f"<axis>.encoder.{k}", v) for k, v in ENCODER_DOCS.items()]
         rows += [(f"<axis>.limits.{k}", v) for k, v in LIMIT_DOCS.items()]

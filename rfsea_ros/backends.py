@@ -9,6 +9,10 @@ torque constant; a backend does no physics.
 To add your stage's bus (EtherCAT, CAN, serial), subclass
 :class:`ActuatorBackend` and select it with the driver's ``backend``
 parameter as ``"your_package.module:YourBackend"``; nothing else changes.
+A backend gets the driver's :class:`rfsea_ros.dataloop.DataLoop`: poll the
+bus from it (``loop.every(period_s, poll)``) or subscribe through it, and
+call ``on_reading`` once per hardware sample from there (or from a thread
+of the bus library's: the driver's data path is thread-safe).
 """
 
 from __future__ import annotations
@@ -47,11 +51,15 @@ class EncoderReading(NamedTuple):
 
 
 class ActuatorBackend(ABC):
-    """Hardware access of one axis.  Called from the driver node's executor thread."""
+    """Hardware access of one axis, driven from the driver's data loop."""
 
     @abstractmethod
-    def open(self, node: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
-        """Start delivering readings to ``on_reading`` (one call per hardware sample)."""
+    def open(self, loop: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
+        """Start delivering readings to ``on_reading`` (one call per hardware sample).
+
+        ``loop`` is the driver's :class:`rfsea_ros.dataloop.DataLoop` (not yet
+        started): add periodic polls or subscriptions to it here.
+        """
 
     @abstractmethod
     def write_current(self, amperes: float) -> None:
@@ -66,44 +74,70 @@ class SimulatedBackend(ActuatorBackend):
     """The simulated plant (node ``sim_plant``), reached over its ``/stage/<a>/hw/`` topics."""
 
     def __init__(self) -> None:
-        self._node: Any = None
-        self._subscription: Any = None
         self._publisher: Any = None
+        self._open = False
 
-    def open(self, node: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
+    def open(self, loop: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
-        from .node_support import data_publisher, data_subscription, sensor_qos
-
         from rfsea_core.errors import SampleRejected
+
         from .cdr import decode_joint_state
+        from .node_support import command_qos, sensor_qos
+
+        logger = loop.owner.get_logger()
 
         def receive(data: bytes) -> None:
             try:
                 stamp, _, position, effort = decode_joint_state(data)
                 reading = EncoderReading(stamp, position[0], position[1], effort[0] if effort else 0.0)
             except (SampleRejected, IndexError, ValueError, OverflowError):
-                node.get_logger().warning(f"axis {axis}: malformed encoder message dropped", throttle_duration_sec=1.0)
+                logger.warning(f"axis {axis}: malformed encoder message dropped", throttle_duration_sec=1.0)
                 return
             on_reading(reading)
 
-        self._node = node
-        self._float64 = Float64
-        self._publisher = data_publisher(node, Float64, current_command_topic(axis), sensor_qos())
-        self._subscription = data_subscription(node, JointState, encoders_topic(axis), receive, sensor_qos(), raw=True)
+        self._publisher = loop.publisher(Float64, current_command_topic(axis), command_qos())
+        loop.subscribe(JointState, encoders_topic(axis), receive, sensor_qos())
+        self._open = True
 
     def write_current(self, amperes: float) -> None:
-        if self._publisher is not None:
-            self._publisher.publish(self._float64(data=float(amperes)))
+        if self._open:
+            from .cdr import encode_float64
+            self._publisher.publish(encode_float64(float(amperes)))
 
     def close(self) -> None:
-        if self._node is None:
-            return
-        self.write_current(0.0)
-        self._node.destroy_subscription(self._subscription)
-        self._node.destroy_publisher(self._publisher)
-        self._node = self._subscription = self._publisher = None
+        """Zero current; the subscription and the publisher go with the driver's data loop."""
+        if self._open:
+            self.write_current(0.0)
+            self._open = False
+
+
+class InProcessPlantBackend(ActuatorBackend):
+    """A ``SimPlant`` node in the same process: readings and currents by direct call.
+
+    What the one-process ``stage`` gives its drivers: the plant steps, hands
+    each reading to the driver, and takes the driver's current command, with
+    no DDS hop in between (as a fieldbus master and its drives).
+    """
+
+    def __init__(self, plant: Any) -> None:
+        self._plant = plant
+        self._axis: str | None = None
+
+    def open(self, loop: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
+        self._plant.connect(axis, on_reading)
+        self._axis = axis
+
+    def write_current(self, amperes: float) -> None:
+        if self._axis is not None:
+            self._plant.command_current(self._axis, float(amperes))
+
+    def close(self) -> None:
+        if self._axis is not None:
+            self._plant.command_current(self._axis, 0.0)
+            self._plant.disconnect(self._axis)
+            self._axis = None
 
 
 BACKENDS: dict[str, type[ActuatorBackend]] = {"sim": SimulatedBackend}

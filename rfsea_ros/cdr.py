@@ -27,6 +27,36 @@ def _align(offset: int, size: int) -> int:
     return (offset + size - 1) & ~(size - 1)
 
 
+_FLOAT64 = struct.Struct("<d")
+
+
+def encode_float64(value: float) -> bytes:
+    """std_msgs/Float64 as CDR."""
+    return _LITTLE_ENDIAN_CDR + _FLOAT64.pack(value)
+
+
+def decode_float64(data: bytes) -> float:
+    """The value of a CDR std_msgs/Float64; SampleRejected("malformed") if it is not one."""
+    if data[:2] != b"\x00\x01" or len(data) < 12:
+        raise SampleRejected("malformed", "not a little-endian CDR Float64")
+    return _FLOAT64.unpack_from(data, 4)[0]
+
+
+def decode_wrench_stamped(data: bytes) -> tuple[int, tuple[float, float, float]]:
+    """(stamp_ns, force xyz) of a CDR WrenchStamped; SampleRejected("malformed") if it is not one."""
+    if data[:2] != b"\x00\x01":
+        raise SampleRejected("malformed", "not little-endian CDR")
+    try:
+        payload = memoryview(data)[4:]
+        sec, nanosec = _TIME.unpack_from(payload, 0)
+        (frame_length,) = _UINT32.unpack_from(payload, 8)
+        offset = _align(12 + frame_length, 8)
+        force = struct.unpack_from("<3d", payload, offset)
+    except (struct.error, ValueError) as err:
+        raise SampleRejected("malformed", f"cannot decode WrenchStamped: {err}") from None
+    return sec * 1_000_000_000 + nanosec, force
+
+
 class WrenchStampedEncoder:
     """Serializes WrenchStamped messages with a fixed frame id, force only (torque zero)."""
 

@@ -15,7 +15,7 @@ import time
 from types import SimpleNamespace
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from rfsea_core.errors import RfseaError
+from rfsea_core.errors import ParameterError, RfseaError
 from rfsea_core.hardware import DriveLimits, EncoderGeometry
 from rfsea_core.params import PARAMETER_DOCS, ActuatorParams, params_from_mapping
 
@@ -70,6 +70,57 @@ def data_subscription(node: Any, msg_type: Any, topic: str, callback: Any, qos: 
                                     event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
 
+def command_qos() -> Any:
+    """Reliable, keep-last 1: a command superseded before it was taken is dropped, never applied late.
+
+    (A deep queue of commands would be applied one by one after their source
+    died, each refreshing the watchdog: seconds of stale torque.)
+    """
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def command_qos() -> Any:
+    """Reliable, keep-last 1: a command superseded before it was taken is dropped, never applied late.
+
+    (A deep queue of commands would be applied one by one after their source
+    died, each refreshing the watchdog: seconds of stale torque.)
+    """
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+
+
+#: The rclpy release whose internal ``Subscription.handle.take_message`` :func:`drain` was checked
+#: against (Jazzy); ``test/ros/test_drain.py`` fails loudly if the internal changes.
+DRAIN_CHECKED_WITH_RCLPY = "7.1"
+
+
+def drain(handlers: Sequence[tuple[Callable[[Any], None], Any]], limit: int = 1000) -> int:
+    """Take whatever is queued on these raw subscriptions, in turn, and hand it to its handler.
+
+    An rclpy executor takes one message per subscription per wait cycle, and
+    a cycle (rebuilding the wait set) costs more than an estimate; taking the
+    queued messages here lets a backlog clear at the speed of the estimator,
+    not of the executor, with the axes in turn so that neither waits behind
+    the other.  This is the one use of rclpy's internal
+    ``subscription.handle.take_message`` (checked with rclpy
+    :data:`DRAIN_CHECKED_WITH_RCLPY`).  Returns how many messages it took.
+    """
+    taken_total = 0
+    for _ in range(limit):
+        took = False
+        for handler, subscription in handlers:
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if taken is not None:
+                took = True
+                taken_total += 1
+                handler(taken[0])
+        if not took:
+            break
+    return taken_total
+
+
 def latched_qos() -> Any:
     """Transient-local depth 1: late subscribers get the last value (biases, settings)."""
     from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -94,23 +145,23 @@ def declare(node: Any, name: str, default: Any, text: str, *, read_only: bool = 
 
 
 def number(value: Any, name: str, *, minimum: float | None = None, positive: bool = False) -> float:
-    """A finite float from a parameter value, or RfseaError naming the parameter."""
+    """A finite float from a parameter value, or ParameterError naming the parameter."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise RfseaError(f"parameter '{name}' must be a finite number, got {value!r}")
+        raise ParameterError(f"parameter '{name}' must be a finite number, got {value!r}")
     if positive and not value > 0:
-        raise RfseaError(f"parameter '{name}' must be > 0, got {value!r}")
+        raise ParameterError(f"parameter '{name}' must be > 0, got {value!r}")
     if minimum is not None and value < minimum:
-        raise RfseaError(f"parameter '{name}' must be >= {minimum:g}, got {value!r}")
+        raise ParameterError(f"parameter '{name}' must be >= {minimum:g}, got {value!r}")
     return float(value)
 
 
 def axis_list(value: Any, parameter: str = "axes") -> list[str]:
     """A list of distinct axes from a parameter value (see :func:`axis_name` for YAML's ``y``)."""
     if not isinstance(value, (list, tuple)) or not value:
-        raise RfseaError(f"parameter '{parameter}' must list x and/or y, got {value!r}")
+        raise ParameterError(f"parameter '{parameter}' must list x and/or y, got {value!r}")
     axes = [axis_name(v, parameter) for v in value]
     if len(set(axes)) != len(axes):
-        raise RfseaError(f"parameter '{parameter}' lists an axis twice: {axes}")
+        raise ParameterError(f"parameter '{parameter}' lists an axis twice: {axes}")
     return axes
 
 
@@ -124,7 +175,7 @@ def axis_name(value: Any, parameter: str = "axis") -> str:
         return "y"
     if isinstance(value, str) and value.strip().lower() in ("x", "y"):
         return value.strip().lower()
-    raise RfseaError(f"parameter '{parameter}' must be 'x' or 'y', got {value!r}")
+    raise ParameterError(f"parameter '{parameter}' must be 'x' or 'y', got {value!r}")
 
 
 def declare_axis_parameters(node: Any, axis: str, *, encoder: bool = False, limits: bool = False,
@@ -255,61 +306,70 @@ def user_errors() -> tuple[type, ...]:
             ParameterUninitializedException, ParameterException)
 
 
+class StopSignals:
+    """SIGINT and SIGTERM set :attr:`requested` instead of raising, while in the ``with`` block.
+
+    A ``KeyboardInterrupt`` raised from a signal handler can land inside some
+    object's ``__del__`` (an rclpy Future's, say), where Python prints
+    "Exception ignored" and drops it: the process then outlives the signal.
+    A flag that the spin loop polls cannot be lost.
+    """
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> "StopSignals":
+        import signal
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._request)
+        return self
+
+    def _request(self, signum: int, frame: Any) -> None:
+        import signal
+        self.requested = signal.Signals(signum).name
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
 def spin_node(make_node: Callable[[], Any], argv: Sequence[str] | None = None, *,
               until: Callable[[Any], bool] | None = None) -> int:
     """rclpy.init, build the node, spin until Ctrl-C, SIGTERM or ``until(node)``; clean up; exit status.
 
-    Ctrl-C and SIGTERM are handled here, not by rclpy, so that the context is
-    still valid while the nodes are destroyed: a driver's last act is to
-    command zero current, which needs a working publisher.  A node with
-    companions (``node.nodes()``, e.g. the estimator's data path) has them
-    spun by a second executor in a thread of their own, shut down and joined
-    before the nodes are destroyed.
+    Ctrl-C and SIGTERM are handled here (:class:`StopSignals`), not by rclpy,
+    so that the context is still valid while the node is destroyed: a
+    driver's last act is to command zero current, which needs a working
+    publisher.  A node's data loop (:mod:`rfsea_ros.dataloop`) runs on its own
+    thread and is stopped by the node's ``destroy_node``.
     """
-    import signal
-    import threading
-
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    def interrupt(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    rclpy.init(args=list(sys.argv if argv is None else argv), signal_handler_options=SignalHandlerOptions.NO)
-    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    executor = SingleThreadedExecutor()
-    data_executor = data_thread = None
-    try:
-        node = make_node()
-        executor.add_node(node)
-        companions = node.nodes()[1:] if hasattr(node, "nodes") else []
-        if companions:
-            data_executor = SingleThreadedExecutor()
-            for companion in companions:
-                data_executor.add_node(companion)
-            data_thread = threading.Thread(target=data_executor.spin, name="data-path", daemon=True)
-            data_thread.start()
-        while rclpy.ok() and not (until is not None and until(node)):
-            executor.spin_once(timeout_sec=0.1)   # returns often enough for Ctrl-C to be seen
-        if until is not None:
-            time.sleep(0.2)                        # let the last messages leave
-    except KeyboardInterrupt:
-        pass
-    except user_errors() as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        if data_executor is not None:
-            data_executor.shutdown(timeout_sec=2.0)
-            data_thread.join(timeout=2.0)
-        executor.shutdown(timeout_sec=2.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with StopSignals() as stop:
+        rclpy.init(args=list(sys.argv if argv is None else argv), signal_handler_options=SignalHandlerOptions.NO)
+        node = None
+        executor = SingleThreadedExecutor()
+        try:
+            node = make_node()
+            executor.add_node(node)
+            while rclpy.ok() and not stop.requested and not (until is not None and until(node)):
+                executor.spin_once(timeout_sec=0.05)   # returns often enough for a stop to be seen
+            if until is not None and not stop.requested:
+                time.sleep(0.2)                         # let the last messages leave
+        except KeyboardInterrupt:
+            pass
+        except user_errors() as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
+        finally:
+            executor.shutdown(timeout_sec=2.0)
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

@@ -8,8 +8,18 @@ force plus noise); it applies the latest ``/stage/<a>/hw/current_command``
 (A) through the torque constant.  The external force is
 ``/stage/applied_force`` (held) plus an optional scripted profile.
 
+It behaves as a real drive would when its master dies: a current command
+older than ``current_watchdog_s`` (steady clock) is replaced by zero, and
+hard end stops ``end_stop_m`` either side of the start position hold the
+load (a stiff, damped contact the load cell does not see).
+
 ``real_time_factor`` > 1 runs faster than real time; then ``publish_clock``
 must be true and the other nodes run with ``use_sim_time``.
+
+In one process (the ``stage`` executable) a driver may :meth:`SimPlant.connect`
+to an axis instead: it then gets each reading by a direct call and writes the
+current the same way (:class:`rfsea_ros.backends.InProcessPlantBackend`), as a
+driver on a fieldbus would, without a DDS hop that could lose samples.
 """
 
 from __future__ import annotations
@@ -17,20 +27,23 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from rfsea_core.errors import ParameterError
-from rfsea_core.plant import AxisPlant, SensorModel
+from rfsea_core.errors import ParameterError, RfseaError
+from rfsea_core.plant import AxisPlant, EndStops, SensorModel
 from rfsea_core.scenarios import SCENARIOS
 
-from .backends import current_command_topic, encoder_names, encoders_topic
+from .backends import EncoderReading, current_command_topic, encoder_names, encoders_topic
+from .cdr import decode_float64
+from .dataloop import DataLoop
 from .conversions import APPLIED_FORCE_TOPIC, load_cell_topic
-from .node_support import (OK, WARN, DiagnosticsPublisher, JointStatePublisher, WrenchPublisher, axis_list, axis_params, data_publisher,
-                           data_subscription, number, current_values, declare, declare_axis_parameters,
+from .node_support import (OK, WARN, DiagnosticsPublisher, JointStatePublisher, WrenchPublisher, axis_list,
+                           axis_params, command_qos, data_publisher, data_subscription, number, current_values,
+                           declare, declare_axis_parameters,
                            diagnostic_status, encoder_geometry, print_help, sensor_qos,
                            spin_node, wants_help)
 
@@ -43,9 +56,13 @@ PROFILES = {"none": None, "thesis": SCENARIOS["thesis_drive"].external_force,
 
 
 class SimPlant(Node):
-    """Simulated stage; see the module docstring for topics and parameters."""
+    """Simulated stage; see the module docstring for topics and parameters.
 
-    def __init__(self, **kwargs: Any) -> None:
+    ``start=False`` holds the simulation until :meth:`start` (so that in-process
+    drivers can connect first).
+    """
+
+    def __init__(self, *, start: bool = True, **kwargs: Any) -> None:
         super().__init__("sim_plant", **kwargs)
         declare(self, "axes", ["x", "y"], "axes to simulate", read_only=True, dynamic_typing=True)
         declare(self, "rate_hz", 1000.0, "sample rate, Hz", read_only=True)
@@ -59,6 +76,10 @@ class SimPlant(Node):
         declare(self, "spring_deformation_noise_std", 0.0, "spring deformation noise, m", read_only=True)
         declare(self, "load_cell_noise_std", 0.0, "load cell noise, N", read_only=True)
         declare(self, "seed", 0, "noise seed", read_only=True)
+        declare(self, "current_watchdog_s", 0.1, "a current command older than this is replaced by zero, s",
+                read_only=True)
+        declare(self, "end_stop_m", 0.1, "hard end stops this far either side of the start position, m "
+                                         "(0: none)", read_only=True)
         axes = axis_list(self.get_parameter("axes").value)
         for axis in axes:
             declare_axis_parameters(self, axis, encoder=True)
@@ -84,24 +105,37 @@ class SimPlant(Node):
         seeds = np.random.SeedSequence(seed).spawn(len(axes))
         self.params = {a: axis_params(values, a) for a in axes}
         self.geometry = {a: encoder_geometry(values, a) for a in axes}
+        self.current_watchdog_s = number(values["current_watchdog_s"], "current_watchdog_s", positive=True)
+        end_stop = number(values["end_stop_m"], "end_stop_m", minimum=0.0)
+        stops = EndStops(travel_m=end_stop) if end_stop > 0 else None
         self.plants = {a: AxisPlant(self.params[a], self.dt, substeps=1, sensors=sensors,
-                                    seed=np.random.default_rng(s)) for a, s in zip(axes, seeds)}
+                                    seed=np.random.default_rng(s), end_stops=stops) for a, s in zip(axes, seeds)}
         self._quantize = bool(values["quantize"])
         self._current = {a: 0.0 for a in axes}
+        self._current_at = {a: -math.inf for a in axes}         # steady-clock time of the last command
+        self._watchdog_zeroed = {a: 0 for a in axes}
+        self._zeroed_at_window: dict[str, int] = {}
         self._applied = {a: 0.0 for a in axes}
+        self._readers: dict[str, Callable[[EncoderReading], None]] = {}
+        #: Called with (axis, stamp_ns, load cell force) for every sample (in-process observers).
+        self.listeners: list[Callable[[str, int, float], None]] = []
         from geometry_msgs.msg import WrenchStamped
         from std_msgs.msg import Float64
         qos = sensor_qos()
-        self._encoder_pubs = {a: JointStatePublisher(self, encoders_topic(a), encoder_names(a), qos) for a in axes}
-        self._load_cell_pubs = {a: WrenchPublisher(self, load_cell_topic(a), qos) for a in axes}
+        self.loop = loop = DataLoop(self)
+        resolve = self.resolve_topic_name
+        self._encoder_pubs = {a: JointStatePublisher(loop.node, resolve(encoders_topic(a)), encoder_names(a), qos)
+                              for a in axes}
+        self._load_cell_pubs = {a: WrenchPublisher(loop.node, resolve(load_cell_topic(a)), qos) for a in axes}
         for a in axes:
-            data_subscription(self, Float64, current_command_topic(a), lambda msg, a=a: self._on_current(a, msg), qos)
+            loop.subscribe(Float64, current_command_topic(a), lambda raw, a=a: self._on_current(a, raw),
+                           command_qos())
         data_subscription(self, WrenchStamped, APPLIED_FORCE_TOPIC, self._on_applied_force, qos)
         self._publish_clock = bool(values["publish_clock"])
         if self._publish_clock:
             from rosgraph_msgs.msg import Clock as ClockMessage
             self._clock_msg = ClockMessage()
-            self._clock_pub = data_publisher(self, ClockMessage, "/clock", 10)
+            self._clock_pub = loop.publisher(ClockMessage, "/clock", 10)
         self._diagnostics = DiagnosticsPublisher(self)
         # Paced on the steady clock (never on /clock, which this node may be the one to publish):
         # each tick steps as many samples as the wall time since the start asks for, a bounded
@@ -113,15 +147,61 @@ class SimPlant(Node):
         self._dt_ns = int(round(self.dt * 1e9))
         self._samples = 0
         self._window = (self._wall_start, 0)
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(max(self.dt / factor, 1e-3), self._tick, clock=steady)
-        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        loop.every(max(self.dt / factor, 1e-3), self._tick)
+        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if start:
+            self.start()
         self.get_logger().info(f"simulating axes {', '.join(axes)} at {rate:g} Hz, "
                                f"real-time factor {factor:g}, profile {values['profile']}")
 
-    def _on_current(self, axis: str, msg: Any) -> None:
-        value = float(msg.data)
-        self._current[axis] = value if math.isfinite(value) else 0.0
+    def start(self) -> None:
+        """Start simulating (time zero is now)."""
+        if not self.loop.running:
+            self._start_ns = time.time_ns()
+            self._wall_start = time.monotonic()
+            self._window = (self._wall_start, 0)
+            self.loop.start()
+
+    def destroy_node(self) -> None:
+        self.loop.destroy()
+        super().destroy_node()
+
+    # -- the drives' side ------------------------------------------------------------
+    def _on_current(self, axis: str, raw: bytes) -> None:
+        try:
+            value = decode_float64(raw)
+        except RfseaError:
+            return
+        self.command_current(axis, value)
+
+    def command_current(self, axis: str, amperes: float) -> None:
+        """Set an axis's motor current, A (non-finite: zero); it holds for ``current_watchdog_s``."""
+        self._current[axis] = amperes if math.isfinite(amperes) else 0.0
+        self._current_at[axis] = time.monotonic()
+
+    def connect(self, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
+        """Deliver the axis's readings to ``on_reading`` by direct call (no hw/encoders topic)."""
+        if axis not in self.plants:
+            raise ParameterError(f"sim_plant simulates axes {', '.join(self.axes)}, not {axis!r}")
+        self._readers[axis] = on_reading
+
+    def disconnect(self, axis: str) -> None:
+        self._readers.pop(axis, None)
+
+    @property
+    def simulated_s(self) -> float:
+        """Simulated time so far, s."""
+        return self._samples * self.dt
+
+    @property
+    def wall_s(self) -> float:
+        """Wall time since the simulation started, s."""
+        return time.monotonic() - self._wall_start
+
+    @property
+    def samples(self) -> int:
+        """Samples simulated so far (per axis)."""
+        return self._samples
 
     def _on_applied_force(self, msg: Any) -> None:
         force = msg.wrench.force
@@ -153,7 +233,11 @@ class SimPlant(Node):
             clock.sec, clock.nanosec = divmod(stamp, 1_000_000_000)
             self._clock_pub.publish(self._clock_msg)
         scripted = self._scripted_force(t)
+        stale_before = time.monotonic() - self.current_watchdog_s
         for axis in self.axes:
+            if self._current_at[axis] < stale_before and self._current[axis] != 0.0:
+                self._current[axis] = 0.0          # the drive's own watchdog: its master went quiet
+                self._watchdog_zeroed[axis] += 1
             current = self._current[axis]
             torque = self.params[axis].torque_constant * current
             force = self._applied[axis] + scripted
@@ -164,8 +248,14 @@ class SimPlant(Node):
                 counts = geometry.to_counts(angle, deformation)
             else:  # fractional counts: the exact positions, for tests of the estimator alone
                 counts = (angle / geometry.motor_angle_per_count, deformation / geometry.spring_deformation_per_count)
-            self._encoder_pubs[axis].publish(stamp, [float(counts[0]), float(counts[1])], [current, 0.0])
+            reader = self._readers.get(axis)
+            if reader is None:
+                self._encoder_pubs[axis].publish(stamp, [float(counts[0]), float(counts[1])], [current, 0.0])
+            else:
+                reader(EncoderReading(stamp, float(counts[0]), float(counts[1]), current))
             self._load_cell_pubs[axis].publish_axis(stamp, axis, sample.load_cell)
+            for listener in self.listeners:
+                listener(axis, stamp, sample.load_cell)
         self._samples += 1
 
     def _publish_diagnostics(self) -> None:
@@ -174,14 +264,26 @@ class SimPlant(Node):
         self._window = (now, self._samples)
         achieved = (self._samples - window_samples) * self.dt / max(now - window_start, 1e-9)
         lag = (now - self._wall_start) * self._factor - self._samples * self.dt
+        zeroed = {a: n - self._zeroed_at_window.get(a, 0) for a, n in self._watchdog_zeroed.items()}
+        self._zeroed_at_window = dict(self._watchdog_zeroed)
+        stopped = [a for a, plant in self.plants.items()
+                   if plant.end_stops is not None and abs(plant.load_position) > plant.end_stops.travel_m]
         level, message = OK, "simulating"
-        if achieved < 0.95 * self._factor:
+        if any(zeroed.values()):
+            level, message = WARN, ("current commands stopped on axis " + ", ".join(a for a, n in zeroed.items() if n)
+                                    + ": the drive's watchdog zeroed the current")
+        elif stopped:
+            level, message = WARN, f"load against its end stop on axis {', '.join(stopped)}"
+        elif achieved < 0.95 * self._factor:
             level, message = WARN, (f"falling behind: {achieved:.2f} simulated s per wall s "
                                     f"(asked {self._factor:g}), {lag:.2f} s behind")
         status = diagnostic_status("rfsea sim_plant", "rfsea_sim", level, message,
                                    {"samples": self._samples, "sim_time_s": f"{self._samples * self.dt:.3f}",
                                     "real_time_factor": f"{achieved:.3f}", "lag_s": f"{lag:.3f}",
                                     **{f"{a}_current_a": f"{self._current[a]:.4f}" for a in self.axes},
+                                    **{f"{a}_watchdog_zeroed": self._watchdog_zeroed[a] for a in self.axes},
+                                    **{f"{a}_load_position_m": f"{self.plants[a].load_position:.5f}"
+                                       for a in self.axes},
                                     **{f"{a}_applied_force_n": f"{self._applied[a]:.3f}" for a in self.axes}})
         self._diagnostics.publish([status])
 
@@ -192,6 +294,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = [("axes", "['x', 'y']"), ("rate_hz", "1000"), ("real_time_factor", "1.0"),
                 ("publish_clock", "false"), ("profile", ", ".join(PROFILES)), ("profile_period_s", "0"),
                 ("quantize", "true"), ("*_noise_std", "sensor noise"),
+                ("current_watchdog_s", "0.1: a current command older than this is replaced by zero"),
+                ("end_stop_m", "0.1: hard end stops either side of the start (0: none)"),
                 ("<axis>.<actuator parameter>", "Table 1, see config/rfsea.yaml"),
                 ("<axis>.encoder.<name>", "encoder geometry")]
         print_help("sim_plant", SUMMARY, rows)

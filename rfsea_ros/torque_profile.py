@@ -15,9 +15,11 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
+from .cdr import encode_float64
 from .conversions import torque_command_topic
-from .node_support import (axis_list, axis_params, data_publisher, number, current_values, declare, declare_axis_parameters, print_help,
-                           sensor_qos, spin_node, wants_help)
+from .dataloop import DataLoop
+from .node_support import (axis_list, axis_params, command_qos, current_values, declare,
+                           declare_axis_parameters, number, print_help, spin_node, wants_help)
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 
@@ -37,15 +39,21 @@ class TorqueProfile(Node):
         self._amplitude = {a: float(values["current_amplitude_a"]) * axis_params(values, a).torque_constant
                            for a in self.axes}
         self._omega = 2.0 * math.pi * float(values["frequency_hz"])
-        self._pubs = {a: data_publisher(self, Float64, torque_command_topic(a), sensor_qos()) for a in self.axes}
+        self.loop = DataLoop(self)
+        self._pubs = {a: self.loop.publisher(Float64, torque_command_topic(a), command_qos()) for a in self.axes}
         self._start = self.get_clock().now().nanoseconds
-        self.create_timer(1.0 / rate, self._tick)
+        self.loop.every(1.0 / rate, self._tick)
+        self.loop.start()
+
+    def destroy_node(self) -> None:
+        self.loop.destroy()
+        super().destroy_node()
 
     def _tick(self) -> None:
         t = (self.get_clock().now().nanoseconds - self._start) * 1e-9
         s = math.sin(self._omega * t)
         for axis, pub in self._pubs.items():
-            pub.publish(Float64(data=self._amplitude[axis] * s))
+            pub.publish(encode_float64(self._amplitude[axis] * s))
 
 
 def main(argv: list[str] | None = None) -> int:

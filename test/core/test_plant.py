@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from rfsea_core import (AxisPlant, InputError, ParameterError, SensorModel,
+from rfsea_core import (AxisPlant, EndStops, InputError, ParameterError, SensorModel,
                         StagePlant, simulate)
 from rfsea_core.plant import quantize
 
@@ -321,3 +321,42 @@ def test_initial_state_of_the_wrong_shape_is_refused(params, state):
         AxisPlant(params, initial_state=state)
     with pytest.raises(InputError, match=r"initial_state must have shape \(4,\)"):
         simulate(params, 10, initial_state=state)
+
+
+# -- end stops ------------------------------------------------------------------------
+
+def test_end_stops_change_nothing_away_from_them(params, rng):
+    torques = rng.uniform(-0.01, 0.01, 400)
+    free = AxisPlant(params, sensors=EXACT, substeps=4)
+    stopped = AxisPlant(params, sensors=EXACT, substeps=4, end_stops=EndStops(travel_m=0.5))
+    for torque in torques:
+        a, b = free.step(torque, 5.0), stopped.step(torque, 5.0)
+        assert a.motor_angle == b.motor_angle and a.spring_deformation == b.spring_deformation
+
+
+def test_a_held_torque_drives_the_load_into_the_stop_and_it_rests_there(params):
+    """A constant motor torque tau pushes the load with Nm tau (eq. 13 at rest); at rest in
+    the stop the contact spring balances it: x_l = travel + Nm tau / k."""
+    stops = EndStops(travel_m=0.05, stiffness=2e5, damping=5e3)
+    plant = AxisPlant(params, substeps=10, sensors=EXACT, end_stops=stops)
+    torque = 1.23 * params.torque_constant
+    positions = []
+    for _ in range(6000):
+        plant.step(torque, 0.0)
+        positions.append(plant.load_position)
+    expected = stops.travel_m + params.transmission_ratio * torque / stops.stiffness
+    assert plant.load_position == pytest.approx(expected, rel=1e-3)
+    assert max(positions) < stops.travel_m + 3 * (expected - stops.travel_m)
+
+
+def test_end_stops_only_push(params):
+    stops = EndStops(travel_m=0.1)
+    assert stops.force(0.12, 0.0) < 0 and stops.force(-0.12, 0.0) > 0
+    assert stops.force(0.12, -10.0) == 0.0          # leaving the stop fast: no pull
+    assert stops.force(0.05, 3.0) == 0.0
+
+
+@pytest.mark.parametrize("field", ["travel_m", "stiffness", "damping"])
+def test_end_stop_settings_are_validated(field):
+    with pytest.raises(ParameterError, match=field):
+        EndStops(**{field: 0.0})

@@ -7,6 +7,7 @@ import math
 import time
 
 import numpy as np
+import pytest
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
@@ -46,8 +47,7 @@ def joint_state(axis: str, stamp: int, angle: float, deformation: float, torque:
 def start_estimator(graph, **overrides):
     parameters = [Parameter("axes", value=["x"]), Parameter("sample_interval_s", value=DT)]
     parameters += [Parameter(k, value=v) for k, v in overrides.items()]
-    estimator = graph.add(ForceEstimator(parameter_overrides=parameters))
-    graph.add(estimator.data_node)
+    estimator = graph.add(ForceEstimator(parameter_overrides=parameters))   # its data loop spins itself
     probe = graph.add(Probe())
     for topic in ("/stage/x/external_force", "/stage/x/spring_force", "/stage/x/external_force_std",
                   "/stage/external_force"):
@@ -56,7 +56,8 @@ def start_estimator(graph, **overrides):
     probe.record("/diagnostics", DiagnosticArray)
     publisher = probe.create_publisher(JointState, "/stage/x/joint_states", sensor_qos())
     wait_for(lambda: publisher.get_subscription_count() >= 1, 10, "estimator subscription")
-    wait_for(lambda: estimator._force_pubs["x"].publisher.get_subscription_count() >= 1, 10, "probe subscription")
+    wait_for(lambda: estimator.estimations["x"].publishers()[0].get_subscription_count() >= 1, 10,
+             "probe subscription")
     return estimator, probe, publisher
 
 
@@ -84,9 +85,16 @@ def test_outputs_equal_the_core_batch_observer_on_the_same_samples(graph):
         assert msg.wrench.force.y == 0.0 and msg.wrench.force.z == 0.0
     spring = np.array([m.wrench.force.x for m in probe.get("/stage/x/spring_force")])
     np.testing.assert_allclose(spring, PARAMS.spring_stiffness * sim.spring_deformation, atol=1e-9)
+    # the std: published when it moved by 5 %, each value the observer's std at its stamp
+    record = rfsea_core.make_observer("kalman", PARAMS, DT).run_detailed(
+        sim.motor_angle, sim.spring_deformation, sim.motor_torque, stamps_ns=stamps)
+    std_at = dict(zip(stamps.tolist(), record.std))
     std = probe.get("/stage/x/external_force_std")
-    assert std and {m.wrench.force.x for m in std} == {estimator.observers["x"].force_std}
-    assert 0 < std[0].wrench.force.x < 1.0 and stamp_ns(std[0]) == stamps[0]
+    assert len(std) >= 3 and stamp_ns(std[0]) == stamps[0]
+    for m in std:
+        assert m.wrench.force.x == pytest.approx(std_at[stamp_ns(m)], rel=1e-9)
+    assert std[0].wrench.force.x > 50.0                 # the start: the force is not known yet
+    assert std[-1].wrench.force.x < 1.0                 # settled: ~0.6 N
     combined = probe.get("/stage/external_force")
     assert len(combined) == len(stamps) and combined[-1].wrench.force.x == got[-1]
     # the physics: after start-up the estimate tracks the true force far better than the spring
@@ -118,7 +126,7 @@ def test_bad_samples_are_counted_and_do_not_poison_the_estimate(graph):
     expected = rfsea_core.make_observer("kalman", PARAMS, DT).run(
         sim.motor_angle, sim.spring_deformation, sim.motor_torque, stamps_ns=np.array(stamps))
     np.testing.assert_allclose([m.wrench.force.x for m in outputs], expected, atol=1e-9)
-    stats = estimator._stats["x"]
+    stats = estimator.estimations["x"].stats
     assert stats.rejected == {"not_finite": 1, "duplicate_stamp": 1, "stamp_out_of_order": 1,
                               "missing_effort": 1, "wrong_names": 1}
 
@@ -154,17 +162,18 @@ def test_run_time_parameter_changes_are_validated(graph):
             continue
         assert not result.successful, name
         assert reason in result.reason, result.reason
-    assert estimator.settings.observer == "kalman"
-    observers = estimator.observers
-    [ok] = set_parameters(probe, [("tare_window_s", 0.2)])       # not an observer setting:
-    assert ok.successful and estimator.observers is observers   # the observers keep running
+    assert estimator.settings["x"].observer == "kalman"
+    observer = estimator.estimations["x"].observer
+    [ok] = set_parameters(probe, [("tare_window_s", 0.2)])                # not an observer setting:
+    assert ok.successful and estimator.estimations["x"].observer is observer   # the observer keeps running
     results = set_parameters(probe, [("cutoff_hz", 40.0), ("observer", "lfo")])
     assert all(r.successful for r in results)
-    assert estimator.settings.observer == "lfo" and estimator.settings.observer_options == {"cutoff_hz": 40.0}
-    assert estimator.observers["x"].name == "lfo"
+    settings = estimator.settings["x"]
+    assert settings.observer == "lfo" and settings.observer_options == {"cutoff_hz": 40.0}
+    assert estimator.estimations["x"].observer.name == "lfo"
     results = set_parameters(probe, [("observer", "kalman"), ("force_bandwidth_hz", 5.0)])
     assert all(r.successful for r in results)
-    assert estimator.settings.observer_options == {"force_bandwidth_hz": 5.0}
+    assert estimator.settings["x"].observer_options == {"force_bandwidth_hz": 5.0}
 
 
 def test_tare_subtracts_the_bias_at_rest_and_refuses_in_motion(graph):
@@ -179,8 +188,8 @@ def test_tare_subtracts_the_bias_at_rest_and_refuses_in_motion(graph):
     assert abs(probe.get("/stage/x/external_force")[-1].wrench.force.x - 5.0) < 0.05
     response = call_service(probe, client, Trigger.Request())
     assert response.success, response.message
-    assert abs(estimator._biases["x"] - 5.0) < 0.05
-    wait_for(lambda: any(abs(m.wrench.force.x - estimator._biases["x"]) < 1e-12
+    assert abs(estimator.biases["x"] - 5.0) < 0.05
+    wait_for(lambda: any(abs(m.wrench.force.x - estimator.biases["x"]) < 1e-12
                          for m in probe.get("/stage/x/force_bias")), 5, "latched bias message")
     publish_all(publisher, [joint_state("x", EPOCH + (300 + k) * 1_000_000, 0.0, deformation,
                                         -5.0 / PARAMS.transmission_ratio) for k in range(20)])
@@ -195,7 +204,7 @@ def test_tare_subtracts_the_bias_at_rest_and_refuses_in_motion(graph):
     assert not refused.success and "not at rest" in refused.message
     clear = probe.create_client(Trigger, "/stage/clear_tare")
     assert call_service(probe, clear, Trigger.Request()).success
-    assert estimator._biases["x"] == 0.0
+    assert estimator.biases["x"] == 0.0
 
 
 def test_topic_remaps_reach_the_data_path_and_node_names_stay_unique(ros_context):
@@ -220,8 +229,7 @@ def test_topic_remaps_reach_the_data_path_and_node_names_stay_unique(ros_context
 
 def test_combined_force_takes_each_axis_at_the_same_stamp_when_one_runs_ahead(graph):
     parameters = [Parameter("axes", value=["x", "y"]), Parameter("sample_interval_s", value=DT)]
-    estimator = graph.add(ForceEstimator(parameter_overrides=parameters))
-    graph.add(estimator.data_node)
+    estimator = graph.add(ForceEstimator(parameter_overrides=parameters))   # its data loop spins itself
     probe = graph.add(Probe())
     for topic in ("/stage/x/external_force", "/stage/y/external_force", "/stage/external_force"):
         probe.record(topic, WrenchStamped)

@@ -45,7 +45,7 @@ def test_running_stage_keeps_the_topic_contract(graph):
     probe.record("/stage/external_force", WrenchStamped)
     probe.record("/diagnostics", DiagnosticArray)
     graph.add(probe)
-    for node in build_stage(values):
+    for node in build_stage(values).nodes:
         graph.add(node)
     wait_for(lambda: probe.count("/stage/y/external_force") > 1.5 * RATE, 30, "1.5 s of estimates")
     time.sleep(0.3)
