@@ -7,9 +7,9 @@ tau_m = Kt x actual current.  Only when active does it apply
 ``/stage/<a>/torque_command`` (N m) to the motor, within the torque and
 current limits, behind a command watchdog on the steady clock and a travel
 check on the load position; inactive, the current command is zero.
-Commands are kept one deep and a command older than the watchdog timeout
-when it is taken (its source stalled, or this node did) is dropped, never
-applied late.
+Commands are kept one deep and a command published longer ago than the
+watchdog timeout (its source stalled, a flooded transport held it, or this
+node stalled) is dropped, never applied late.
 
 With ``estimator`` set to an observer (``kalman``, ``lfo``, ...) it also
 estimates the external force in its sampling loop, where every sample and
@@ -192,14 +192,13 @@ class ActuatorDriver(LifecycleNode):
 
     # -- data path -----------------------------------------------------------
     def _on_torque_command(self, raw: bytes, info: dict[str, Any]) -> None:
-        """A torque command, applied from its arrival on; one older than the watchdog timeout is dropped."""
+        """A torque command, applied from when it was sent; one older than the watchdog timeout is dropped."""
         with self._lock:
             if not self._active:
                 self._commands_while_inactive += 1
                 return
             now = self._steady_s()
-            received = info.get("received_timestamp", 0)
-            age = max(0.0, (time.time_ns() - received) * 1e-9) if received else 0.0
+            age = command_age_s(info, time.time_ns())
             if age > self.guard.limits.watchdog_timeout_s:
                 self._stale_commands += 1
                 return
@@ -306,6 +305,24 @@ class ActuatorDriver(LifecycleNode):
             statuses.append(diagnostic_status(f"rfsea force_estimator {self.axis}", f"rfsea_{self.axis}",
                                               level, message, values))
         self._diagnostics.publish(statuses)
+
+
+def command_age_s(info: dict[str, Any], now_ns: int) -> float:
+    """How long ago a command was published, s (from its message info; 0 if unknown).
+
+    The publisher's source timestamp counts, not the reception time: a
+    flooded transport holds commands for seconds before they are received.
+    A source clock ahead of ours (another machine) falls back on the
+    reception time; command sources on other machines need clocks in sync
+    within the watchdog timeout.
+    """
+    age = 0.0
+    for key in ("source_timestamp", "received_timestamp"):
+        stamp = info.get(key, 0)
+        if stamp and now_ns >= stamp:
+            age = max(age, (now_ns - stamp) * 1e-9)
+            break
+    return age
 
 
 def main(argv: list[str] | None = None) -> int:

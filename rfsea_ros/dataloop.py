@@ -152,24 +152,22 @@ class DataLoop:
             self._run_due(time.monotonic())
 
     def _take_ready(self, ready: set[Any]) -> None:
-        """Every queued message of the ready subscriptions, a burst of each in turn."""
-        pending = [entry for entry in self._subscriptions if entry[0].handle.pointer in ready]
-        while pending and not self._stopping:
-            still = []
-            for entry in pending:
-                subscription, handler, with_info = entry
-                for _ in range(TAKE_BURST):
-                    try:
-                        with subscription.handle:
-                            taken = subscription.handle.take_message(subscription.msg_type, True)
-                    except Exception:   # destroyed while stopping
-                        return
-                    if taken is None:
-                        break
-                    self._call(handler, *(taken if with_info else taken[:1]))
-                else:
-                    still.append(entry)
-            pending = still
+        """A burst of each ready subscription's queue, in turn; what is left waits for the next
+        round, after the periodic callbacks (a flooded topic must not starve them)."""
+        for subscription, handler, with_info in self._subscriptions:
+            if subscription.handle.pointer not in ready:
+                continue
+            for _ in range(TAKE_BURST):
+                if self._stopping:
+                    return
+                try:
+                    with subscription.handle:
+                        taken = subscription.handle.take_message(subscription.msg_type, True)
+                except Exception:   # destroyed while stopping
+                    return
+                if taken is None:
+                    break
+                self._call(handler, *(taken if with_info else taken[:1]))
 
     def _run_due(self, now: float) -> None:
         for entry in self._periodic:

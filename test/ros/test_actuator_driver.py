@@ -170,3 +170,58 @@ def test_axis_y_from_the_command_line_is_the_y_axis(ros_context):
         driver.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_a_command_older_than_the_watchdog_timeout_is_dropped(rig):
+    """The age of each command (from its source timestamp) is checked when it is taken: one
+    sent longer ago than the watchdog timeout is never applied."""
+    from rfsea_ros.cdr import encode_float64
+    driver, probe, torque, transition, state = rig
+    transition(Transition.TRANSITION_CONFIGURE)
+    transition(Transition.TRANSITION_ACTIVATE)
+    now = time.time_ns()
+    old = now - int(0.5e9)
+    # sent long ago, received just now (a flooded transport): dropped
+    driver._on_torque_command(encode_float64(0.004), {"source_timestamp": old, "received_timestamp": now})
+    # sent and received long ago (this node stalled): dropped
+    driver._on_torque_command(encode_float64(0.004), {"source_timestamp": old, "received_timestamp": old})
+    assert driver._stale_commands == 2 and driver._commands == 0
+    driver._on_torque_command(encode_float64(0.004), {"source_timestamp": time.time_ns(),
+                                                       "received_timestamp": time.time_ns()})
+    assert driver._commands == 1
+    wait_for(lambda: probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(0.004 / KT), 2,
+             "the fresh command applied")
+
+
+def test_command_age_uses_the_source_timestamp_and_falls_back_on_reception():
+    from rfsea_ros.actuator_driver import command_age_s
+    now = 10_000_000_000
+    assert command_age_s({"source_timestamp": now - 300_000_000, "received_timestamp": now}, now) == 0.3
+    # a source clock ahead of ours: the reception time
+    assert command_age_s({"source_timestamp": now + 5_000_000, "received_timestamp": now - 20_000_000}, now) == 0.02
+    assert command_age_s({}, now) == 0.0
+
+
+def test_commands_are_kept_one_deep(rig):
+    driver, *_ = rig
+    from rfsea_ros.node_support import command_qos
+    assert command_qos().depth == 1
+    driver.trigger_configure()
+    [(subscription, _, with_info)] = [entry for entry in driver._loop._subscriptions
+                                      if entry[0].topic_name == "/stage/x/torque_command"]
+    assert subscription.qos_profile.depth == 1 and with_info
+
+
+def test_the_plant_zeroes_the_current_when_its_driver_goes_quiet(graph):
+    """A real drive's own watchdog: sim_plant replaces a current command older than
+    current_watchdog_s by zero (so a killed driver cannot leave the motor driven)."""
+    plant = graph.add(SimPlant(parameter_overrides=[Parameter("axes", value=["x"]), Parameter("rate_hz", value=200.0),
+                                                    Parameter("current_watchdog_s", value=0.1)]))
+    probe = graph.add(Probe())
+    current = probe.create_publisher(Float64, "/stage/x/hw/current_command", sensor_qos())
+    wait_for(lambda: current.get_subscription_count() >= 1, 10, "plant subscription")
+    send_torque(current, 1.0, 0.3)
+    assert plant._current["x"] == 1.0
+    wait_for(lambda: plant._current["x"] == 0.0, 2, "the plant's watchdog zeroing the current")
+    assert plant._watchdog_zeroed["x"] == 1
+    assert plant.plants["x"].end_stops is not None and plant.plants["x"].end_stops.travel_m == 0.1

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import signal
 import subprocess
+import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -72,7 +74,7 @@ def test_sim_plant_driver_and_estimator_as_separate_processes(run, graph):
     torque = run("torque_profile", "--ros-args", "-p", "axes:=[x]", "-p", "rate_hz:=200.0")
     wait_for(lambda: probe.count("/stage/x/external_force") > 100, 30, "estimates from the process graph")
     wait_for(lambda: probe.count("/stage/x/torque_command") > 10, 30, "torque commands from torque_profile")
-    assert "actuator_driver_x" in probe.get_node_names()
+    wait_for(lambda: "actuator_driver_x" in probe.get_node_names(), 10, "the driver in the graph")
     for process in (torque, estimator, driver, plant):
         stopped_cleanly(process)
 
@@ -104,6 +106,46 @@ def test_bag_player_plays_a_bag_into_the_graph(run, graph, tmp_path):
 
 def _shorten(result, n):
     return result._replace(**{name: getattr(result, name)[:n] for name in result._fields})
+
+
+SIGNALLED = {
+    "sim_plant": ("--ros-args", "-p", "axes:=[x]", "-p", "rate_hz:=200.0"),
+    "actuator_driver": ("--ros-args", "-p", "axis:=x", "-p", "autostart:=true", "-p", "estimator:=kalman",
+                        "-p", "sample_interval_s:=0.005"),
+    "force_estimator": ("--ros-args", "-p", "axes:=[x]"),
+    "torque_profile": ("--ros-args", "-p", "axes:=[x]", "-p", "rate_hz:=200.0"),
+    "stage": ("--ros-args", "-p", "duration_s:=0.0", "-p", "rate_hz:=250.0"),
+}
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("executable", list(SIGNALLED))
+def test_every_executable_stops_cleanly_on_sigint_and_sigterm(run, graph, executable, signum):
+    """Started as ros2 run would, running, then signalled: exit status 0 within 15 s, no
+    traceback, no process left.  A driver's last current command is zero."""
+    probe = graph.add(Probe(f"probe_{executable}_{signum.name}".lower()))
+    probe.record("/stage/x/hw/current_command", Float64)
+    probe.record("/stage/x/torque_command", Float64)
+    probe.record("/diagnostics", DiagnosticArray)
+    plant = run("sim_plant", *SIGNALLED["sim_plant"]) if executable == "actuator_driver" else None
+    process = run(executable, *SIGNALLED[executable])
+    alive = "/stage/x/torque_command" if executable == "torque_profile" else "/diagnostics"
+    wait_for(lambda: probe.count(alive) > 0, 30, f"{executable} running")
+    if executable == "actuator_driver":
+        wait_for(lambda: probe.count("/stage/x/hw/current_command") > 10, 30, "the driver commanding the plant")
+    process.popen.send_signal(signum)
+    try:
+        out, _ = process.popen.communicate(timeout=15)
+    except subprocess.TimeoutExpired:
+        process.popen.kill()
+        out, _ = process.popen.communicate()
+        raise AssertionError(f"{executable} did not stop on {signum.name}:\n{out}")
+    assert process.popen.returncode == 0, out
+    assert "Traceback" not in out and "Exception ignored" not in out, out
+    if executable == "actuator_driver":
+        time.sleep(0.3)
+        assert probe.get("/stage/x/hw/current_command")[-1].data == 0.0
+        stopped_cleanly(plant)
 
 
 def test_bad_node_parameters_end_with_a_reason_not_a_traceback(run):

@@ -1,0 +1,292 @@
+#!/usr/bin/env python3
+"""Fault injection on the separate-process graph (the launch file's graph), a script, not a test.
+
+Starts sim_plant, two actuator_drivers estimating in their sampling loop,
+force_estimator (source drivers) and torque_profile as processes, the way
+`ros2 launch rfsea_ros stage.launch.py` does, optionally with one core kept
+busy (``--busy``), and measures from a recorder process of its own:
+
+1. baseline: samples the drivers estimated out of those the plant produced,
+   estimate and spring-force RMS error against the simulated load cell;
+2. kill -9 torque_profile: time until the driver commands zero current;
+3. a command flood (a process publishing torque commands as fast as it can):
+   the driver's sample rate meanwhile, and how late a changed command lands;
+4. kill -9 a driver: time until the plant's own watchdog zeroes its current,
+   and the load's largest excursion afterwards (end stops at 0.1 m);
+5. kill -9 force_estimator, kill -9 sim_plant: what the others report;
+6. SIGTERM to every process: exit status and time to exit.
+
+Run:  .venv/bin/python scripts/fault_injection.py [--busy] [--seconds 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+
+
+def environment() -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(0, 101))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
+
+
+class Graph:
+    """The launch file's processes."""
+
+    COMMANDS = {
+        "sim_plant": ["sim_plant", "--ros-args", "-p", "profile:=thesis"],
+        "driver_x": ["actuator_driver", "--ros-args", "-p", "axis:=x", "-p", "autostart:=true",
+                     "-p", "estimator:=kalman"],
+        "driver_y": ["actuator_driver", "--ros-args", "-p", "axis:=y", "-p", "autostart:=true",
+                     "-p", "estimator:=kalman"],
+        "force_estimator": ["force_estimator", "--ros-args", "-p", "source:=drivers"],
+        "torque_profile": ["torque_profile"],
+    }
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.env = env
+        self.processes: dict[str, subprocess.Popen] = {}
+        for name, command in self.COMMANDS.items():
+            self.start(name)
+
+    def start(self, name: str) -> None:
+        executable, *args = self.COMMANDS[name]
+        self.processes[name] = subprocess.Popen([str(BIN / executable), *args, "--log-level", "warn"],
+                                                env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                                text=True)
+
+    def kill(self, name: str) -> None:
+        self.processes[name].send_signal(signal.SIGKILL)
+        self.processes[name].wait()
+
+    def terminate_all(self) -> list[tuple[str, int | None, float, bool]]:
+        """SIGTERM to each living process; (name, exit status, seconds to exit, traceback printed)."""
+        results = []
+        for name, process in self.processes.items():
+            if process.poll() is not None:
+                continue
+            start = time.monotonic()
+            process.send_signal(signal.SIGTERM)
+            try:
+                out, _ = process.communicate(timeout=15)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                out, _ = process.communicate()
+                results.append((name, None, 15.0, "Traceback" in out))
+                continue
+            results.append((name, process.returncode, time.monotonic() - start, "Traceback" in out))
+        return results
+
+
+class Recorder:
+    """Receives what the graph publishes (raw, on a data loop) and keeps receive times."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import WrenchStamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
+
+        from rfsea_ros.dataloop import DataLoop
+        from rfsea_ros.node_support import sensor_qos
+
+        rclpy.init()
+        self.node = rclpy.create_node("fault_recorder")
+        self.loop = DataLoop(self.node)
+        self.lock = threading.Lock()
+        self.currents: dict[str, list[tuple[float, float]]] = defaultdict(list)       # driver -> plant
+        self.applied: dict[str, list[tuple[float, float]]] = defaultdict(list)        # plant's actual current
+        self.forces: dict[str, dict[int, dict[str, float]]] = defaultdict(dict)
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        from rfsea_ros.cdr import decode_float64, decode_joint_state, decode_wrench_stamped
+        for axis in "x":         # one axis: a recorder of both would load the machine it measures
+            self.loop.subscribe(Float64, f"/stage/{axis}/hw/current_command",
+                                lambda raw, a=axis: self._keep(self.currents[a], decode_float64(raw)), sensor_qos())
+            self.loop.subscribe(JointState, f"/stage/{axis}/hw/encoders",
+                                lambda raw, a=axis: self._keep(self.applied[a], decode_joint_state(raw)[3][0]),
+                                sensor_qos())
+            for kind in ("external_force", "spring_force", "load_cell"):
+                def force(raw: bytes, a: str = axis, k: str = kind) -> None:
+                    stamp, xyz = decode_wrench_stamped(raw)
+                    with self.lock:
+                        self.forces[a].setdefault(stamp, {})[k] = xyz[0 if a == "x" else 1]
+                self.loop.subscribe(WrenchStamped, f"/stage/{axis}/{kind}", force, sensor_qos())
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
+        self.loop.start()
+        self._spin = threading.Thread(target=self._spin_forever, daemon=True)
+        self._running = True
+        self._spin.start()
+
+    def _spin_forever(self) -> None:
+        import rclpy
+        while self._running:
+            rclpy.spin_once(self.node, timeout_sec=0.1)
+
+    def _keep(self, series: list[tuple[float, float]], value: float) -> None:
+        with self.lock:
+            series.append((time.monotonic(), value))
+
+    def _on_diagnostics(self, msg) -> None:
+        with self.lock:
+            for status in msg.status:
+                values = {kv.key: kv.value for kv in status.values}
+                values["_message"], values["_level"] = status.message, str(status.level[0])
+                self.diagnostics[status.name] = values
+
+    def status(self, name: str) -> dict[str, str]:
+        with self.lock:
+            return dict(self.diagnostics.get(name, {}))
+
+    def first_after(self, series: list[tuple[float, float]], since: float, predicate) -> float | None:
+        with self.lock:
+            for t, value in series:
+                if t >= since and predicate(value):
+                    return t - since
+        return None
+
+    def delivered(self, axis: str, since_stamp: int) -> tuple[int, int]:
+        """(stamps with an estimate, stamps the plant sampled: its load cell) since a stamp."""
+        with self.lock:
+            rows = [r for s, r in self.forces[axis].items() if s >= since_stamp and "load_cell" in r]
+        return sum("external_force" in r for r in rows), len(rows)
+
+    def rms_errors(self, axis: str, since_stamp: int) -> tuple[float, float, int]:
+        with self.lock:
+            rows = [r for s, r in self.forces[axis].items() if s >= since_stamp and len(r) == 3]
+        if not rows:
+            return float("nan"), float("nan"), 0
+        est = sum((r["external_force"] - r["load_cell"]) ** 2 for r in rows) / len(rows)
+        spring = sum((r["spring_force"] - r["load_cell"]) ** 2 for r in rows) / len(rows)
+        return est ** 0.5, spring ** 0.5, len(rows)
+
+    def close(self) -> None:
+        import rclpy
+        self._running = False
+        self._spin.join(timeout=2)
+        self.loop.destroy()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+FLOOD = r'''
+import sys, time, rclpy
+from std_msgs.msg import Float64
+from rfsea_ros.cdr import encode_float64
+from rfsea_ros.node_support import command_qos
+rclpy.init()
+node = rclpy.create_node("flooder", start_parameter_services=False)
+pub = node.create_publisher(Float64, "/stage/x/torque_command", command_qos())
+end, switch = time.monotonic() + float(sys.argv[1]), time.monotonic() + float(sys.argv[1]) / 2
+sent = 0
+while time.monotonic() < end:
+    value = 0.001 if time.monotonic() < switch else 0.005
+    pub.publish(encode_float64(value)); sent += 1
+print(sent, switch)     # CLOCK_MONOTONIC is the same in every process of the machine
+'''
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--busy", action="store_true", help="keep one core busy meanwhile (yes > /dev/null)")
+    parser.add_argument("--seconds", type=float, default=6.0, help="length of the baseline, s")
+    args = parser.parse_args()
+    env = environment()
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    busy = subprocess.Popen(["yes"], stdout=subprocess.DEVNULL) if args.busy else None
+    kt = 13.6e-3
+    graph = Graph(env)
+    recorder = Recorder()
+    try:
+        time.sleep(4.0)                                    # start-up and discovery
+        print(f"graph: 5 processes at 1 kHz{', one core busy' if busy else ''}")
+        start_samples = int(recorder.status("rfsea sim_plant").get("samples", 0))
+        start_accepted = {a: int(recorder.status(f"rfsea force_estimator {a}").get("accepted", 0)) for a in "xy"}
+        start_stamp = time.time_ns()
+        time.sleep(args.seconds)
+        plant = recorder.status("rfsea sim_plant")
+        produced = int(plant.get("samples", 0)) - start_samples
+        print(f"1. baseline {args.seconds:g} s, real-time factor {plant.get('real_time_factor')}")
+        for axis in "xy":
+            estimation = recorder.status(f"rfsea force_estimator {axis}")
+            accepted = int(estimation.get("accepted", 0)) - start_accepted[axis]
+            line = (f"   {axis}: estimated {accepted} of {produced} samples (~{100 * accepted / max(produced, 1):.0f} %, "
+                    f"from diagnostics), max gap {estimation.get('max_stamp_gap_ms')} ms")
+            if axis == "x":
+                estimated, sampled = recorder.delivered(axis, start_stamp)
+                line = (f"   {axis}: estimated {estimated} of the {sampled} samples the plant took "
+                        f"({100 * estimated / max(sampled, 1):.1f} %), max gap {estimation.get('max_stamp_gap_ms')} ms")
+                estimate, spring, rows = recorder.rms_errors(axis, start_stamp)
+                line += (f"; RMS error against the load cell: estimate {estimate:.2f} N, spring {spring:.2f} N "
+                         f"({rows} samples)")
+            print(line)
+
+        killed = time.monotonic()
+        graph.kill("torque_profile")
+        zero = recorder.first_after(recorder.currents["x"], killed, lambda v: v == 0.0)
+        time.sleep(0.6)
+        zero = recorder.first_after(recorder.currents["x"], killed, lambda v: v == 0.0)
+        print(f"2. kill -9 torque_profile: driver x commands zero current after "
+              f"{'never' if zero is None else f'{zero * 1e3:.0f} ms'} (watchdog 100 ms, bound 250 ms)")
+
+        seconds = 4.0
+        rate_before = float(recorder.status("rfsea actuator x").get("reading_rate_hz", 0))
+        flooder = subprocess.Popen([sys.executable, "-c", FLOOD, str(seconds)], env=env, stdout=subprocess.PIPE,
+                                   text=True)
+        sent_text, switch_text = flooder.communicate(timeout=60)[0].split()
+        sent, switched = int(sent_text), float(switch_text)
+        landed = recorder.first_after(recorder.currents["x"], switched, lambda v: abs(v - 0.005 / kt) < 1e-9)
+        rate_during = float(recorder.status("rfsea actuator x").get("reading_rate_hz", 0))
+        dropped = recorder.status("rfsea actuator x").get("stale_commands_dropped")
+        print(f"3. command flood: {sent / seconds:.0f} commands/s for {seconds:g} s; driver x read "
+              f"{rate_during:.0f} samples/s meanwhile ({rate_before:.0f} before); a changed command "
+              f"applied after {'never' if landed is None else f'{landed * 1e3:.0f} ms'}; "
+              f"{dropped} stale commands dropped")
+        time.sleep(0.5)
+
+        graph.start("torque_profile")
+        time.sleep(2.0)
+        killed = time.monotonic()
+        graph.kill("driver_x")
+        time.sleep(1.5)
+        zeroed = recorder.first_after(recorder.applied["x"], killed, lambda v: v == 0.0)
+        plant = recorder.status("rfsea sim_plant")
+        print(f"4. kill -9 driver x: the plant applies zero current after "
+              f"{'never' if zeroed is None else f'{zeroed * 1e3:.0f} ms'} (its watchdog 100 ms, bound 250 ms); "
+              f"load x at {plant.get('x_load_position_m')} m; plant says: {plant.get('_message')}")
+
+        graph.kill("force_estimator")
+        before = int(recorder.status("rfsea force_estimator y").get("accepted", 0))
+        time.sleep(2.2)
+        after = int(recorder.status("rfsea force_estimator y").get("accepted", 0))
+        print(f"5. kill -9 force_estimator: driver y kept estimating ({after - before} samples in ~2 s)")
+        graph.kill("sim_plant")
+        time.sleep(2.5)
+        driver = recorder.status("rfsea actuator y")
+        print(f"   kill -9 sim_plant: driver y says '{driver.get('_message')}' (level {driver.get('_level')})")
+        print("6. SIGTERM to the rest:")
+        for name, code, seconds_, traceback in graph.terminate_all():
+            print(f"   {name}: exit status {code} after {seconds_:.2f} s{', TRACEBACK' if traceback else ''}")
+    finally:
+        recorder.close()
+        for process in graph.processes.values():
+            if process.poll() is None:
+                process.kill()
+        if busy is not None:
+            busy.kill()
+
+
+if __name__ == "__main__":
+    main()
