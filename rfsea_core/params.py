@@ -178,6 +178,10 @@ def read_parameter_file(path: str | Path) -> dict[str, Any]:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ParameterError(f"parameter file not found: {path}") from None
+    except IsADirectoryError:
+        raise ParameterError(f"parameter file {path} is a directory") from None
+    except UnicodeDecodeError:
+        raise ParameterError(f"parameter file {path} is not a text file (a ROS 2 parameter file is YAML)") from None
     except OSError as err:
         raise ParameterError(f"cannot read parameter file {path}: {err.strerror}") from err
     try:

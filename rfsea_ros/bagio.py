@@ -8,6 +8,7 @@ translated into :class:`rfsea_core.BagError` with a one-line reason.
 
 from __future__ import annotations
 
+import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,15 +45,22 @@ def open_reader(path: str | Path) -> Any:
     """An opened AnyReader, or BagError saying why not."""
     from rosbags.highlevel import AnyReader, AnyReaderError
 
-    path = Path(path)
+    path = Path(path).expanduser()
     if not path.exists():
         raise BagError(f"input bag not found: {path}")
     try:
         reader = AnyReader([path], default_typestore=jazzy_typestore())
         reader.open()
-    except (AnyReaderError, OSError, ValueError, KeyError) as err:
-        raise BagError(f"cannot read bag {path}: {err}") from err
+    except AnyReaderError as err:
+        raise BagError(f"cannot read bag {path}: {_one_line(err)}") from err
+    except Exception as err:   # corrupt metadata or data: the library raises many unrelated types
+        raise BagError(f"cannot read bag {path}: {type(err).__name__}: {_one_line(err)}") from err
     return reader
+
+
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split())
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 @dataclass
@@ -120,6 +128,24 @@ class StageBag:
     message_count: int
 
 
+def stage_axes(path: str | Path) -> list[str]:
+    """The axes whose joint states a bag holds (from its metadata), or BagError saying what it holds."""
+    reader = open_reader(path)
+    try:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+    finally:
+        reader.close()
+    axes = [a for a in AXES if joint_states_topic(a) in topics]
+    if not axes:
+        listing = ", ".join(sorted(topics)) or "none"
+        raise BagError(f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); topics in the bag: {listing}")
+    for axis in axes:
+        topic = joint_states_topic(axis)
+        if topics[topic] != "sensor_msgs/msg/JointState":
+            raise BagError(f"{path}: {topic} has type {topics[topic]}, expected sensor_msgs/msg/JointState")
+    return axes
+
+
 def read_stage_bag(path: str | Path, *, quiet: bool = True) -> StageBag:
     """Read the joint states (and reference forces) of every axis present in a bag."""
     reader = open_reader(path)
@@ -183,43 +209,119 @@ def storage_plugin(name: str) -> Any:
     return StoragePlugin.MCAP if name == "mcap" else StoragePlugin.SQLITE3
 
 
-def prepare_output(output: str | Path, *, overwrite: bool, inputs: tuple[Path, ...] = ()) -> Path:
-    """Check the output path; returns a fresh temporary path beside it to write into.
+#: What a rosbag2 bag directory may hold (metadata, data files and their sqlite side files).
+BAG_FILE_SUFFIXES = (".mcap", ".db3", ".db3-shm", ".db3-wal", ".zstd", ".yaml")
 
-    Writing goes to the temporary path and :func:`commit_output` moves it in
-    place, so a failed run never leaves half a bag, nor removes an old one.
+
+def is_bag_directory(path: Path) -> bool:
+    """A directory holding ``metadata.yaml`` and nothing but bag files."""
+    if not path.is_dir() or path.is_symlink() or not (path / "metadata.yaml").is_file():
+        return False
+    return all(entry.is_file() and entry.name.endswith(BAG_FILE_SUFFIXES) for entry in path.iterdir())
+
+
+class BagOutput:
+    """Where a new bag goes, checked before any work and written so that nothing is ever half done.
+
+    On construction (no side effects): the output must not be, contain or lie
+    inside any input (symlinks resolved); an existing output is replaced only
+    with ``overwrite`` and only if it is a bag (never a directory of anything
+    else, nor a file); its directory must exist and be writable.  Used as a
+    context manager it yields a hidden temporary bag path beside the output
+    (``.<name>.rfsea-partial-<pid>/<name>``); on success the data file is
+    named as rosbag2 names it (``<name>_0.mcap``) and the bag moves into place
+    (an old one is replaced only then); on any failure, an interrupt
+    included, the temporary goes and an old output is left as it was.
     """
-    output = Path(output)
-    for source in inputs:
-        if output.resolve() == Path(source).resolve():
-            raise BagError(f"output {output} is the input bag; choose another output path")
-    if output.exists() and not overwrite:
-        raise BagError(f"output {output} exists; pass --overwrite to replace it")
-    if not output.parent.exists():
-        raise BagError(f"output directory {output.parent} does not exist")
-    temporary = output.parent / f".{output.name}.partial"
-    if temporary.exists():
-        shutil.rmtree(temporary)
-    return temporary
+
+    def __init__(self, output: str | Path, *, overwrite: bool, inputs: tuple[Path, ...] = ()) -> None:
+        output = Path(output).expanduser()
+        if output.name in ("", ".", ".."):
+            raise BagError(f"output {output} names no bag directory; give a new directory name")
+        resolved = output.resolve()
+        for source in inputs:
+            source = Path(source).expanduser().resolve()
+            if resolved == source:
+                raise BagError(f"output {output} is the input bag; choose another output path")
+            if source in resolved.parents:
+                raise BagError(f"output {output} lies inside the input bag {source}; choose a path outside it")
+            if resolved in source.parents:
+                raise BagError(f"output {output} contains the input bag {source}; choose another output path")
+        if output.exists() or output.is_symlink():
+            if not overwrite:
+                raise BagError(f"output {output} exists; pass --overwrite to replace it")
+            if not is_bag_directory(output):
+                raise BagError(f"output {output} exists and is not a bag; refusing to replace it")
+        parent = output.parent
+        if not parent.is_dir():
+            raise BagError(f"output directory {parent} does not exist")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise BagError(f"output directory {parent} is not writable")
+        self.output = output
+        self._partial = parent / f".{output.name}.rfsea-partial-{os.getpid()}"
+        self.path = self._partial / output.name
+
+    def __enter__(self) -> Path:
+        _remove_stale_partials(self.output)
+        if self._partial.exists():
+            shutil.rmtree(self._partial)
+        try:
+            self._partial.mkdir()
+        except OSError as err:
+            raise BagError(f"cannot write in {self.output.parent}: {err.strerror}") from err
+        return self.path
+
+    def __exit__(self, exc_type: Any, exc: Any, traceback: Any) -> None:
+        try:
+            if exc_type is None:
+                _name_data_files_as_rosbag2(self.path)
+                self._move_into_place()
+        finally:
+            if self._partial.exists():
+                shutil.rmtree(self._partial, ignore_errors=True)
+
+    def _move_into_place(self) -> None:
+        output = self.output
+        if output.exists() or output.is_symlink():
+            old = output.parent / f".{output.name}.rfsea-old-{os.getpid()}"
+            if old.exists():
+                shutil.rmtree(old)
+            output.rename(old)
+            self.path.rename(output)
+            shutil.rmtree(old) if old.is_dir() else old.unlink()
+        else:
+            self.path.rename(output)
 
 
-def commit_output(temporary: Path, output: str | Path) -> None:
-    """Move a finished bag from its temporary path to ``output`` (replacing it)."""
-    output = Path(output)
-    if output.exists():
-        backup = output.parent / f".{output.name}.old"
-        if backup.exists():
-            shutil.rmtree(backup)
-        output.rename(backup)
-        temporary.rename(output)
-        shutil.rmtree(backup) if backup.is_dir() else backup.unlink()
-    else:
-        temporary.rename(output)
+def _remove_stale_partials(output: Path) -> None:
+    """Temporaries of earlier runs on this output whose process is gone (killed with -9)."""
+    for entry in output.parent.glob(f".{output.name}.rfsea-partial-*"):
+        pid = entry.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and int(pid) != os.getpid() and not _process_alive(int(pid)):
+            shutil.rmtree(entry, ignore_errors=True)
 
 
-def discard_output(temporary: Path) -> None:
-    if temporary.exists():
-        shutil.rmtree(temporary, ignore_errors=True)
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _name_data_files_as_rosbag2(bag: Path) -> None:
+    """``<name>.mcap`` (what rosbags writes) -> ``<name>_0.mcap`` (what rosbag2 writes), metadata too."""
+    metadata = bag / "metadata.yaml"
+    text = metadata.read_text(encoding="utf-8")
+    for suffix in (".mcap", ".db3"):
+        written = bag / f"{bag.name}{suffix}"
+        if written.exists():
+            renamed = f"{bag.name}_0{suffix}"
+            written.rename(bag / renamed)
+            text = text.replace(f" {written.name}\n", f" {renamed}\n")
+    metadata.write_text(text, encoding="utf-8")
 
 
 class BagWriter:
@@ -244,6 +346,9 @@ class BagWriter:
                 topic, msgtype, typestore=typestore or self.typestore, offered_qos_profiles=qos)
         except self._writer_error as err:
             raise BagError(f"cannot add topic {topic}: {err}") from err
+
+    def has_topic(self, topic: str) -> bool:
+        return topic in self._connections
 
     def write(self, topic: str, timestamp_ns: int, msg: Any) -> None:
         msgtype = self._connections[topic].msgtype

@@ -12,6 +12,7 @@ bad command-line syntax); no tracebacks.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -20,6 +21,8 @@ import rfsea_core
 from rfsea_core.errors import RfseaError
 from rfsea_core.evaluation import COMPARED, LABELS, compare
 from rfsea_core.scenarios import SCENARIOS, scenario
+
+from .progress import STOP
 
 REPLAY_OBSERVERS = tuple(rfsea_core.OBSERVER_KINDS)
 
@@ -30,14 +33,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not hasattr(args, "run"):
         parser.print_help()
         return 2
+    received: list[str] = []
+
+    def interrupt(signum: int, frame: Any) -> None:
+        received.append(signal.Signals(signum).name)
+        STOP.set()
+        raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         return args.run(args)
     except RfseaError as err:
         print(f"rfsea {args.command}: error: {err}", file=sys.stderr)
         return 1
+    except OSError as err:       # a full disk, a file that vanished: the system's words, in one line
+        where = f" ({err.filename})" if getattr(err, "filename", None) else ""
+        print(f"rfsea {args.command}: error: {err.strerror or err}{where}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
-        print(f"rfsea {args.command}: interrupted; no output was left half-written", file=sys.stderr)
-        return 130
+        name = received[0] if received else "SIGINT"
+        print(f"rfsea {args.command}: interrupted ({name}); nothing was written, an existing output is "
+              "as it was", file=sys.stderr)
+        return 143 if name == "SIGTERM" else 130
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        STOP.clear()
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from typing import TextIO
+
+#: Set by the command line's SIGINT/SIGTERM handler.  Long jobs call :meth:`Progress.update`
+#: often; it raises KeyboardInterrupt while this is set, so an interrupt that landed somewhere
+#: it was swallowed (a ``__del__``) still stops the job at the next update.
+STOP = threading.Event()
 
 
 class Progress:
@@ -23,6 +29,8 @@ class Progress:
         self._last_quarter = -1
 
     def update(self, done: int) -> None:
+        if STOP.is_set():
+            raise KeyboardInterrupt
         if self.quiet:
             return
         fraction = min(done / self.total, 1.0)

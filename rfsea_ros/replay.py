@@ -7,13 +7,21 @@ input message plus, per input joint state, ``/stage/<a>/external_force`` and
 ``/stage/<a>/spring_force`` with the same header stamp, and
 ``/stage/external_force`` once per distinct stamp (see :func:`combined_slots`).
 
-Rejected joint states (NaN, missing effort, wrong names, stamps that do not
-increase) still get their output messages: they repeat the last good
-estimate (NaN before the first), and the report counts them.
+Joint states that cannot be used (NaN or absurd values, missing effort, wrong
+names, readings the innovation gate rejects) still get their output messages,
+repeating the last good estimate and spring force; before the first good one,
+and for stamps that are not after the previous output's (duplicates, out of
+order), there is no output.  So no output holds a NaN and every output topic's
+stamps increase.  The report counts each kind and names stamp jumps.
+
+Everything that can be checked is checked before the bag is read: the output
+path (see :class:`rfsea_ros.bagio.BagOutput`), the storage, the parameter
+file and the observer settings.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -24,10 +32,8 @@ from numpy.typing import NDArray
 import rfsea_core
 from rfsea_core.errors import BagError, InputError, ParameterError
 
-from .bagio import (AxisRecord, BagWriter, StageBag, commit_output, discard_output, iterate_raw,
-                    prepare_output, read_stage_bag, reader_connections)
-from rfsea_core.params import read_parameter_file
-
+from .bagio import (AxisRecord, BagOutput, BagWriter, StageBag, iterate_raw, read_stage_bag, reader_connections,
+                    stage_axes, storage_plugin)
 from .conversions import (APPLIED_FORCE_TOPIC, external_force_topic, force_vector,
                           joint_states_topic, load_cell_topic, make_wrench_stamped,
                           spring_force_topic)
@@ -38,12 +44,17 @@ WRENCH = "geometry_msgs/msg/WrenchStamped"
 
 @dataclass
 class AxisEstimate:
+    """One axis's estimates, per input joint state: what to write, and whether to write it."""
+
     axis: str
     record: AxisRecord
     external_force: NDArray[np.float64]
     spring_force: NDArray[np.float64]
+    written: NDArray[np.bool_]
     dt: float
     observer: str
+    rejected: dict[str, int] = field(default_factory=dict)
+    jumps: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -58,26 +69,25 @@ class ReplayReport:
     errors_against: dict[str, dict[str, tuple[float, float, int]]] = field(default_factory=dict)
 
     def table(self) -> str:
-        """A plain-text summary: samples, rejections and RMS errors per axis."""
-        lines = [f"replay {self.input} -> {self.output} (observer {self.observer})"]
-        header = f"{'axis':<5}{'samples':>9}{'rejected':>10}{'dt [ms]':>9}"
-        references = sorted({ref for per_axis in self.errors_against.values() for ref in per_axis})
-        for ref in references:
-            header += f"{'spring vs ' + ref:>28}{'estimate vs ' + ref:>30}"
-        lines.append(header)
+        """A plain-text summary (under 100 columns): samples and rejections per axis, stamp jumps,
+        then the RMS errors of the spring force and of the estimate against each reference."""
+        lines = [f"replay (observer {self.observer})", f"  input:  {self.input}", f"  output: {self.output}",
+                 f"{'axis':<6}{'samples':>9}{'rejected':>10}{'no output':>11}{'dt [ms]':>9}"]
         for axis, est in self.axes.items():
-            rejected = sum(est.record.rejected.values())
-            row = f"{axis:<5}{est.record.size:>9}{rejected:>10}{est.dt * 1e3:>9.3f}"
-            for ref in references:
-                if ref in self.errors_against.get(axis, {}):
-                    spring_rms, estimate_rms, _ = self.errors_against[axis][ref]
-                    row += f"{spring_rms:>24.3f} N  {estimate_rms:>26.3f} N  "
-                else:
-                    row += f"{'-':>28}{'-':>30}"
-            lines.append(row.rstrip())
-            if est.record.rejected:
-                reasons = ", ".join(f"{k} {v}" for k, v in sorted(est.record.rejected.items()))
-                lines.append(f"     rejected samples: {reasons} (outputs repeat the last good estimate)")
+            silent = int(est.record.size - est.written.sum())
+            lines.append(f"{axis:<6}{est.record.size:>9}{sum(est.rejected.values()):>10}{silent:>11}"
+                         f"{est.dt * 1e3:>9.3f}")
+            if est.rejected:
+                reasons = ", ".join(f"{k} {v}" for k, v in sorted(est.rejected.items()))
+                lines.append(f"      rejected: {reasons} (outputs repeat the last good estimate)")
+            for jump in est.jumps:
+                lines.append(f"      {jump}")
+        rows = [(axis, ref, values) for axis, per_axis in self.errors_against.items()
+                for ref, values in sorted(per_axis.items())]
+        if rows:
+            lines.append(f"{'RMS error [N]':<24}{'spring force':>14}{'estimate':>11}{'samples':>9}")
+            for axis, ref, (spring_rms, estimate_rms, count) in rows:
+                lines.append(f"{axis + ' vs ' + ref:<24}{spring_rms:>14.3f}{estimate_rms:>11.3f}{count:>9}")
         if self.replaced_topics:
             lines.append("replaced topics already in the input: " + ", ".join(self.replaced_topics))
         return "\n".join(lines)
@@ -92,8 +102,8 @@ def nominal_interval(stamps_ns: NDArray[np.int64]) -> float:
 
 
 def estimate_axis(record: AxisRecord, params: rfsea_core.ActuatorParams, observer: str,
-                  settings: Mapping[str, Any] | None = None) -> AxisEstimate:
-    """Run an observer over one axis; rejected samples hold the last good estimate."""
+                  settings: Mapping[str, Any] | None = None, reset_after_s: float = 0.25) -> AxisEstimate:
+    """Run an observer over one axis and decide each joint state's outputs (module docstring)."""
     valid = record.valid
     if valid.sum() < 2:
         reasons = ", ".join(f"{k} {v}" for k, v in sorted(record.rejected.items())) or "none"
@@ -102,26 +112,67 @@ def estimate_axis(record: AxisRecord, params: rfsea_core.ActuatorParams, observe
     stamps = record.stamps_ns[valid]
     dt = nominal_interval(stamps)
     obs = rfsea_core.make_observer(observer, params, dt, **dict(settings or {}))
-    estimates = obs.run(record.motor_angle[valid], record.spring_deformation[valid],
-                        record.motor_torque[valid], stamps_ns=stamps)
-    # index of the last valid sample at or before each sample (-1: none yet)
-    last_valid = np.maximum.accumulate(np.where(valid, np.arange(record.size), -1))
-    position_in_valid = np.cumsum(valid) - 1
-    full = np.where(last_valid >= 0, estimates[position_in_valid.clip(min=0)], np.nan)
-    spring = params.spring_stiffness * record.spring_deformation
-    return AxisEstimate(record.axis, record, full, spring, dt, observer)
+    detailed = obs.run_detailed(record.motor_angle[valid], record.spring_deformation[valid],
+                                record.motor_torque[valid], stamps_ns=stamps)
+    rejected = dict(record.rejected)
+    gated = int((~detailed.accepted).sum())
+    if gated:
+        rejected["outlier"] = rejected.get("outlier", 0) + gated
+    good = np.zeros(record.size, dtype=bool)
+    good[np.flatnonzero(valid)[detailed.accepted]] = True
+    estimate = np.full(record.size, np.nan)
+    estimate[valid] = detailed.force
+    spring_all = params.spring_stiffness * record.spring_deformation
+    force, spring, written = _outputs(record.stamps_ns, good, estimate, spring_all)
+    return AxisEstimate(record.axis, record, force, spring, written, dt, observer, rejected,
+                        stamp_jumps(record, int(reset_after_s * 1e9)))
 
 
-def combined_slots(records: Mapping[str, AxisRecord]) -> dict[tuple[str, int], int]:
-    """Where to write ``/stage/external_force``: after the last joint state of each stamp.
+def _outputs(stamps: NDArray[np.int64], good: NDArray[np.bool_], estimate: NDArray[np.float64],
+             spring: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """What each joint state writes: its own values if good, else the last good ones; nothing
+    before the first good sample or for a stamp not after the last written one."""
+    force_out, spring_out = np.full(stamps.size, np.nan), np.full(stamps.size, np.nan)
+    written = np.zeros(stamps.size, dtype=bool)
+    last_force = last_spring = math.nan
+    last_stamp = None
+    for k, (stamp, ok) in enumerate(zip(stamps.tolist(), good.tolist())):
+        if ok:
+            last_force, last_spring = float(estimate[k]), float(spring[k])
+        if math.isnan(last_force) or (last_stamp is not None and stamp <= last_stamp):
+            continue
+        force_out[k], spring_out[k], written[k] = last_force, last_spring, True
+        last_stamp = stamp
+    return force_out, spring_out, written
+
+
+def stamp_jumps(record: AxisRecord, reset_after_ns: int) -> list[str]:
+    """Lines naming every jump of an axis's stamps longer than ``reset_after_ns``, forward or back."""
+    lines = []
+    steps = np.diff(record.stamps_ns)
+    for k in np.flatnonzero(np.abs(steps) > reset_after_ns).tolist():
+        seconds = steps[k] * 1e-9
+        if seconds > 0:
+            lines.append(f"stamps jump forward by {seconds:.3f} s after joint state {k} (the observer restarted)")
+        else:
+            later = int((record.stamps_ns[k + 1:] <= record.stamps_ns[k]).sum())
+            lines.append(f"stamps jump back by {-seconds:.3f} s after joint state {k}: the {later} joint "
+                         "states before the previous stamp have no output (two recordings in one bag?)")
+    return lines
+
+
+def combined_slots(estimates: Mapping[str, AxisEstimate]) -> dict[tuple[str, int], int]:
+    """Where to write ``/stage/external_force``: after the last written joint state of each stamp.
 
     Returns ``{(axis, index): stamp_ns}`` for the joint state after which the
     combined message of that stamp is written; it carries each axis's
     estimate at that stamp or the latest one before it.
     """
     last: dict[int, tuple[int, str, int]] = {}
-    for axis, record in records.items():
-        for k, (stamp, sequence) in enumerate(zip(record.stamps_ns.tolist(), record.sequence.tolist())):
+    for axis, est in estimates.items():
+        record = est.record
+        for k in np.flatnonzero(est.written).tolist():
+            stamp, sequence = int(record.stamps_ns[k]), int(record.sequence[k])
             if stamp not in last or sequence > last[stamp][0]:
                 last[stamp] = (sequence, axis, k)
     return {(axis, k): stamp for stamp, (_, axis, k) in last.items()}
@@ -130,24 +181,22 @@ def combined_slots(records: Mapping[str, AxisRecord]) -> dict[tuple[str, int], i
 def replay(input_bag: str | Path, output_bag: str | Path, *, observer: str = "kalman",
            params_file: str | Path | None = None, settings: Mapping[str, Any] | None = None,
            overwrite: bool = False, storage: str = "mcap", quiet: bool = False) -> ReplayReport:
-    """Estimate the external force over a bag and write the result bag."""
-    input_bag, output_bag = Path(input_bag), Path(output_bag)
+    """Estimate the external force over a bag and write the result bag (see the module docstring)."""
+    input_bag, output_bag = Path(input_bag).expanduser(), Path(output_bag).expanduser()
     if observer not in rfsea_core.OBSERVER_KINDS:
         raise ParameterError(f"unknown observer {observer!r}; choose one of "
                              f"{', '.join(rfsea_core.OBSERVER_KINDS)}")
-    prepare_output(output_bag, overwrite=overwrite, inputs=(input_bag,))
-    if params_file is not None:
-        read_parameter_file(params_file)  # a missing or malformed file fails before the bag is read
+    destination = BagOutput(output_bag, overwrite=overwrite, inputs=(input_bag,))
+    storage_plugin(storage)
+    axes = stage_axes(input_bag)
+    params = {axis: rfsea_core.load_params(params_file, axis) for axis in axes}
+    for axis in axes:       # the settings, checked with the default interval before the bag is read
+        rfsea_core.make_observer(observer, params[axis], 1e-3, **dict(settings or {}))
     bag = read_stage_bag(input_bag, quiet=quiet)
-    estimates = {axis: estimate_axis(record, rfsea_core.load_params(params_file, axis), observer, settings)
+    estimates = {axis: estimate_axis(record, params[axis], observer, settings)
                  for axis, record in bag.records.items()}
-    temporary = prepare_output(output_bag, overwrite=overwrite, inputs=(input_bag,))
-    try:
+    with destination as temporary:
         replaced = _write_output(bag, estimates, temporary, storage, quiet)
-        commit_output(temporary, output_bag)
-    except BaseException:
-        discard_output(temporary)
-        raise
     report = ReplayReport(input_bag, output_bag, observer, estimates, replaced)
     report.errors_against = reference_errors(bag, estimates)
     return report
@@ -160,14 +209,15 @@ def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Pa
         produced |= {external_force_topic(axis), spring_force_topic(axis)}
     connections, input_types = reader_connections(bag.path)
     replaced = sorted({c.topic for c in connections if c.topic in produced})
-    slots = combined_slots({a: e.record for a, e in estimates.items()})
+    slots = combined_slots(estimates)
     at_stamp = {axis: _estimate_at_stamp(est) for axis, est in estimates.items()}
     joint_topics = {joint_states_topic(axis): axis for axis in estimates}
     counters = {axis: 0 for axis in estimates}
+    last_combined = -1
     progress = Progress("writing", bag.message_count, quiet=quiet)
     with BagWriter(path, storage) as writer:
         for connection in connections:
-            if connection.topic not in produced and connection.topic not in writer._connections:
+            if connection.topic not in produced and not writer.has_topic(connection.topic):
                 qos = getattr(connection.ext, "offered_qos_profiles", ())
                 writer.add_topic(connection.topic, connection.msgtype, typestore=input_types, qos=qos)
         for topic in sorted(produced):
@@ -187,25 +237,28 @@ def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Pa
             k = counters[axis]
             counters[axis] += 1
             est = estimates[axis]
+            if not est.written[k]:
+                continue
             stamp = int(est.record.stamps_ns[k])
             writer.write(external_force_topic(axis), timestamp,
                          make_wrench_stamped(types, stamp, force_vector(axis, float(est.external_force[k]))))
             writer.write(spring_force_topic(axis), timestamp,
                          make_wrench_stamped(types, stamp, force_vector(axis, float(est.spring_force[k]))))
-            if (axis, k) in slots:
+            if (axis, k) in slots and stamp > last_combined:
                 combined = {a: lookup(stamp) for a, lookup in at_stamp.items()}
-                writer.write(external_force_topic(None), timestamp,
-                             make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=combined)))
+                if all(math.isfinite(v) for v in combined.values()):
+                    last_combined = stamp
+                    writer.write(external_force_topic(None), timestamp,
+                                 make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=combined)))
     progress.update(bag.message_count)
     progress.close()
     return replaced
 
 
 def _estimate_at_stamp(est: AxisEstimate) -> Any:
-    """stamp -> the axis's estimate at that stamp or the latest usable one before it (NaN if none)."""
-    valid = est.record.valid
-    stamps = est.record.stamps_ns[valid]            # increasing: collect_axis rejects the rest
-    values = est.external_force[valid]
+    """stamp -> the axis's written estimate at that stamp or the latest before it (NaN if none)."""
+    stamps = est.record.stamps_ns[est.written]            # increasing: see _outputs
+    values = est.external_force[est.written]
 
     def lookup(stamp_ns: int) -> float:
         k = int(np.searchsorted(stamps, stamp_ns, side="right")) - 1
@@ -227,7 +280,7 @@ def reference_errors(bag: StageBag, estimates: Mapping[str, AxisEstimate]) -> di
                 continue
             stamps = est.record.stamps_ns.tolist()
             pairs = [(k, table[s][axis]) for k, s in enumerate(stamps)
-                     if s in table and axis in table[s] and est.record.valid[k]]
+                     if s in table and axis in table[s] and est.written[k]]
             if not pairs:
                 continue
             index = np.array([k for k, _ in pairs])

@@ -10,7 +10,8 @@ import numpy as np
 from rfsea_core.params import ActuatorParams
 from rfsea_core.plant import SimulationResult
 
-from .bagio import BagWriter, commit_output, discard_output, prepare_output
+from .bagio import BagOutput, BagWriter
+from .progress import Progress
 from .conversions import (APPLIED_FORCE_TOPIC, force_vector, joint_states_topic, load_cell_topic,
                           make_joint_state, make_wrench_stamped)
 
@@ -27,31 +28,29 @@ def write_simulation_bag(path: str | Path, results: Mapping[str, SimulationResul
     simulation's ground truth); ``/stage/<a>/load_cell`` the simulated load cell.
     """
     path = Path(path)
-    temporary = prepare_output(path, overwrite=overwrite)
+    destination = BagOutput(path, overwrite=overwrite)
     axes = list(results)
     n = min(r.stamps_ns.size for r in results.values())
-    try:
-        with BagWriter(temporary, storage) as writer:
+    with destination as temporary, BagWriter(temporary, storage) as writer:
+        for axis in axes:
+            writer.add_topic(joint_states_topic(axis), "sensor_msgs/msg/JointState")
+            writer.add_topic(load_cell_topic(axis), "geometry_msgs/msg/WrenchStamped")
+        writer.add_topic(APPLIED_FORCE_TOPIC, "geometry_msgs/msg/WrenchStamped")
+        types = writer.types
+        as_array = lambda values: np.asarray(values, dtype=np.float64)  # noqa: E731
+        progress = Progress("writing", n, quiet=True)          # honours an interrupt
+        for k in range(n):
+            if k % 1000 == 0:
+                progress.update(k)
+            stamp = epoch_ns + int(results[axes[0]].stamps_ns[k])
             for axis in axes:
-                writer.add_topic(joint_states_topic(axis), "sensor_msgs/msg/JointState")
-                writer.add_topic(load_cell_topic(axis), "geometry_msgs/msg/WrenchStamped")
-            writer.add_topic(APPLIED_FORCE_TOPIC, "geometry_msgs/msg/WrenchStamped")
-            types = writer.types
-            as_array = lambda values: np.asarray(values, dtype=np.float64)  # noqa: E731
-            for k in range(n):
-                stamp = epoch_ns + int(results[axes[0]].stamps_ns[k])
-                for axis in axes:
-                    r = results[axis]
-                    writer.write(joint_states_topic(axis), stamp, make_joint_state(
-                        types, axis, stamp, float(r.motor_angle[k]), float(r.spring_deformation[k]),
-                        float(r.motor_torque[k]), params[axis].spring_stiffness, array=as_array))
-                    writer.write(load_cell_topic(axis), stamp, make_wrench_stamped(
-                        types, stamp, force_vector(axis, float(r.load_cell[k]))))
-                truth = {axis: float(results[axis].external_force[k]) for axis in axes}
-                writer.write(APPLIED_FORCE_TOPIC, stamp,
-                             make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=truth)))
-        commit_output(temporary, path)
-    except BaseException:
-        discard_output(temporary)
-        raise
+                r = results[axis]
+                writer.write(joint_states_topic(axis), stamp, make_joint_state(
+                    types, axis, stamp, float(r.motor_angle[k]), float(r.spring_deformation[k]),
+                    float(r.motor_torque[k]), params[axis].spring_stiffness, array=as_array))
+                writer.write(load_cell_topic(axis), stamp, make_wrench_stamped(
+                    types, stamp, force_vector(axis, float(r.load_cell[k]))))
+            truth = {axis: float(results[axis].external_force[k]) for axis in axes}
+            writer.write(APPLIED_FORCE_TOPIC, stamp,
+                         make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=truth)))
     return path

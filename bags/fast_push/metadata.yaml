@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 1499000000
     message_count: 4500
-    path: .fast_push.partial.mcap
+    path: fast_push_0.mcap
     starting_time:
       nanoseconds_since_epoch: 1767225600000000000
   message_count: 4500
   relative_file_paths:
-  - .fast_push.partial.mcap
+  - fast_push_0.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1767225600000000000

@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 2999000000
     message_count: 9000
-    path: .thesis_drive.partial.mcap
+    path: thesis_drive_0.mcap
     starting_time:
       nanoseconds_since_epoch: 1767225600000000000
   message_count: 9000
   relative_file_paths:
-  - .thesis_drive.partial.mcap
+  - thesis_drive_0.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1767225600000000000

@@ -36,11 +36,15 @@ def sim_bag(tmp_path, simulated, params) -> Path:
     return write_simulation_bag(tmp_path / "sim", simulated, {"x": params, "y": params})
 
 
-def write_joint_states(path: Path, axis: str, rows, spring_stiffness: float, storage: str = "mcap") -> Path:
-    """A bag with one axis's joint states; rows are (stamp_ns, angle, deformation, torque, names?, effort?)."""
+def write_joint_states(path: Path, axis: str, rows, spring_stiffness: float, storage: str = "mcap",
+                       log_times=None) -> Path:
+    """A bag with one axis's joint states; rows are (stamp_ns, angle, deformation, torque, names?, effort?).
+
+    Messages are logged at their stamps, or at ``log_times`` (the bag's order) when given.
+    """
     with BagWriter(path, storage) as writer:
         writer.add_topic(joint_states_topic(axis), "sensor_msgs/msg/JointState")
-        for row in rows:
+        for index, row in enumerate(rows):
             stamp, angle, deformation, torque = row[:4]
             msg = make_joint_state(writer.types, axis, stamp, angle, deformation, torque, spring_stiffness,
                                    array=lambda v: np.asarray(v, dtype=np.float64))
@@ -48,7 +52,7 @@ def write_joint_states(path: Path, axis: str, rows, spring_stiffness: float, sto
                 msg.name = row[4]
             if len(row) > 5 and row[5] is not None:
                 msg.effort = np.asarray(row[5], dtype=np.float64)
-            writer.write(joint_states_topic(axis), stamp, msg)
+            writer.write(joint_states_topic(axis), stamp if log_times is None else log_times[index], msg)
     return path
 
 

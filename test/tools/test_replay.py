@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import subprocess
 import sys
 
@@ -108,21 +110,46 @@ def test_existing_output_is_refused_unless_overwrite(sim_bag, tmp_path):
         replay(sim_bag, sim_bag, overwrite=True, quiet=True)
 
 
-def test_bad_samples_are_counted_and_still_get_an_output(tmp_path, params, epoch):
+def test_bad_samples_are_counted_and_get_outputs_that_repeat_the_last_good_one(tmp_path, params, epoch):
+    """A bad sample with a sane stamp repeats the last good estimate and spring force; a
+    duplicate stamp gets no output: no output holds a NaN and every topic's stamps increase."""
     rows = [(epoch + k * 1_000_000, 0.0, 0.0, 0.0) for k in range(20)]
     rows[5] = (rows[5][0], float("nan"), 0.0, 0.0)                  # NaN
     rows[8] = (rows[7][0], 0.0, 0.0, 0.0)                           # duplicate stamp
     rows[11] = (rows[11][0], 0.0, 0.0, 0.0, None, [])               # no effort
-    rows[14] = (rows[14][0], 0.0, 0.0, 0.0, ["a", "b"])             # wrong names
+    rows[14] = (rows[14][0], 0.0, math.inf, 0.0, ["a", "b"])       # wrong names (and an infinity)
     bag = write_joint_states(tmp_path / "bad", "x", rows, params.spring_stiffness)
     report = replay(bag, tmp_path / "out", quiet=True)
-    assert report.axes["x"].record.rejected == {"not_finite": 1, "duplicate_stamp": 1,
-                                                "missing_effort": 1, "wrong_names": 1}
-    forces = [m.wrench.force.x for _, m in read_all(tmp_path / "out")["/stage/x/external_force"]]
-    assert len(forces) == 20
-    assert np.all(np.isfinite(forces))
-    assert forces[5] == forces[4] and forces[8] == forces[7]
-    assert "rejected samples" in report.table()
+    assert report.axes["x"].rejected == {"not_finite": 1, "duplicate_stamp": 1,
+                                         "missing_effort": 1, "wrong_names": 1}
+    out = read_all(tmp_path / "out")
+    for topic in ("/stage/x/external_force", "/stage/x/spring_force", "/stage/external_force"):
+        messages = [m for _, m in out[topic]]
+        stamps = [stamp_ns(m) for m in messages]
+        assert len(messages) == 19, topic                          # all but the duplicate
+        assert stamps == sorted(set(stamps))                        # strictly increasing
+        assert rows[8][0] == rows[7][0] and stamps.count(rows[7][0]) == 1
+        assert all(math.isfinite(m.wrench.force.x) for m in messages)
+    forces = {stamp_ns(m): m.wrench.force.x for _, m in out["/stage/x/external_force"]}
+    assert forces[rows[5][0]] == forces[rows[4][0]]
+    spring = {stamp_ns(m): m.wrench.force.x for _, m in out["/stage/x/spring_force"]}
+    assert spring[rows[14][0]] == spring[rows[13][0]]
+    assert "rejected: " in report.table() and "no output" in report.table()
+
+
+def test_stamp_jumps_are_reported_and_later_samples_keep_their_order(tmp_path, params, epoch):
+    hour = 3600 * 1_000_000_000
+    rows = [(epoch + k * 1_000_000, 0.0, 0.0, 0.0) for k in range(10)]
+    rows += [(epoch + hour + k * 1_000_000, 0.0, 0.0, 0.0) for k in range(10)]     # an hour later
+    rows += [(epoch + k * 1_000_000 + 500_000, 0.0, 0.0, 0.0) for k in range(5)]   # back to the start
+    logged = [epoch + k * 1_000_000 for k in range(len(rows))]      # the recorder's clock ran on
+    bag = write_joint_states(tmp_path / "jumps", "x", rows, params.spring_stiffness, log_times=logged)
+    report = replay(bag, tmp_path / "out", quiet=True)
+    table = report.table()
+    assert "jump forward by 3599.991 s after joint state 9" in table
+    assert "jump back by 3600.0" in table and "5 joint states before the previous stamp have no output" in table
+    stamps = [stamp_ns(m) for _, m in read_all(tmp_path / "out")["/stage/x/external_force"]]
+    assert len(stamps) == 20 and stamps == sorted(stamps)
 
 
 def test_bag_without_joint_states_names_the_topics_present(tmp_path, sim_bag):
@@ -144,7 +171,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 def test_cli_replay_success_and_one_line_errors(sim_bag, tmp_path):
     ok = run_cli("replay", str(sim_bag), "-o", str(tmp_path / "out"), "--observer", "lfo", "-q")
     assert ok.returncode == 0, ok.stderr
-    assert "observer lfo" in ok.stdout and "estimate vs applied" in ok.stdout
+    assert "observer lfo" in ok.stdout and "x vs applied" in ok.stdout
+    assert max(len(line) for line in ok.stdout.splitlines() if str(tmp_path) not in line) <= 100
     for args, message in [
         (("replay", str(sim_bag), "-o", str(tmp_path / "out")), "exists; pass --overwrite"),
         (("replay", str(tmp_path / "missing"), "-o", str(tmp_path / "o2")), "input bag not found"),
