@@ -194,8 +194,12 @@ def test_missing_file_is_named(tmp_path):
 
 
 def test_unreadable_path_is_named(tmp_path):
-    with pytest.raises(ParameterError, match="cannot read parameter file"):
-        load_params(tmp_path)   # a directory
+    with pytest.raises(ParameterError, match="parameter file .* is a directory"):
+        load_params(tmp_path)
+    binary = tmp_path / "params.bin"
+    binary.write_bytes(bytes(range(256)))
+    with pytest.raises(ParameterError, match="is not a text file"):
+        load_params(binary)
 
 
 def test_invalid_yaml_is_refused(tmp_path):

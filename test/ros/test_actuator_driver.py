@@ -196,9 +196,10 @@ def test_a_command_older_than_the_watchdog_timeout_is_dropped(rig):
 def test_command_age_uses_the_source_timestamp_and_falls_back_on_reception():
     from rfsea_ros.actuator_driver import command_age_s
     now = 10_000_000_000
-    assert command_age_s({"source_timestamp": now - 300_000_000, "received_timestamp": now}, now) == 0.3
+    assert command_age_s({"source_timestamp": now - 300_000_000, "received_timestamp": now}, now) == pytest.approx(0.3)
     # a source clock ahead of ours: the reception time
-    assert command_age_s({"source_timestamp": now + 5_000_000, "received_timestamp": now - 20_000_000}, now) == 0.02
+    assert command_age_s({"source_timestamp": now + 5_000_000, "received_timestamp": now - 20_000_000},
+                         now) == pytest.approx(0.02)
     assert command_age_s({}, now) == 0.0
 
 

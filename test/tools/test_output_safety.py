@@ -154,7 +154,7 @@ def test_data_files_are_named_as_rosbag2_names_them(guarded_bag, tmp_path):
 def test_the_committed_example_bags_are_named_as_rosbag2_names_them():
     bags = Path(__file__).resolve().parents[2] / "bags"
     for bag in (p for p in bags.iterdir() if p.is_dir()):
-        assert sorted(p.name for p in bag.iterdir()) == [f"{bag.name}_0.mcap", "metadata.yaml"], bag
+        assert {p.name for p in bag.iterdir()} == {f"{bag.name}_0.mcap", "metadata.yaml"}, bag
 
 
 def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(guarded_bag, tmp_path, monkeypatch):
@@ -206,7 +206,8 @@ def test_an_interrupt_leaves_no_partial_directory_and_the_input_intact(long_bag,
     process.send_signal(signum)
     _, err = process.communicate(timeout=60)
     assert process.returncode == (130 if signum == signal.SIGINT else 143), err
-    assert "interrupted" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    messages = [line for line in err.strip().splitlines() if not line.startswith(("reading:", "writing:"))]
+    assert len(messages) == 1 and "interrupted" in messages[0] and "Traceback" not in err, err
     assert list(tmp_path.iterdir()) == []
     assert fingerprint(long_bag) == before
 
