@@ -36,9 +36,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     received: list[str] = []
 
     def interrupt(signum: int, frame: Any) -> None:
+        # Commands that write bags poll the flag (Progress.update) and stop in ordinary code: an
+        # exception raised here could land in a __del__ and be lost, or escape after main() has
+        # returned.  The others (plots, tables) stop at once, as Python programs do.
         received.append(signal.Signals(signum).name)
         STOP.set()
-        raise KeyboardInterrupt
+        if not getattr(args, "polls_stop", False):
+            raise KeyboardInterrupt
 
     previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -78,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="output storage (default mcap)")
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT_BAG if it exists")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(run=_replay)
+    p.set_defaults(run=_replay, polls_stop=True)
 
     p = sub.add_parser("simulate", help="simulate scenarios and write them as bags",
                        description="Simulate the stage and write one bag per scenario with "
@@ -97,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     p.add_argument("--overwrite", action="store_true")
-    p.set_defaults(run=_simulate)
+    p.set_defaults(run=_simulate, polls_stop=True)
 
     p = sub.add_parser("analyze", help="plot the model: Bode (Figs. 6-8), pole-zero map (Fig. 9)")
     p.add_argument("-o", "--output-dir", type=Path, required=True, metavar="DIR")

@@ -7,9 +7,9 @@ import threading
 import time
 from typing import TextIO
 
-#: Set by the command line's SIGINT/SIGTERM handler.  Long jobs call :meth:`Progress.update`
-#: often; it raises KeyboardInterrupt while this is set, so an interrupt that landed somewhere
-#: it was swallowed (a ``__del__``) still stops the job at the next update.
+#: Set by the command line's SIGINT/SIGTERM handler (which raises nothing itself).  Long jobs
+#: call :meth:`Progress.update` often; it raises KeyboardInterrupt while this is set, in
+#: ordinary code, where nothing can swallow it.
 STOP = threading.Event()
 
 

@@ -247,3 +247,99 @@ def test_combined_force_takes_each_axis_at_the_same_stamp_when_one_runs_ahead(gr
     for msg in probe.get("/stage/external_force"):
         s = stamp_ns(msg)
         assert (msg.wrench.force.x, msg.wrench.force.y) == (x[s], y[s])
+
+
+def latest_status(probe, name):
+    for array in reversed(probe.get("/diagnostics")):
+        for status in array.status:
+            if status.name == name:
+                return status
+    return None
+
+
+def test_a_run_time_change_takes_over_without_a_transient(graph):
+    """force_bandwidth_hz changed mid-stream: the new observer is warmed on the last 0.5 s, so
+    from the switch on it gives what it would have given all along (to 1 N)."""
+    estimator, probe, publisher = start_estimator(graph)
+    sim = simulated(1600)
+    stamps = EPOCH + sim.stamps_ns
+    messages = [joint_state("x", int(s), a, x, t) for s, a, x, t in
+                zip(stamps, sim.motor_angle, sim.spring_deformation, sim.motor_torque)]
+    publish_all(publisher, messages[:1000])
+    wait_for(lambda: probe.count("/stage/x/external_force") == 1000, 20, "estimates before the change")
+    [result] = set_parameters(probe, [("force_bandwidth_hz", 8.0)])
+    assert result.successful
+    publish_all(publisher, messages[1000:])
+    wait_for(lambda: probe.count("/stage/x/external_force") == 1600, 20, "estimates after the change")
+    got = np.array([m.wrench.force.x for m in probe.get("/stage/x/external_force")])
+    all_along = rfsea_core.make_observer("kalman", PARAMS, DT, force_bandwidth_hz=8.0).run(
+        sim.motor_angle, sim.spring_deformation, sim.motor_torque, stamps_ns=stamps)
+    assert np.abs(got[1000:] - all_along[1000:]).max() < 1.0
+    assert np.abs(np.diff(got[990:1010])).max() < 2.0               # no step at the switch
+
+
+def test_lost_runs_raise_the_published_std_and_the_diagnostics_say_so(graph):
+    estimator, probe, publisher = start_estimator(graph, diagnostics_period_s=0.3)
+    sim = simulated(1500)
+    stamps = EPOCH + sim.stamps_ns
+    keep = np.ones(stamps.size, bool)
+    for start in range(600, 1500, 200):
+        keep[start:start + 40] = False                                # runs of 40 lost samples
+    publish_all(publisher, [joint_state("x", int(s), a, x, t) for s, a, x, t, k in
+                            zip(stamps, sim.motor_angle, sim.spring_deformation, sim.motor_torque, keep) if k])
+    wait_for(lambda: probe.count("/stage/x/external_force") == keep.sum(), 20, "estimates")
+    std = {stamp_ns(m): m.wrench.force.x for m in probe.get("/stage/x/external_force_std")}
+    after_gap = int(stamps[640])
+    steady = estimator.estimations["x"].observer.force_std
+    assert std.get(after_gap, 0.0) > 5 * steady                       # published right after the gap
+    status = wait_for(lambda: (s := latest_status(probe, "rfsea force_estimator x")) is not None
+                      and s.level == b"\x01" and s, 5, "a WARN")
+    assert "uncertain" in status.message or "gaps" in status.message, status.message
+
+
+def test_readings_the_model_cannot_explain_are_an_error(graph):
+    estimator, probe, publisher = start_estimator(graph, diagnostics_period_s=0.3)
+    sim = simulated(1500)
+    deformation = sim.spring_deformation.copy()
+    deformation[700:] += 1e-3                                         # the spring encoder jumped and stayed
+    stamps = EPOCH + sim.stamps_ns
+    publish_all(publisher, [joint_state("x", int(s), a, x, t) for s, a, x, t in
+                            zip(stamps, sim.motor_angle, deformation, sim.motor_torque)])
+    status = wait_for(lambda: (s := latest_status(probe, "rfsea force_estimator x")) is not None
+                      and s.level == b"\x02" and s, 10, "an ERROR")
+    assert any(words in status.message for words in ("cannot explain", "not to be trusted", "rejected (outlier")), \
+        status.message
+    values = {kv.key: kv.value for kv in status.values}
+    assert float(values["force_std_n"]) > 2.0 or int(values["restarts"]) > 0
+
+
+def test_outputs_have_increasing_stamps_and_no_nan_whatever_the_input(graph):
+    parameters = [Parameter("axes", value=["x", "y"]), Parameter("sample_interval_s", value=DT)]
+    estimator = graph.add(ForceEstimator(parameter_overrides=parameters))
+    probe = graph.add(Probe())
+    topics = ("/stage/x/external_force", "/stage/y/external_force", "/stage/x/spring_force",
+              "/stage/x/external_force_std", "/stage/external_force")
+    for topic in topics:
+        probe.record(topic, WrenchStamped)
+    publishers = {a: probe.create_publisher(JointState, f"/stage/{a}/joint_states", sensor_qos()) for a in "xy"}
+    wait_for(lambda: all(p.get_subscription_count() >= 1 for p in publishers.values()), 10, "subscriptions")
+    wait_for(lambda: estimator._combined_pub.publisher.get_subscription_count() >= 1, 10, "probe subscription")
+    sim = simulated(300)
+    rng = np.random.default_rng(3)
+    order = np.arange(300)
+    for k in rng.choice(299, 20, replace=False):                      # swap neighbours: out of order
+        order[k], order[k + 1] = order[k + 1], order[k]
+    for k in order:
+        angle = sim.motor_angle[k] if k % 37 else math.nan
+        for axis in "xy":
+            publishers[axis].publish(joint_state(axis, int(EPOCH + sim.stamps_ns[k]), angle,
+                                                 sim.spring_deformation[k], sim.motor_torque[k]))
+        time.sleep(0.0004)
+    time.sleep(1.0)
+    for topic in topics:
+        messages = probe.get(topic)
+        assert messages, topic
+        stamps = [stamp_ns(m) for m in messages]
+        assert all(b > a for a, b in zip(stamps, stamps[1:])), topic
+        values = [v for m in messages for v in (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z)]
+        assert all(math.isfinite(v) for v in values), topic
