@@ -308,6 +308,10 @@ class KalmanDesign:
         return covariance
 
 
+def _float_rows(matrix: NDArray[np.float64]) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in matrix)
+
+
 def measurement_update(prior: NDArray, c: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
     """(gain, posterior) of a Kalman update from a prior covariance (Joseph form, symmetrized)."""
     gain = prior @ c.T @ np.linalg.inv(c @ prior @ c.T + r)
@@ -381,20 +385,25 @@ class IntervalModel(NamedTuple):
     def lost_ticks(self) -> int:
         return self.transition.lost_ticks
 
-    def blend(self, other: "IntervalModel", fraction: float) -> "IntervalModel":
-        """Linear interpolation a fraction of the way to ``other`` (same number of lost ticks)."""
-        mixed = [a + fraction * (b - a) for a, b in zip(self[1:], other[1:])]
-        t, u = self.transition, other.transition
-        transition = Transition(*(a + fraction * (b - a) for a, b in zip(t[:5], u[:5])), t.lost_ticks)
-        return IntervalModel(transition, *mixed)
-
 
 class FastRows(NamedTuple):
-    """The steady-state filter over one interval, as plain floats: prediction rows and gain columns."""
+    """The steady-state filter over one interval, as plain floats: prediction rows and gain columns.
 
-    prediction: tuple[tuple[float, ...], ...]   # rows of [A | b_previous]
+    The mechanics' rows act on [x | tau_{k-1}]; the force states evolve by
+    themselves (their block of A is zero towards the mechanics and the
+    torque), so their rows act on the force states alone.
+    """
+
+    mechanics: tuple[tuple[float, ...], ...]    # rows 0-3 of [A | b_previous]
+    force: tuple[tuple[float, ...], ...]        # rows 4.. of A, force columns only
     gain_angle: tuple[float, ...]               # K[:, 0]
     gain_spring: tuple[float, ...]              # K[:, 1]
+
+    def predict(self, x: list[float], previous_torque: float) -> list[float]:
+        augmented = x + [previous_torque]
+        forces = x[FORCE:]
+        return ([sum(map(mul, row, augmented)) for row in self.mechanics]
+                + [sum(map(mul, row, forces)) for row in self.force])
 
 
 class ObserverHealth(NamedTuple):
@@ -549,9 +558,35 @@ class KalmanObserver:
         observer from this sample instead.
         """
         check_sample(motor_angle, spring_deformation, motor_torque)
-        if self._x is None:
+        x = self._x
+        if x is None:
             return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
         interval = self.clock.advance(stamp_ns)
+        if (interval == self.grid.nominal_ns and self._covariance is None and self._regular_run >= 2
+                and self.recorder is None):
+            # the common case, inlined: settled, one nominal interval after two regular ones
+            # (the same arithmetic as _fast_step and _track_torque)
+            rows = self._nominal_fast
+            predicted = rows.predict(x, self._previous_torque)
+            nu_angle = motor_angle * self._scale_angle - predicted[0]
+            nu_spring = spring_deformation * self._scale_spring - predicted[1]
+            s00, s01, s11 = self._s_inverse
+            nis = s00 * nu_angle * nu_angle + 2.0 * s01 * nu_angle * nu_spring + s11 * nu_spring * nu_spring
+            mean = self._innovation_mean
+            if nis <= self._gate * (mean if mean > 1.0 else 1.0):
+                self._innovation_mean = mean + self.INNOVATION_SMOOTHING * (0.5 * nis - mean)
+                self._x = x = [p + ka * nu_angle + ks * nu_spring
+                               for p, ka, ks in zip(predicted, rows.gain_angle, rows.gain_spring)]
+                self._outlier_run = 0
+                self.clock.accept(stamp_ns, interval)
+                previous = self._torques[1]
+                second = motor_torque - 2.0 * previous + self._torques[0]
+                self._curvature_ms += self.CURVATURE_SMOOTHING * (second * second - self._curvature_ms)
+                self._torques = (previous, motor_torque)
+                self._regular_run += 1
+                self._previous_torque = motor_torque
+                self.estimate = x[FORCE]
+                return self.estimate
         if interval == RESTART:
             self.restarts += 1
             return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
@@ -585,15 +620,11 @@ class KalmanObserver:
             rows = self._nominal_fast
         else:
             rows = self._fast_between(interval_ns)
-        augmented = self._x + [self._previous_torque]
-        predicted = [sum(map(mul, row, augmented)) for row in rows.prediction]
+        predicted = rows.predict(self._x, self._previous_torque)
         nu_angle, nu_spring = y_angle - predicted[0], y_spring - predicted[1]
         s00, s01, s11 = self._s_inverse
         nis = s00 * nu_angle * nu_angle + 2.0 * s01 * nu_angle * nu_spring + s11 * nu_spring * nu_spring
-        if not nis <= self._gate:
-            raise SampleRejected("outlier", f"reading {math.sqrt(nis):.1f} sigma off the prediction "
-                                            f"(gate {self.gate_sigma:g})")
-        self._innovation_mean += self.INNOVATION_SMOOTHING * (0.5 * nis - self._innovation_mean)
+        self._gate_reading(nis)
         self._x = [p + ka * nu_angle + ks * nu_spring
                    for p, ka, ks in zip(predicted, rows.gain_angle, rows.gain_spring)]
         if self.recorder is not None:
@@ -601,9 +632,9 @@ class KalmanObserver:
 
     def _full_step(self, interval_ns: int, y_angle: float, y_spring: float, motor_torque: float) -> None:
         """A Kalman step with the full covariance (after gaps, restarts and outliers, until settled)."""
-        model = self._model_between(interval_ns)
+        model, fused = self._model_between(interval_ns)
         covariance = self.steady.posterior if self._covariance is None else self._covariance
-        predicted = model.fused.dot(np.array(self._x + [self._previous_torque, motor_torque]))
+        predicted = fused.dot(np.array(self._x + [self._previous_torque, motor_torque]))
         a = model.transition.A
         prior = a.dot(covariance).dot(a.T)
         prior += model.process_noise
@@ -616,10 +647,7 @@ class KalmanObserver:
         i00, i01, i11 = s11 / determinant, -s01 / determinant, s00 / determinant
         nu_angle, nu_spring = y_angle - float(predicted[0]), y_spring - float(predicted[1])
         nis = i00 * nu_angle * nu_angle + 2.0 * i01 * nu_angle * nu_spring + i11 * nu_spring * nu_spring
-        if not nis <= self._gate:
-            raise SampleRejected("outlier", f"reading {math.sqrt(nis):.1f} sigma off the prediction "
-                                            f"(gate {self.gate_sigma:g})")
-        self._innovation_mean += self.INNOVATION_SMOOTHING * (0.5 * nis - self._innovation_mean)
+        self._gate_reading(nis)
         gain = prior[:, :2].dot(np.array([[i00, i01], [i01, i11]]))
         self._x = (predicted + gain.dot(np.array([nu_angle, nu_spring]))).tolist()
         # Joseph form with C = [I 0]: (I - K C) P- (I - K C)' + K R K'
@@ -635,6 +663,26 @@ class KalmanObserver:
         if self.recorder is not None:
             self.recorder.append((interval_ns, predicted.tolist(), prior, list(self._x),
                                   None if settled else posterior))
+
+    def _gate_reading(self, nis: float) -> None:
+        """Accept a reading or raise SampleRejected("outlier"); keep the running innovation ratio.
+
+        The gate is ``gate_sigma`` times the innovations' spread, widened by the
+        running innovation ratio when that exceeds 1: readings that are all
+        larger than the model expects (stamps that jitter against the true
+        sample times, parameters off) widen it until they pass, while a
+        single corrupt reading is refused.  A rejected reading enters the
+        running ratio capped at four times the gate, so that one spike moves
+        it by little.
+        """
+        limit = self._gate * max(1.0, self._innovation_mean)
+        if nis <= limit:
+            self._innovation_mean += self.INNOVATION_SMOOTHING * (0.5 * nis - self._innovation_mean)
+            return
+        capped = 0.5 * min(nis, 4.0 * limit) if nis == nis else 2.0 * limit
+        self._innovation_mean += self.INNOVATION_SMOOTHING * (capped - self._innovation_mean)
+        raise SampleRejected("outlier", f"reading {math.sqrt(nis):.1f} sigma off the prediction "
+                                        f"(gate {math.sqrt(limit):.1f})")
 
     def _is_settled(self, posterior: NDArray[np.float64]) -> bool:
         """Whether every variance is within ``settled_tolerance`` (relative) of its steady value."""
@@ -705,15 +753,22 @@ class KalmanObserver:
                                                       t.lost_independent, 0.5 * (prior + prior.T))
         return model
 
-    def _model_between(self, interval_ns: int) -> IntervalModel:
+    def _model_between(self, interval_ns: int) -> tuple[IntervalModel, NDArray[np.float64]]:
+        """(model of the nearest grid point, fused mean transition interpolated to the interval).
+
+        The mean needs the exact interval (a few microseconds cost newtons
+        here); the covariance does not, and the nearest grid point's spares
+        interpolating six more matrices per sample.
+        """
         key, fraction = self.grid.position(interval_ns)
         lower = self.interval_model(key)
         if fraction == 0.0:
-            return lower
+            return lower, lower.fused
         upper = self.interval_model(key + 1)
         if lower.lost_ticks != upper.lost_ticks:   # the grid points straddle a tick boundary
-            return lower if fraction < 0.5 else upper
-        return lower.blend(upper, fraction)
+            nearest = lower if fraction < 0.5 else upper
+            return nearest, nearest.fused
+        return (lower if fraction < 0.5 else upper), lower.fused + fraction * (upper.fused - lower.fused)
 
     def _fast_rows(self, key: int) -> FastRows:
         rows = self._fast.get(key)
@@ -721,8 +776,10 @@ class KalmanObserver:
             model = self.interval_model(key)
             gain, _ = measurement_update(model.steady_prior, self._c, self._r)
             t = model.transition
-            fused = np.hstack([t.A, t.b_previous[:, None]])
-            rows = self._fast[key] = FastRows(tuple(tuple(float(v) for v in row) for row in fused),
+            if t.A[FORCE:, :FORCE].any() or t.b_previous[FORCE:].any():
+                raise RfseaError("internal: the force model is not decoupled from the mechanics")
+            fused = np.hstack([t.A[:FORCE], t.b_previous[:FORCE, None]])
+            rows = self._fast[key] = FastRows(_float_rows(fused), _float_rows(t.A[FORCE:, FORCE:]),
                                               tuple(float(v) for v in gain[:, 0]),
                                               tuple(float(v) for v in gain[:, 1]))
         return rows
@@ -734,11 +791,11 @@ class KalmanObserver:
             return lower
         upper = self._fast_rows(key + 1)
 
-        def mix(a: Sequence[float], b: Sequence[float]) -> list[float]:
-            return [u + fraction * (v - u) for u, v in zip(a, b)]
-        return FastRows([mix(a, b) for a, b in zip(lower.prediction, upper.prediction)],  # type: ignore[arg-type]
-                        mix(lower.gain_angle, upper.gain_angle),                          # type: ignore[arg-type]
-                        mix(lower.gain_spring, upper.gain_spring))                        # type: ignore[arg-type]
+        def mix(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
+            return tuple(u + fraction * (v - u) for u, v in zip(a, b))
+        return FastRows(tuple(mix(a, b) for a, b in zip(lower.mechanics, upper.mechanics)),
+                        tuple(mix(a, b) for a, b in zip(lower.force, upper.force)),
+                        mix(lower.gain_angle, upper.gain_angle), mix(lower.gain_spring, upper.gain_spring))
 
     # -- batch -----------------------------------------------------------------------
     def run(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
@@ -867,7 +924,7 @@ def smooth_states(forward: KalmanObserver, steps: list) -> NDArray[np.float64]:
         if interval_ns is None:
             continue                      # a restart: segments are smoothed apart
         posterior = steps[k][4]
-        model = forward._model_between(interval_ns)
+        model, _ = forward._model_between(interval_ns)
         a = model.transition.A
         if prior is None and posterior is None:      # both settled: one gain per interval
             gain = gains.get(interval_ns)

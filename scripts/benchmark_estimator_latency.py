@@ -4,12 +4,12 @@
 One run, four processes on an isolated DDS domain (localhost only):
 
 - publisher: /stage/x/joint_states and /stage/y/joint_states at --rate Hz each for --duration s,
-  header.stamp = publish time;
+  header.stamp = the sample's scheduled time (the contract's sample time; a late publisher shows as latency);
 - relay: JointState in -> WrenchStamped out on /bench/<a>/relay with the same stamp, no maths
   (the floor that rclpy and DDS set);
-- force_estimator: the real node (default Kalman observer), publishing /stage/<a>/external_force; the joint states replay the thesis's
-  motor-driven simulation, stamped with the publish time (so the stamps jitter like real ones);
-- measurer: subscribes to both outputs, latency = receive time - stamp.
+- force_estimator: the real node (default Kalman observer), publishing /stage/<a>/external_force; the joint states
+  replay the thesis's motor-driven simulation as one continuous trajectory;
+- measurer: subscribes to both outputs on a data loop (rfsea_ros.dataloop), latency = receive time - stamp.
 
 Both sinks see the same input stream at the same time, so their figures compare like with like.
 Target: no lost samples, estimator p99 within 1.5x the relay's p99.
@@ -50,7 +50,10 @@ def role_publisher(rate: float, duration: float, expect_subscribers: int) -> Non
     import rfsea_core
     from rfsea_core.scenarios import scenario
     params = rfsea_core.ActuatorParams()
-    sim = scenario("thesis_drive").run(params, 1.0 / rate)  # a physical trajectory, replayed in a loop
+    import dataclasses
+    # one continuous physical trajectory for the whole run (a looped one jumps at each loop,
+    # which the observers' innovation gate rightly refuses)
+    sim = dataclasses.replace(scenario("thesis_drive"), duration_s=duration + 1.0).run(params, 1.0 / rate)
     rows = list(zip(sim.motor_angle.tolist(), sim.spring_deformation.tolist(), sim.motor_torque.tolist()))
     messages = {a: JointState(name=[f"{a}_motor", f"{a}_spring"], position=[0.0, 0.0], effort=[0.0, 0.0])
                 for a in AXES}
@@ -58,10 +61,14 @@ def role_publisher(rate: float, duration: float, expect_subscribers: int) -> Non
     end = time.monotonic() + duration
     state = {"k": 0}
 
+    start_ns = time.time_ns()
+
     def tick() -> None:
         k = state["k"]
         state["k"] += 1
-        stamp = time.time_ns()
+        # the sample's time, as the contract has it: when it was due, whether or not the
+        # publisher was on time (latency = receive time - stamp then includes the publisher's lateness)
+        stamp = start_ns + int(round(k * 1e9 / rate))
         for a in AXES:
             msg = messages[a]
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
@@ -110,44 +117,40 @@ def role_relay() -> None:
 
 
 def role_measurer(duration: float, warmup: float) -> None:
-    """Receives both sinks' outputs as raw CDR (the stamp is read straight from the bytes and the
-    queue drained per wake-up), so that the measurer itself is not what falls behind."""
+    """Receives both sinks' outputs as raw CDR on a data loop of its own (the stamp read straight
+    from the bytes), so that the measurer itself is not what falls behind."""
     import struct
 
     import numpy as np
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from rfsea_ros.node_support import data_subscription, sensor_qos
+    from rfsea_ros.dataloop import DataLoop
+    from rfsea_ros.node_support import sensor_qos
 
     stamp_of = struct.Struct("<iI").unpack_from
     rclpy.init()
     node = rclpy.create_node("bench_measurer")
+    loop = DataLoop(node)
     sinks = {"relay": "/bench/{a}/relay", "force_estimator": "/stage/{a}/external_force"}
     records: dict[tuple[str, str], list[tuple[int, int]]] = {(s, a): [] for s in sinks for a in AXES}
-    subscriptions = {}
     for sink, pattern in sinks.items():
         for a in AXES:
-            def store(data, key=(sink, a)) -> None:
-                rows = records[key]
+            def store(data, rows=records[(sink, a)]) -> None:
                 sec, nanosec = stamp_of(data, 4)
                 rows.append((sec * 1_000_000_000 + nanosec, time.time_ns()))
-                subscription = subscriptions[key]
-                with subscription.handle:
-                    while (taken := subscription.handle.take_message(WrenchStamped, True)) is not None:
-                        sec, nanosec = stamp_of(taken[0], 4)
-                        rows.append((sec * 1_000_000_000 + nanosec, time.time_ns()))
-            subscriptions[(sink, a)] = data_subscription(node, WrenchStamped, pattern.format(a=a), store,
-                                                         sensor_qos(1000), raw=True)
+            loop.subscribe(WrenchStamped, pattern.format(a=a), store, sensor_qos(1000))
+    loop.start()
     end = time.monotonic() + duration + 60
     idle_since = time.monotonic()
     last_total = 0
     while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(0.05)
         total = sum(len(v) for v in records.values())
         if total != last_total:
             last_total, idle_since = total, time.monotonic()
         elif total and time.monotonic() - idle_since > 3.0:
             break
+    loop.destroy()
     result = {}
     for (sink, a), rows in records.items():
         if not rows:

@@ -4,9 +4,12 @@
 1. Accuracy: for each scenario, the RMS error against the true force of the
    spring force, the thesis LFO, the full LFO, the thesis Kalman, the default
    Kalman and the smoother, with and without encoder quantization.
-2. Streaming cost per sample per axis of each observer's ``update``, side by
+2. Runs of lost samples (the live-robustness targets), a long gap, corrupt
+   readings, and how fast an observer is ready after it is built.
+3. Streaming cost per sample per axis of each observer's ``update``, side by
    side in one run with filterpy's KalmanFilter (predict + update) on the same
-   model, the same sample count and the same inputs.
+   model, the same sample count and the same inputs; and of the Kalman
+   observer's full-covariance step (after a gap).
 
 Run:  .venv/bin/python scripts/benchmark_observers.py [--samples 20000] [--repeats 5]
 """
@@ -55,6 +58,91 @@ def dropped_samples_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
                 stamps_ns=stamps)
             row += f"{np.sqrt(np.mean((estimate - result.external_force[keep])[start:] ** 2)):>12.3f}"
         print(row)
+    print()
+
+
+def lost_runs(n: int, length: int, every: int, offset: int = 137) -> np.ndarray:
+    keep = np.ones(n, bool)
+    for start in range(offset, n, every):
+        keep[start:start + length] = False
+    return keep
+
+
+#: The live-robustness cases: (label, kept-sample mask maker, target RMS N).
+LOSS_CASES = [
+    ("10 ms lost every ~100 ms", lambda n: lost_runs(n, 10, 100), 1.0),
+    ("25 ms lost every ~150 ms", lambda n: lost_runs(n, 25, 150), 1.0),
+    ("60 ms lost every ~400 ms", lambda n: lost_runs(n, 60, 400), 2.0),
+    ("one 0.5 s gap", lambda n: np.r_[np.ones(2500, bool), np.zeros(500, bool), np.ones(n - 3000, bool)], 2.0),
+]
+
+
+def lost_runs_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
+    """RMS error over the received samples (after 0.2 s), thesis case B for 6 s, quantized."""
+    import dataclasses
+    sim = dataclasses.replace(SCENARIOS["thesis_drive"], duration_s=6.0).run(params, dt)
+    n = sim.stamps_ns.size
+    print("Runs of lost samples, thesis_drive (quantized, 6 s): RMS error [N] over the received samples after 0.2 s")
+    print(f"{'case':<28}{'spring':>9}{'lfo':>9}{'kalman':>9}{'max err':>9}{'std max':>9}{'target':>8}")
+    for label, make, target in LOSS_CASES:
+        keep = make(n)
+        stamps = sim.stamps_ns[keep]
+        late = stamps >= 200_000_000
+        truth = sim.external_force[keep][late]
+        args = (sim.motor_angle[keep], sim.spring_deformation[keep], sim.motor_torque[keep])
+        lfo = rfsea_core.make_observer("lfo", params, dt).run(*args, stamps_ns=stamps)[late]
+        record = rfsea_core.make_observer("kalman", params, dt).run_detailed(*args, stamps_ns=stamps)
+        kalman = record.force[late]
+        spring = params.spring_stiffness * sim.spring_deformation[keep][late]
+        rms = lambda e: float(np.sqrt(np.mean(e ** 2)))  # noqa: E731
+        error = rms(kalman - truth)
+        print(f"{label:<28}{rms(spring - truth):>9.2f}{rms(lfo - truth):>9.2f}{error:>9.3f}"
+              f"{np.abs(kalman - truth).max():>9.1f}{np.nanmax(record.std[late]):>9.1f}"
+              f"{f'<= {target:g}':>8} {'met' if error <= target else 'NOT met'}")
+    print()
+
+
+def corrupt_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
+    """One corrupt reading at 2 s in case B: the largest error within 0.5 s, and after."""
+    sim = SCENARIOS["thesis_drive"].run(params, dt)
+    k = 2000
+    cases = {"spring encoder +1 mm": (1, 1e-3), "motor encoder +100 counts": (0, 100 * params.motor_angle_quantum),
+             "motor angle 1e300": (0, 1e300)}
+    print("One corrupt reading at 2 s, thesis_drive (quantized): largest |error| [N]")
+    print(f"{'reading':<28}{'rejected as':>14}{'within 0.5 s':>14}{'later':>9}{'target':>10}")
+    for label, (column, value) in cases.items():
+        readings = [sim.motor_angle.copy(), sim.spring_deformation.copy()]
+        readings[column][k] = value if value == 1e300 else readings[column][k] + value
+        obs = rfsea_core.make_observer("kalman", params, dt)
+        estimate, reason = np.empty(sim.stamps_ns.size), "-"
+        for i in range(sim.stamps_ns.size):
+            try:
+                estimate[i] = obs.update(readings[0][i], readings[1][i], sim.motor_torque[i], int(sim.stamps_ns[i]))
+            except rfsea_core.SampleRejected as err:
+                estimate[i], reason = obs.estimate, err.reason
+        error = np.abs(estimate - sim.external_force)
+        within = error[k:k + 500].max()
+        print(f"{label:<28}{reason:>14}{within:>14.2f}{error[k + 500:].max():>9.2f}{'<= 20':>10} "
+              f"{'met' if within <= 20 else 'NOT met'}")
+    print()
+
+
+def startup_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
+    """How long building an observer takes, and how many samples until its std has settled."""
+    sim = SCENARIOS["thesis_drive"].run(params, dt)
+    print("Start-up, thesis_drive (quantized)")
+    for kind in ("kalman", "lfo"):
+        start = time.perf_counter()
+        obs = rfsea_core.make_observer(kind, params, dt)
+        built = time.perf_counter() - start
+        record = obs.run_detailed(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
+        line = f"  {kind:<8} built in {built * 1e3:.1f} ms"
+        if kind == "kalman":
+            settled = int(np.argmax(record.std <= 1.1 * obs.force_std))
+            error = np.abs(record.force - sim.external_force)
+            line += (f"; std within 10 % of its steady {obs.force_std:.2f} N after {settled} samples; "
+                     f"largest error after 50 ms {error[50:].max():.1f} N, after 200 ms {error[200:].max():.1f} N")
+        print(line)
     print()
 
 
@@ -120,7 +208,7 @@ def time_filterpy(observer: rfsea_core.KalmanObserver, columns: list[tuple[float
     for _ in range(repeats):
         kf = KalmanFilter(dim_x=design.n_states, dim_z=2, dim_u=1)
         kf.F, kf.B, kf.H, kf.Q, kf.R = ad, bd, c, qd, r
-        kf.P = observer.steady.prior.copy()
+        kf.P = observer.steady.prior.copy()      # the steady gain from the start, like the fast path
         start = time.perf_counter()
         previous = torques[0]
         for z, u in zip(measurements, torques):
@@ -132,16 +220,17 @@ def time_filterpy(observer: rfsea_core.KalmanObserver, columns: list[tuple[float
 
 
 def cost_table(params: rfsea_core.ActuatorParams, dt: float, samples: int, repeats: int) -> None:
-    result = SCENARIOS["thesis_drive"].run(params, dt)
-    n = min(samples, result.stamps_ns.size)
-    reps = int(np.ceil(samples / n))
-    columns = list(zip(np.tile(result.motor_angle[:n], reps).tolist(),
-                       np.tile(result.spring_deformation[:n], reps).tolist(),
-                       np.tile(result.motor_torque[:n], reps).tolist()))[:samples]
+    import dataclasses
+    # one continuous trajectory (a tiled one jumps at each repeat, which the gate refuses)
+    result = dataclasses.replace(SCENARIOS["thesis_drive"], duration_s=samples * dt).run(params, dt)
+    columns = list(zip(result.motor_angle.tolist(), result.spring_deformation.tolist(),
+                       result.motor_torque.tolist()))[:samples]
     default = rfsea_core.make_observer("kalman", params, dt)
     rows = [("kalman (default, 7 states)", time_update(default, columns, repeats))]
     for kind in ("kalman_thesis", "lfo", "lfo_thesis"):
         rows.append((kind, time_update(rfsea_core.make_observer(kind, params, dt), columns, repeats)))
+    full = rfsea_core.make_observer("kalman", params, dt, settled_tolerance=0.0)
+    rows.append(("kalman, full covariance (after gaps)", time_update(full, columns, repeats)))
     filterpy_cost = time_filterpy(default, columns, repeats)
     rows.append(("filterpy KalmanFilter, same model", filterpy_cost))
     print(f"Streaming cost per sample per axis (best of {repeats} runs of {samples} samples, one process)")
@@ -164,6 +253,9 @@ def main() -> None:
         accuracy_table(params, dt)
         dropped_samples_table(params, dt)
         jitter_table(params, dt)
+        lost_runs_table(params, dt)
+        corrupt_table(params, dt)
+        startup_table(params, dt)
     cost_table(params, dt, args.samples, args.repeats)
 
 
