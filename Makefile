@@ -14,7 +14,7 @@ $(INSTALLED): setup.py setup.cfg package.xml
 	$(PY) -m pip install --quiet -e ".[ros,test]"
 	@touch $@
 
-# The live simulated stage (10 s, both axes, motor driven, 50 N at 1 Hz), then the offline
+# The live simulated stage (10 s at 1 kHz, both axes, motor driven, 50 N at 1 Hz), then the offline
 # comparison of every estimator on the thesis's cases with plots in out/demo/plots.
 demo: $(INSTALLED)
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/stage --ros-args -p duration_s:=10.0 --log-level warn
@@ -26,6 +26,7 @@ test: $(INSTALLED)
 benchmark: $(INSTALLED)
 	$(PY) scripts/benchmark_observers.py
 	$(PY) scripts/benchmark_estimator_latency.py
+	$(PY) scripts/fault_injection.py --busy
 
 bags: $(INSTALLED)
 	$(VENV)/bin/rfsea simulate thesis_drive fast_push --axes x -o bags --overwrite

@@ -45,7 +45,8 @@ def test_running_stage_keeps_the_topic_contract(graph):
     probe.record("/stage/external_force", WrenchStamped)
     probe.record("/diagnostics", DiagnosticArray)
     graph.add(probe)
-    for node in build_stage(values).nodes:
+    stage = build_stage(values)
+    for node in stage.nodes:
         graph.add(node)
     wait_for(lambda: probe.count("/stage/y/external_force") > 1.5 * RATE, 30, "1.5 s of estimates")
     time.sleep(0.3)
@@ -98,6 +99,12 @@ def test_running_stage_keeps_the_topic_contract(graph):
         s = stamp_ns(m)
         assert m.header.frame_id == "stage" and m.wrench.force.z == 0.0
         assert m.wrench.force.x == x[s] and m.wrench.force.y == y[s]
+
+    # in one process the plant hands every reading to its driver, which estimates every one of them
+    for driver in stage.drivers:
+        stats = driver.estimation.stats
+        assert stats.received == driver._readings and stats.accepted == stats.received
+        assert driver._readings >= stage.plant.samples - 5   # (the last few may be on their way)
 
     expected = {"rfsea sim_plant", "rfsea actuator x", "rfsea actuator y", "rfsea force_estimator x",
                 "rfsea force_estimator y"}
