@@ -31,13 +31,13 @@ setup(
     zip_safe=True,
     entry_points={
         "console_scripts": [
-            "rfsea = rfsea_ros.cli:main",
-            "actuator_driver = rfsea_ros.actuator_driver:main",
-            "sim_plant = rfsea_ros.sim_plant:main",
-            "force_estimator = rfsea_ros.force_estimator:main",
-            "torque_profile = rfsea_ros.torque_profile:main",
-            "stage = rfsea_ros.stage:main",
-            "bag_player = rfsea_ros.bag_player:main",
+            "rfsea = rfsea_ros.cli.main:main",
+            "actuator_driver = rfsea_ros.nodes.actuator_driver:main",
+            "sim_plant = rfsea_ros.nodes.sim_plant:main",
+            "force_estimator = rfsea_ros.nodes.force_estimator:main",
+            "torque_profile = rfsea_ros.nodes.torque_profile:main",
+            "stage = rfsea_ros.nodes.stage:main",
+            "bag_player = rfsea_ros.nodes.bag_player:main",
         ],
     },
 )

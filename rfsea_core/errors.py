@@ -1,8 +1,9 @@
 """The one exception hierarchy of rfsea_core.
 
-Every error a user can cause (a bad parameter, a malformed bag, a sample that
+Every error a user can cause (a bad parameter, bad signals, a sample that
 cannot be used) is an :class:`RfseaError`, so that command-line tools and nodes
 can catch it at their edge and print a one-line reason instead of a traceback.
+(The bag tools add theirs, :class:`rfsea_ros.bag.errors.BagError`.)
 """
 
 from __future__ import annotations
@@ -33,7 +34,3 @@ class SampleRejected(RfseaError):
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)
         self.reason = reason
-
-
-class BagError(RfseaError):
-    """A bag cannot be read or written (missing, wrong topics, existing output...)."""

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from typing import Any, Union
 
-from .errors import ParameterError
-from .kalman import KalmanObserver, RtsSmoother, kalman_observer, thesis_kalman_observer
-from .observers import LinearObserver, load_force_observer
-from .params import ActuatorParams
+from rfsea_core.errors import ParameterError
+from rfsea_core.kalman import kalman_observer, KalmanObserver, RtsSmoother, thesis_kalman_observer
+from rfsea_core.observers import LinearObserver, load_force_observer
+from rfsea_core.params import ActuatorParams
 
 Observer = Union[LinearObserver, KalmanObserver, RtsSmoother]
 

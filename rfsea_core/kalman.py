@@ -56,11 +56,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from .errors import ParameterError, RfseaError, SampleRejected
-from .model import continuous_state_space, zoh
-from .observers import (RESTART, IntervalGrid, ObserverRecord, SampleClock, check_interval,
-                        check_observer_timing, check_sample, run_streaming, validated_columns)
-from .params import ActuatorParams
+from rfsea_core.errors import ParameterError, RfseaError, SampleRejected
+from rfsea_core.model import continuous_state_space, zoh
+from rfsea_core.observers import (RESTART, check_observer_timing, check_sample, IntervalGrid, ObserverRecord, run_streaming, SampleClock)
+from rfsea_core.params import ActuatorParams
+from rfsea_core.validation import (check_interval, non_negative_number, non_negative_values, positive_integer, positive_number, validated_columns)
 
 ForceModel = Literal["constant", "integrated_random_walk", "double_integrated_random_walk"]
 
@@ -170,8 +170,8 @@ class KalmanDesign:
                                  f"got {self.force_model!r}")
         check_interval(self.dt)
         n = self.n_states
-        _check_nonnegative("process_noise", self.process_noise_density, n)
-        _check_nonnegative("measurement_noise", self.measurement_variance, 2)
+        non_negative_values(self.process_noise_density, "process_noise", n)
+        non_negative_values(self.measurement_variance, "measurement_noise", 2)
         if not any(v > 0 for v in self.process_noise_density[FORCE:]):
             raise ParameterError("parameter 'process_noise' must let the external force vary "
                                  "(its force entries are all zero)")
@@ -320,21 +320,6 @@ def measurement_update(prior: NDArray, c: NDArray, r: NDArray) -> tuple[NDArray,
     return gain, 0.5 * (posterior + posterior.T)
 
 
-def _check_nonnegative(name: str, values: Sequence[float], length: int) -> None:
-    if len(values) != length:
-        raise ParameterError(f"parameter '{name}' needs {length} values, got {len(values)}")
-    for v in values:
-        if isinstance(v, bool) or not (isinstance(v, numbers.Real) and math.isfinite(v) and v >= 0):
-            raise ParameterError(f"parameter '{name}' values must be finite and >= 0, got {v!r}")
-
-
-def _check_positive(name: str, value: object, *, integer: bool = False) -> None:
-    kind = numbers.Integral if integer else numbers.Real
-    if isinstance(value, bool) or not isinstance(value, kind) or not (math.isfinite(value) and value > 0):
-        raise ParameterError(f"parameter '{name}' must be a finite {'integer' if integer else 'number'} > 0, "
-                             f"got {value!r}")
-
-
 def encoder_measurement_variance(params: ActuatorParams, motor_angle_noise_std: float = 0.0,
                                  spring_deformation_noise_std: float = 0.0) -> tuple[float, float]:
     """Per-sample variance of the encoder readings: quantum^2/12 plus white noise."""
@@ -472,10 +457,10 @@ class KalmanObserver:
                                                         and 0.0 <= settled_tolerance < 1.0):
             raise ParameterError(f"parameter 'settled_tolerance' must be in [0, 1), got {settled_tolerance!r}")
         self.settled_tolerance = float(settled_tolerance)
-        _check_positive("gate_sigma", gate_sigma)
-        _check_positive("outlier_run_limit", outlier_run_limit, integer=True)
-        _check_positive("lost_torque_factor", lost_torque_factor)
-        _check_positive("initial_std_n", initial_std_n)
+        positive_number(gate_sigma, "gate_sigma")
+        positive_integer(outlier_run_limit, "outlier_run_limit")
+        positive_number(lost_torque_factor, "lost_torque_factor")
+        positive_number(initial_std_n, "initial_std_n")
         self.design = design
         self.name = name
         self.dt = design.dt
@@ -829,10 +814,8 @@ def kalman_observer(params: ActuatorParams, dt: float = 1e-3, *, force_bandwidth
     to :class:`KalmanObserver` (``reset_after_s``, ``gate_sigma``, ...).
     """
     check_interval(dt)
-    for name, value in (("motor_angle_noise_std", motor_angle_noise_std),
-                        ("spring_deformation_noise_std", spring_deformation_noise_std)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (value >= 0 and math.isfinite(value)):
-            raise ParameterError(f"parameter '{name}' must be a finite number >= 0, got {value!r}")
+    non_negative_number(motor_angle_noise_std, "motor_angle_noise_std")
+    non_negative_number(spring_deformation_noise_std, "spring_deformation_noise_std")
     variance = encoder_measurement_variance(params, motor_angle_noise_std, spring_deformation_noise_std)
     if force_model not in FORCE_MODEL_ORDER:
         raise ParameterError(f"parameter 'force_model' must be one of {', '.join(FORCE_MODEL_ORDER)}, "
@@ -854,8 +837,8 @@ def thesis_kalman_observer(params: ActuatorParams, dt: float = 1e-3, *,
     """
     check_interval(dt)
     measurement, process = tuple(measurement_noise), tuple(process_noise)
-    _check_nonnegative("measurement_noise", measurement, 2)
-    _check_nonnegative("process_noise", process, 5)
+    non_negative_values(measurement, "measurement_noise", 2)
+    non_negative_values(process, "process_noise", 5)
     design = KalmanDesign(params, "constant", tuple(float(v) for v in process),
                           (float(measurement[0]) / dt, float(measurement[1]) / dt), dt)
     return KalmanObserver(design, name="kalman_thesis", **options)

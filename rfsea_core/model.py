@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
-from .errors import InputError
-from .params import ActuatorParams
+from rfsea_core.errors import InputError
+from rfsea_core.params import ActuatorParams
 
 #: Names of the state, input and output vectors of :func:`continuous_state_space`.
 STATE_NAMES = ("motor_angle", "spring_deformation", "motor_velocity", "spring_velocity")

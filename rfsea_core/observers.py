@@ -45,8 +45,9 @@ from typing import Callable, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputError, ParameterError, SampleRejected
-from .params import ActuatorParams
+from rfsea_core.errors import ParameterError, SampleRejected
+from rfsea_core.params import ActuatorParams
+from rfsea_core.validation import check_interval, validated_columns
 
 _INF = math.inf
 
@@ -176,51 +177,15 @@ class SampleClock:
             self.last_ns += interval_ns
 
 
-def check_interval(dt: float, name: str = "dt") -> float:
-    """A sample interval in seconds (finite, > 0), or ParameterError naming it."""
-    if not (isinstance(dt, numbers.Real) and not isinstance(dt, bool) and math.isfinite(dt) and dt > 0):
-        raise ParameterError(f"parameter '{name}' must be a finite number of seconds > 0, got {dt!r}")
-    return float(dt)
-
-
 def check_observer_timing(dt: float, reset_after_s: float, interval_resolution_s: float) -> None:
     """The timing settings every observer takes, checked together."""
     check_interval(dt)
-    if not (isinstance(reset_after_s, numbers.Real) and math.isfinite(reset_after_s) and reset_after_s > dt):
+    if not (isinstance(reset_after_s, numbers.Real) and not isinstance(reset_after_s, bool)
+            and math.isfinite(reset_after_s) and reset_after_s > dt):
         raise ParameterError(f"parameter 'reset_after_s' must exceed dt = {dt} s, got {reset_after_s!r}")
     if not (isinstance(interval_resolution_s, (int, float)) and 1e-9 <= interval_resolution_s <= dt):
         raise ParameterError("parameter 'interval_resolution_s' must be between 1 ns and dt, "
                              f"got {interval_resolution_s!r}")
-
-
-def validated_columns(motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-                      stamps_ns: ArrayLike | None) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
-    """The batch inputs of ``run`` as an (n, 3) array and int64 stamps, or InputError saying what is wrong."""
-    arrays = [np.asarray(a, dtype=float) for a in (motor_angle, spring_deformation, motor_torque)]
-    names = ("motor_angle", "spring_deformation", "motor_torque")
-    for name, a in zip(names, arrays):
-        if a.ndim != 1:
-            raise InputError(f"{name} must be one-dimensional, got shape {a.shape}")
-    lengths = {a.size for a in arrays}
-    if len(lengths) != 1:
-        raise InputError("motor_angle, spring_deformation and motor_torque must have the same "
-                         f"length, got {[a.size for a in arrays]}")
-    for name, a in zip(names, arrays):
-        bad = np.flatnonzero(~np.isfinite(a))
-        if bad.size:
-            raise InputError(f"{name} has a NaN or infinite value at index {bad[0]}")
-    stamps = None
-    if stamps_ns is not None:
-        stamps = np.asarray(stamps_ns)
-        if stamps.shape != arrays[0].shape or not np.issubdtype(stamps.dtype, np.integer):
-            raise InputError(f"stamps_ns must be integers (ns), one per sample; got "
-                             f"{stamps.dtype} of shape {stamps.shape}")
-        steps = np.diff(stamps)
-        bad = np.flatnonzero(steps <= 0)
-        if bad.size:
-            raise InputError(f"stamps_ns must increase; sample {bad[0] + 1} is not after sample {bad[0]}")
-        stamps = stamps.astype(np.int64)
-    return np.column_stack(arrays), stamps
 
 
 def run_streaming(update: Callable[..., float], columns: NDArray[np.float64],

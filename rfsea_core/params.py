@@ -26,7 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from .errors import ParameterError
+from rfsea_core.errors import ParameterError
+from rfsea_core.validation import finite_number
 
 AXES = ("x", "y")
 
@@ -83,23 +84,10 @@ class ActuatorParams:
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
-                raise ParameterError(
-                    f"parameter '{field.name}' must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ParameterError(f"parameter '{field.name}' must be finite, got {value!r}")
-            object.__setattr__(self, field.name, float(value))
-        for name in _STRICTLY_POSITIVE:
-            if getattr(self, name) <= 0.0:
-                raise ParameterError(
-                    f"parameter '{name}' must be > 0 ({PARAMETER_DOCS[name]}), "
-                    f"got {getattr(self, name)!r}")
-        for name in _NON_NEGATIVE:
-            if getattr(self, name) < 0.0:
-                raise ParameterError(
-                    f"parameter '{name}' must be >= 0 ({PARAMETER_DOCS[name]}), "
-                    f"got {getattr(self, name)!r}")
+            name = field.name
+            value = finite_number(getattr(self, name), name, positive=name in _STRICTLY_POSITIVE,
+                                  minimum=0.0 if name in _NON_NEGATIVE else None, what=PARAMETER_DOCS[name])
+            object.__setattr__(self, name, value)
 
     def replace(self, **changes: float) -> "ActuatorParams":
         """A copy with some fields changed (validated again)."""

@@ -19,9 +19,10 @@ from typing import Callable, Mapping, NamedTuple, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputError, ParameterError
-from .model import continuous_state_space, discretize_zoh
-from .params import ActuatorParams
+from rfsea_core.errors import InputError, ParameterError
+from rfsea_core.model import continuous_state_space, discretize_zoh
+from rfsea_core.validation import check_interval, non_negative_number, positive_integer, positive_number
+from rfsea_core.params import ActuatorParams
 
 #: A signal is a constant, an array with one value per sample, or a function of
 #: time (seconds, numpy array in, array out).
@@ -51,9 +52,7 @@ class SensorModel:
 
     def __post_init__(self) -> None:
         for name in ("motor_angle_noise_std", "spring_deformation_noise_std", "load_cell_noise_std"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0.0):
-                raise ParameterError(f"parameter '{name}' must be a finite number >= 0, got {value!r}")
+            non_negative_number(getattr(self, name), name)
 
 
 @dataclass(frozen=True)
@@ -81,9 +80,7 @@ class EndStops:
 
     def __post_init__(self) -> None:
         for name in ("travel_m", "stiffness", "damping"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ParameterError(f"parameter '{name}' must be a finite number > 0, got {value!r}")
+            positive_number(getattr(self, name), name)
 
     def force(self, load_position: float, load_velocity: float) -> float:
         """The stops' force on the load, N (0 between them)."""
@@ -155,10 +152,8 @@ class AxisPlant:
     def __init__(self, params: ActuatorParams, dt: float = 1e-3, *, substeps: int = 1,
                  sensors: SensorModel = SensorModel(), seed: int | np.random.Generator | None = 0,
                  initial_state: ArrayLike | None = None, end_stops: EndStops | None = None) -> None:
-        if isinstance(dt, bool) or not (isinstance(dt, numbers.Real) and dt > 0.0 and math.isfinite(dt)):
-            raise ParameterError(f"parameter 'dt' must be a finite number > 0 s, got {dt!r}")
-        if isinstance(substeps, bool) or not (isinstance(substeps, numbers.Integral) and substeps >= 1):
-            raise ParameterError(f"parameter 'substeps' must be an integer >= 1, got {substeps!r}")
+        check_interval(dt)
+        positive_integer(substeps, "substeps")
         self.params = params
         self.dt = float(dt)
         self.substeps = substeps

@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from .errors import ParameterError, RfseaError
+from rfsea_core.errors import RfseaError
+from rfsea_core.validation import positive_integer, positive_number
 
 
 class TareWindow:
@@ -21,11 +22,8 @@ class TareWindow:
     """
 
     def __init__(self, samples: int, max_std: float) -> None:
-        if not (isinstance(samples, int) and samples >= 2):
-            raise ParameterError(f"parameter 'tare_window' must give at least 2 samples, got {samples!r}")
-        if not (max_std > 0 and math.isfinite(max_std)):
-            raise ParameterError(f"parameter 'tare_max_std' must be a finite number > 0 N, got {max_std!r}")
-        self.max_std = float(max_std)
+        positive_integer(samples, "tare_window", minimum=2)
+        self.max_std = positive_number(max_std, "tare_max_std")
         self._values: deque[float] = deque(maxlen=samples)
 
     def add(self, estimate: float) -> None:

@@ -9,7 +9,7 @@ One run, four processes on an isolated DDS domain (localhost only):
   (the floor that rclpy and DDS set);
 - force_estimator: the real node (default Kalman observer), publishing /stage/<a>/external_force; the joint states
   replay the thesis's motor-driven simulation as one continuous trajectory;
-- measurer: subscribes to both outputs on a data loop (rfsea_ros.dataloop), latency = receive time - stamp.
+- measurer: subscribes to both outputs on a data loop (rfsea_ros.ros.dataloop), latency = receive time - stamp.
 
 Both sinks see the same input stream at the same time, so their figures compare like with like.
 Target: no lost samples, estimator p99 within 1.5x the relay's p99.
@@ -36,7 +36,7 @@ AXES = ("x", "y")
 def role_publisher(rate: float, duration: float, expect_subscribers: int) -> None:
     import rclpy
     from sensor_msgs.msg import JointState
-    from rfsea_ros.node_support import sensor_qos
+    from rfsea_ros.ros.transport import sensor_qos
 
     rclpy.init()
     node = rclpy.create_node("bench_publisher")
@@ -96,7 +96,7 @@ def role_relay() -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
-    from rfsea_ros.node_support import WrenchPublisher, data_subscription, sensor_qos
+    from rfsea_ros.ros.transport import data_subscription, sensor_qos, WrenchPublisher
 
     rclpy.init()
     node = rclpy.create_node("bench_relay")
@@ -124,8 +124,8 @@ def role_measurer(duration: float, warmup: float) -> None:
     import numpy as np
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from rfsea_ros.dataloop import DataLoop
-    from rfsea_ros.node_support import sensor_qos
+    from rfsea_ros.ros.dataloop import DataLoop
+    from rfsea_ros.ros.transport import sensor_qos
 
     stamp_of = struct.Struct("<iI").unpack_from
     rclpy.init()

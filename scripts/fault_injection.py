@@ -100,8 +100,8 @@ class Recorder:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
-        from rfsea_ros.dataloop import DataLoop
-        from rfsea_ros.node_support import sensor_qos
+        from rfsea_ros.ros.dataloop import DataLoop
+        from rfsea_ros.ros.transport import sensor_qos
 
         rclpy.init()
         self.node = rclpy.create_node("fault_recorder")
@@ -111,7 +111,7 @@ class Recorder:
         self.applied: dict[str, list[tuple[float, float]]] = defaultdict(list)        # plant's actual current
         self.forces: dict[str, dict[int, dict[str, float]]] = defaultdict(dict)
         self.diagnostics: dict[str, dict[str, str]] = {}
-        from rfsea_ros.cdr import decode_float64, decode_joint_state, decode_wrench_stamped
+        from rfsea_ros.ros.cdr import decode_float64, decode_joint_state, decode_wrench_stamped
         for axis in "x":         # one axis: a recorder of both would load the machine it measures
             self.loop.subscribe(Float64, f"/stage/{axis}/hw/current_command",
                                 lambda raw, a=axis: self._keep(self.currents[a], decode_float64(raw)), sensor_qos())
@@ -184,8 +184,8 @@ class Recorder:
 FLOOD = r'''
 import sys, time, rclpy
 from std_msgs.msg import Float64
-from rfsea_ros.cdr import encode_float64
-from rfsea_ros.node_support import command_qos
+from rfsea_ros.ros.cdr import encode_float64
+from rfsea_ros.ros.transport import command_qos
 rclpy.init()
 node = rclpy.create_node("flooder", start_parameter_services=False)
 pub = node.create_publisher(Float64, "/stage/x/torque_command", command_qos())

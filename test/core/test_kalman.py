@@ -9,14 +9,12 @@ import pytest
 from filterpy.kalman import KalmanFilter
 from scipy import integrate, linalg
 
-from rfsea_core import (ActuatorParams, KalmanDesign, ParameterError, RfseaError, RtsSmoother,
-                        kalman_observer, make_observer, thesis_kalman_observer)
-from rfsea_core.kalman import (FORCE_MODEL_ORDER, THESIS_MEASUREMENT_NOISE, THESIS_PROCESS_NOISE,
-                               bandwidth_process_noise, encoder_measurement_variance)
+from rfsea_core import (ActuatorParams, kalman_observer, KalmanDesign, make_observer, ParameterError, RfseaError, RtsSmoother, thesis_kalman_observer)
+from rfsea_core.kalman import (FORCE_MODEL_ORDER, THESIS_MEASUREMENT_NOISE, THESIS_PROCESS_NOISE, bandwidth_process_noise, encoder_measurement_variance)
 from rfsea_core.plant import quantize
 from rfsea_core.scenarios import scenario
 
-from .core_support import first_order_form
+from test.core.core_support import first_order_form
 
 DT = 1e-3
 

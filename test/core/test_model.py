@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 from scipy import integrate, signal
 
-from rfsea_core import (ActuatorParams, InputError, continuous_state_space, discretize_zoh,
-                        load_position_per_torque, transfer_functions)
+from rfsea_core import (ActuatorParams, continuous_state_space, discretize_zoh, InputError, load_position_per_torque, transfer_functions)
 from rfsea_core import model
 
-from .core_support import TABLE_1, energy, equations_of_motion, first_order_form
+from test.core.core_support import TABLE_1, energy, equations_of_motion, first_order_form
 
 FREQUENCIES = np.logspace(-1, 3, 81)          # 0.1 ... 1000 Hz
 

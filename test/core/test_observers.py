@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from rfsea_core import (OBSERVER_KINDS, ActuatorParams, InputError, ParameterError, RfseaError,
-                        SampleRejected, load_force_observer, make_observer)
+from rfsea_core import (OBSERVER_KINDS, ActuatorParams, InputError, load_force_observer, make_observer, ParameterError, RfseaError, SampleRejected)
 
-from .core_support import ExactSampler, thesis_drive_torque, tustin
+from test.core.core_support import ExactSampler, thesis_drive_torque, tustin
 
 DT = 1e-3
 DT_NS = 1_000_000

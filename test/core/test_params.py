@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from rfsea_core import ActuatorParams, ParameterError, RfseaError, load_params
+from rfsea_core import ActuatorParams, load_params, ParameterError, RfseaError
 from rfsea_core.params import DEFAULT_TORQUE_CONSTANT, PARAMETER_DOCS
 
-from .core_support import ENCODER_QUANTA, TABLE_1
+from test.core.core_support import ENCODER_QUANTA, TABLE_1
 
 REPO = Path(__file__).resolve().parents[2]
 FIELDS = [f.name for f in dataclasses.fields(ActuatorParams)]

@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from rfsea_core import (AxisPlant, EndStops, InputError, ParameterError, SensorModel,
-                        StagePlant, simulate)
+from rfsea_core import AxisPlant, EndStops, InputError, ParameterError, SensorModel, simulate, StagePlant
 from rfsea_core.plant import quantize
 
-from .core_support import ExactSampler, first_order_form
+from test.core.core_support import ExactSampler, first_order_form
 
 EXACT = SensorModel(quantize=False)
 
@@ -265,7 +264,7 @@ def test_sensor_model_refuses_bad_noise(name, value):
 
 @pytest.mark.parametrize("dt", [0.0, -1e-3, math.nan, math.inf, "1e-3"])
 def test_bad_dt_is_refused(params, dt):
-    with pytest.raises(ParameterError, match="parameter 'dt' must be a finite number > 0 s"):
+    with pytest.raises(ParameterError, match="parameter 'dt' must be a finite number of seconds > 0"):
         AxisPlant(params, dt)
     with pytest.raises(ParameterError, match="parameter 'dt'"):
         simulate(params, 10, dt)

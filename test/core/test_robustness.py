@@ -10,12 +10,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from rfsea_core import (ActuatorParams, ParameterError, RecentSamples, SampleRejected, kalman_observer,
-                        make_observer)
+from rfsea_core import (ActuatorParams, kalman_observer, make_observer, ParameterError, RecentSamples, SampleRejected)
 from rfsea_core.kalman import lost_torque_shapes
 from rfsea_core.scenarios import SCENARIOS
 
-from .core_support import first_order_form
+from test.core.core_support import first_order_form
 
 DT = 1e-3
 SETTLE_NS = 200_000_000

@@ -19,7 +19,7 @@ os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(0, 101))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 import rclpy  # noqa: E402  (after the environment is set)
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor
 
 
 @pytest.fixture(scope="session")

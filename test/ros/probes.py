@@ -8,7 +8,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from rfsea_ros.node_support import sensor_qos
+from rfsea_ros.ros.transport import sensor_qos
 
 
 def stamp_ns(msg: Any) -> int:

@@ -14,12 +14,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 import rfsea_core
-from rfsea_ros.actuator_driver import ActuatorDriver
-from rfsea_ros.node_support import sensor_qos
-from rfsea_ros.sim_plant import SimPlant
+from rfsea_ros.nodes.actuator_driver import ActuatorDriver
+from rfsea_ros.ros.transport import sensor_qos
+from rfsea_ros.nodes.sim_plant import SimPlant
 
-from .conftest import call_service, wait_for
-from .probes import Probe
+from test.ros.conftest import call_service, wait_for
+from test.ros.probes import Probe
 
 PARAMS = rfsea_core.ActuatorParams()
 KT = PARAMS.torque_constant
@@ -175,7 +175,7 @@ def test_axis_y_from_the_command_line_is_the_y_axis(ros_context):
 def test_a_command_older_than_the_watchdog_timeout_is_dropped(rig):
     """The age of each command (from its source timestamp) is checked when it is taken: one
     sent longer ago than the watchdog timeout is never applied."""
-    from rfsea_ros.cdr import encode_float64
+    from rfsea_ros.ros.cdr import encode_float64
     driver, probe, torque, transition, state = rig
     transition(Transition.TRANSITION_CONFIGURE)
     transition(Transition.TRANSITION_ACTIVATE)
@@ -194,7 +194,7 @@ def test_a_command_older_than_the_watchdog_timeout_is_dropped(rig):
 
 
 def test_command_age_uses_the_source_timestamp_and_falls_back_on_reception():
-    from rfsea_ros.actuator_driver import command_age_s
+    from rfsea_ros.nodes.actuator_driver import command_age_s
     now = 10_000_000_000
     assert command_age_s({"source_timestamp": now - 300_000_000, "received_timestamp": now}, now) == pytest.approx(0.3)
     # a source clock ahead of ours: the reception time
@@ -205,7 +205,7 @@ def test_command_age_uses_the_source_timestamp_and_falls_back_on_reception():
 
 def test_commands_are_kept_one_deep(rig):
     driver, *_ = rig
-    from rfsea_ros.node_support import command_qos
+    from rfsea_ros.ros.transport import command_qos
     assert command_qos().depth == 1
     driver.trigger_configure()
     [(subscription, _, with_info)] = [entry for entry in driver._loop._subscriptions

@@ -11,8 +11,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from rfsea_core.errors import SampleRejected
-from rfsea_ros.cdr import JointStateDecoder, WrenchStampedEncoder
-from rfsea_ros.conversions import parse_joint_state
+from rfsea_ros.ros.cdr import JointStateDecoder, WrenchStampedEncoder
+from rfsea_ros.messages import parse_joint_state
 
 
 @pytest.mark.parametrize("frame_id", ["stage", "", "a", "a_much_longer_frame_name"])
@@ -82,7 +82,7 @@ def test_truncated_or_foreign_bytes_are_rejected_not_raised():
 @pytest.mark.parametrize("names,frame", [(["x_motor", "x_spring"], "stage"), (["y_motor_encoder", "y_spring_encoder"], ""),
                                          (["a", "bb", "ccc"], "f")])
 def test_encoded_joint_state_is_what_rclpy_deserializes(names, frame):
-    from rfsea_ros.cdr import JointStateEncoder
+    from rfsea_ros.ros.cdr import JointStateEncoder
     encoder = JointStateEncoder(names, frame)
     msg = deserialize_message(encoder.encode(1_234_000_000_567, (1.5, -2.5), (3.25, 4.0)), JointState)
     assert list(msg.name) == names and msg.header.frame_id == frame

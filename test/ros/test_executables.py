@@ -15,11 +15,11 @@ from std_msgs.msg import Float64
 
 import rfsea_core
 from rfsea_core.scenarios import scenario
-from rfsea_ros.simbag import write_simulation_bag
+from rfsea_ros.bag.simulated import write_simulation_bag
 from test.workspace import ros2run_resolve, sourced_environment
 
-from .conftest import wait_for
-from .probes import Probe
+from test.ros.conftest import wait_for
+from test.ros.probes import Probe
 
 
 class Process:

@@ -17,11 +17,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 import rfsea_core
 from rfsea_core.scenarios import scenario
-from rfsea_ros.force_estimator import ForceEstimator
-from rfsea_ros.node_support import sensor_qos
+from rfsea_ros.nodes.force_estimator import ForceEstimator
+from rfsea_ros.ros.transport import sensor_qos
 
-from .conftest import call_service, wait_for
-from .probes import Probe, stamp_ns
+from test.ros.conftest import call_service, wait_for
+from test.ros.probes import Probe, stamp_ns
 
 DT = 1e-3
 EPOCH = 1_800_000_000 * 1_000_000_000

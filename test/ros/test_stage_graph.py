@@ -10,10 +10,10 @@ from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 
 import rfsea_core
-from rfsea_ros.stage import build_stage
+from rfsea_ros.nodes.stage import build_stage
 
-from .conftest import wait_for
-from .probes import Probe, stamp_ns
+from test.ros.conftest import wait_for
+from test.ros.probes import Probe, stamp_ns
 
 RATE = 250.0
 PARAMS = rfsea_core.ActuatorParams()

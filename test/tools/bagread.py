@@ -6,7 +6,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 
 
 def read_all(path: Path) -> dict[str, list]:

@@ -9,9 +9,10 @@ import pytest
 
 import rfsea_core
 from rfsea_core.scenarios import scenario
-from rfsea_ros.bagio import BagWriter
-from rfsea_ros.conversions import joint_states_topic, make_joint_state
-from rfsea_ros.simbag import SIM_EPOCH_NS, write_simulation_bag
+from rfsea_ros.bag.writer import BagWriter
+from rfsea_ros.contract import joint_states_topic
+from rfsea_ros.messages import make_joint_state
+from rfsea_ros.bag.simulated import SIM_EPOCH_NS, write_simulation_bag
 
 DT = 1e-3
 

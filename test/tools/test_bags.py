@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from rfsea_ros.replay import replay
+from rfsea_ros.bag.replay import replay
 
-from .bagread import read_all, stamp_ns
+from test.tools.bagread import read_all, stamp_ns
 
 BAGS = Path(__file__).resolve().parents[2] / "bags"
 LENGTHS = {"thesis_drive": 3000, "fast_push": 1500}
@@ -26,7 +26,7 @@ def test_bag_has_the_documented_topics_and_length(name):
 
 
 def test_replaying_the_thesis_bag_shows_what_the_readme_says(tmp_path):
-    report = replay(BAGS / "thesis_drive", tmp_path / "out", quiet=True)
+    report = replay(BAGS / "thesis_drive", tmp_path / "out")
     spring, estimate, count = report.errors_against["x"]["load cell"]
     assert count == 3000
     assert spring > 20.0 and estimate < 1.0

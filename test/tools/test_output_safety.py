@@ -16,13 +16,14 @@ import pytest
 import yaml
 
 import rfsea_core
-from rfsea_core.errors import BagError, ParameterError
+from rfsea_ros.bag.errors import BagError
+from rfsea_core.errors import ParameterError
 from rfsea_core.scenarios import scenario
-from rfsea_ros.bagio import BagOutput
-from rfsea_ros.replay import replay
-from rfsea_ros.simbag import write_simulation_bag
+from rfsea_ros.bag.writer import BagOutput
+from rfsea_ros.bag.replay import replay
+from rfsea_ros.bag.simulated import write_simulation_bag
 
-from .bagread import read_all
+from test.tools.bagread import read_all
 
 
 def fingerprint(path: Path) -> dict[str, str]:
@@ -62,18 +63,18 @@ def guarded_bag(sim_bag):
 ])
 def test_an_output_that_is_contains_or_lies_inside_the_input_is_refused(guarded_bag, where, message):
     with pytest.raises(BagError, match=message):
-        replay(guarded_bag, where(guarded_bag), overwrite=True, quiet=True)
+        replay(guarded_bag, where(guarded_bag), overwrite=True)
 
 
 def test_symlinks_are_resolved(guarded_bag, tmp_path):
     link = tmp_path / "link_to_input"
     link.symlink_to(guarded_bag, target_is_directory=True)
     with pytest.raises(BagError, match="is the input bag"):
-        replay(guarded_bag, link, overwrite=True, quiet=True)
+        replay(guarded_bag, link, overwrite=True)
     parent_link = tmp_path / "parent_link"
     parent_link.symlink_to(guarded_bag.parent, target_is_directory=True)
     with pytest.raises(BagError, match="contains the input bag"):
-        replay(guarded_bag, parent_link, overwrite=True, quiet=True)
+        replay(guarded_bag, parent_link, overwrite=True)
 
 
 def test_overwrite_replaces_only_a_bag(guarded_bag, tmp_path):
@@ -81,12 +82,12 @@ def test_overwrite_replaces_only_a_bag(guarded_bag, tmp_path):
     folder.mkdir()
     (folder / "notes.txt").write_text("a week of work")
     with pytest.raises(BagError, match="exists and is not a bag; refusing to replace it"):
-        replay(guarded_bag, folder, overwrite=True, quiet=True)
+        replay(guarded_bag, folder, overwrite=True)
     assert (folder / "notes.txt").read_text() == "a week of work"
     plain = tmp_path / "plain_file"
     plain.write_text("keep me")
     with pytest.raises(BagError, match="not a bag"):
-        replay(guarded_bag, plain, overwrite=True, quiet=True)
+        replay(guarded_bag, plain, overwrite=True)
     assert plain.read_text() == "keep me"
 
 
@@ -94,25 +95,25 @@ def test_an_unwritable_or_missing_output_directory_is_refused_before_reading(tmp
     """The bag named here does not even exist: the output is checked first."""
     missing_input = tmp_path / "not_there"
     with pytest.raises(BagError, match="output directory .* does not exist"):
-        replay(missing_input, tmp_path / "nowhere" / "out", quiet=True)
+        replay(missing_input, tmp_path / "nowhere" / "out")
     monkeypatch.setattr(os, "access", lambda path, mode: False)     # (root may write anywhere)
     with pytest.raises(BagError, match="is not writable"):
-        replay(missing_input, tmp_path / "out", quiet=True)
+        replay(missing_input, tmp_path / "out")
 
 
 def test_parameters_are_checked_before_the_bag_is_read(tmp_path, sim_bag, monkeypatch):
-    import rfsea_ros.replay as module
+    import rfsea_ros.bag.replay as module
     def never(*args, **kwargs):
         raise AssertionError("the bag was read before the parameters were checked")
     monkeypatch.setattr(module, "read_stage_bag", never)
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    x:\n      load_mass: -3.0\n    y:\n      load_mass: 27.0\n")
     with pytest.raises(ParameterError, match="load_mass"):
-        replay(sim_bag, tmp_path / "out", params_file=bad, quiet=True)
+        replay(sim_bag, tmp_path / "out", params_file=bad)
     with pytest.raises(ParameterError, match="force_bandwidth_hz"):
-        replay(sim_bag, tmp_path / "out", settings={"force_bandwidth_hz": -1.0}, quiet=True)
+        replay(sim_bag, tmp_path / "out", settings={"force_bandwidth_hz": -1.0})
     with pytest.raises(BagError, match="unknown storage"):
-        replay(sim_bag, tmp_path / "out", storage="rosbag1", quiet=True)
+        replay(sim_bag, tmp_path / "out", storage="rosbag1")
     assert not (tmp_path / "out").exists()
 
 
@@ -139,7 +140,7 @@ def test_a_corrupt_metadata_file_is_a_one_line_error(sim_bag, tmp_path, corrupti
 
 def test_data_files_are_named_as_rosbag2_names_them(guarded_bag, tmp_path):
     out = tmp_path / "estimated"
-    replay(guarded_bag, out, quiet=True)
+    replay(guarded_bag, out)
     assert sorted(p.name for p in out.iterdir()) == ["estimated_0.mcap", "metadata.yaml"]
     info = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["relative_file_paths"] == ["estimated_0.mcap"]
@@ -147,7 +148,7 @@ def test_data_files_are_named_as_rosbag2_names_them(guarded_bag, tmp_path):
     assert read_all(out)["/stage/x/external_force"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "a hidden temporary was left"
     sqlite = tmp_path / "as_sqlite"
-    replay(guarded_bag, sqlite, storage="sqlite3", quiet=True)
+    replay(guarded_bag, sqlite, storage="sqlite3")
     assert (sqlite / "as_sqlite_0.db3").is_file()
 
 
@@ -159,9 +160,9 @@ def test_the_committed_example_bags_are_named_as_rosbag2_names_them():
 
 def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(guarded_bag, tmp_path, monkeypatch):
     out = tmp_path / "out"
-    replay(guarded_bag, out, quiet=True)
+    replay(guarded_bag, out)
     old = fingerprint(out)
-    import rfsea_ros.replay as module
+    import rfsea_ros.bag.replay as module
     original = module.BagWriter.write
 
     def failing(self, topic, timestamp, msg):
@@ -170,7 +171,7 @@ def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(guarded_ba
         return original(self, topic, timestamp, msg)
     monkeypatch.setattr(module.BagWriter, "write", failing)
     with pytest.raises(OSError, match="No space left"):
-        replay(guarded_bag, out, overwrite=True, quiet=True)
+        replay(guarded_bag, out, overwrite=True)
     assert fingerprint(out) == old
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "sim"]
 
@@ -180,7 +181,7 @@ def test_a_partial_left_by_a_killed_run_is_cleaned_by_the_next(guarded_bag, tmp_
                           text=True).stdout.strip()
     stale = tmp_path / f".out.rfsea-partial-{dead}"
     (stale / "out").mkdir(parents=True)
-    replay(guarded_bag, tmp_path / "out", quiet=True)
+    replay(guarded_bag, tmp_path / "out")
     assert not stale.exists()
 
 

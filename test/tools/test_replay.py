@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import rfsea_core
-from rfsea_core.errors import BagError
-from rfsea_ros.replay import replay
+from rfsea_ros.bag.errors import BagError
+from rfsea_ros.bag.replay import replay
 
-from .bagread import read_all, stamp_ns
-from .conftest import DT, write_joint_states
+from test.tools.bagread import read_all, stamp_ns
+from test.tools.conftest import DT, write_joint_states
 
 ESTIMATE_TOPICS = {"/stage/x/external_force", "/stage/y/external_force", "/stage/x/spring_force",
                    "/stage/y/spring_force", "/stage/external_force"}
@@ -23,7 +23,7 @@ ESTIMATE_TOPICS = {"/stage/x/external_force", "/stage/y/external_force", "/stage
 
 def test_output_has_every_input_topic_and_one_estimate_per_joint_state(sim_bag, tmp_path):
     out = tmp_path / "out"
-    replay(sim_bag, out, quiet=True)
+    replay(sim_bag, out)
     before, after = read_all(sim_bag), read_all(out)
     for topic, messages in before.items():
         assert len(after[topic]) == len(messages), topic
@@ -43,7 +43,7 @@ def test_output_has_every_input_topic_and_one_estimate_per_joint_state(sim_bag, 
 
 def test_estimates_equal_the_core_batch_observer_on_the_same_samples(sim_bag, tmp_path, simulated, params):
     out = tmp_path / "out"
-    replay(sim_bag, out, observer="kalman", quiet=True)
+    replay(sim_bag, out, observer="kalman")
     after = read_all(out)
     for axis in "xy":
         sim = simulated[axis]
@@ -57,7 +57,7 @@ def test_estimates_equal_the_core_batch_observer_on_the_same_samples(sim_bag, tm
 
 def test_combined_topic_has_one_message_per_stamp_with_both_axes(sim_bag, tmp_path):
     out = tmp_path / "out"
-    replay(sim_bag, out, quiet=True)
+    replay(sim_bag, out)
     after = read_all(out)
     combined = after["/stage/external_force"]
     x = {stamp_ns(m): m.wrench.force.x for _, m in after["/stage/x/external_force"]}
@@ -71,7 +71,7 @@ def test_combined_topic_has_one_message_per_stamp_with_both_axes(sim_bag, tmp_pa
 
 @pytest.mark.parametrize("observer", ["lfo", "smoother", "kalman_thesis", "lfo_thesis"])
 def test_every_observer_replays_and_kalman_beats_the_spring_force(sim_bag, tmp_path, observer):
-    report = replay(sim_bag, tmp_path / observer, observer=observer, quiet=True)
+    report = replay(sim_bag, tmp_path / observer, observer=observer)
     spring_rms, estimate_rms, count = report.errors_against["x"]["applied"]
     assert count == 500
     if observer == "smoother":
@@ -80,10 +80,10 @@ def test_every_observer_replays_and_kalman_beats_the_spring_force(sim_bag, tmp_p
 
 def test_sqlite3_input_and_output(sim_bag, tmp_path):
     sqlite_out = tmp_path / "as_sqlite"
-    replay(sim_bag, sqlite_out, storage="sqlite3", quiet=True)
+    replay(sim_bag, sqlite_out, storage="sqlite3")
     assert list(sqlite_out.glob("*.db3"))
     again = tmp_path / "from_sqlite"
-    replay(sqlite_out, again, quiet=True)
+    replay(sqlite_out, again)
     assert list(again.glob("*.mcap"))
     first, second = read_all(sqlite_out), read_all(again)
     assert [m.wrench.force.x for _, m in first["/stage/x/external_force"]] == \
@@ -92,8 +92,8 @@ def test_sqlite3_input_and_output(sim_bag, tmp_path):
 
 def test_replaying_a_replayed_bag_replaces_the_estimates(sim_bag, tmp_path):
     first, second = tmp_path / "first", tmp_path / "second"
-    replay(sim_bag, first, observer="lfo", quiet=True)
-    report = replay(first, second, observer="kalman", quiet=True)
+    replay(sim_bag, first, observer="lfo")
+    report = replay(first, second, observer="kalman")
     assert set(report.replaced_topics) == ESTIMATE_TOPICS
     after = read_all(second)
     assert len(after["/stage/x/external_force"]) == len(after["/stage/x/joint_states"])
@@ -101,13 +101,13 @@ def test_replaying_a_replayed_bag_replaces_the_estimates(sim_bag, tmp_path):
 
 def test_existing_output_is_refused_unless_overwrite(sim_bag, tmp_path):
     out = tmp_path / "out"
-    replay(sim_bag, out, quiet=True)
+    replay(sim_bag, out)
     with pytest.raises(BagError, match="exists; pass --overwrite"):
-        replay(sim_bag, out, quiet=True)
-    replay(sim_bag, out, observer="lfo", overwrite=True, quiet=True)
+        replay(sim_bag, out)
+    replay(sim_bag, out, observer="lfo", overwrite=True)
     assert not list(tmp_path.glob(".*"))  # no temporary or backup left behind
     with pytest.raises(BagError, match="is the input bag"):
-        replay(sim_bag, sim_bag, overwrite=True, quiet=True)
+        replay(sim_bag, sim_bag, overwrite=True)
 
 
 def test_bad_samples_are_counted_and_get_outputs_that_repeat_the_last_good_one(tmp_path, params, epoch):
@@ -119,7 +119,7 @@ def test_bad_samples_are_counted_and_get_outputs_that_repeat_the_last_good_one(t
     rows[11] = (rows[11][0], 0.0, 0.0, 0.0, None, [])               # no effort
     rows[14] = (rows[14][0], 0.0, math.inf, 0.0, ["a", "b"])       # wrong names (and an infinity)
     bag = write_joint_states(tmp_path / "bad", "x", rows, params.spring_stiffness)
-    report = replay(bag, tmp_path / "out", quiet=True)
+    report = replay(bag, tmp_path / "out")
     assert report.axes["x"].rejected == {"not_finite": 1, "duplicate_stamp": 1,
                                          "missing_effort": 1, "wrong_names": 1}
     out = read_all(tmp_path / "out")
@@ -144,7 +144,7 @@ def test_stamp_jumps_are_reported_and_later_samples_keep_their_order(tmp_path, p
     rows += [(epoch + k * 1_000_000 + 500_000, 0.0, 0.0, 0.0) for k in range(5)]   # back to the start
     logged = [epoch + k * 1_000_000 for k in range(len(rows))]      # the recorder's clock ran on
     bag = write_joint_states(tmp_path / "jumps", "x", rows, params.spring_stiffness, log_times=logged)
-    report = replay(bag, tmp_path / "out", quiet=True)
+    report = replay(bag, tmp_path / "out")
     table = report.table()
     assert "jump forward by 3599.991 s after joint state 9" in table
     assert "jump back by 3600.0" in table and "5 joint states before the previous stamp have no output" in table
@@ -153,13 +153,13 @@ def test_stamp_jumps_are_reported_and_later_samples_keep_their_order(tmp_path, p
 
 
 def test_bag_without_joint_states_names_the_topics_present(tmp_path, sim_bag):
-    from rfsea_ros.bagio import BagWriter
+    from rfsea_ros.bag.writer import BagWriter
     path = tmp_path / "other"
     with BagWriter(path) as writer:
         writer.add_topic("/chatter", "std_msgs/msg/String")
         writer.write("/chatter", 1, writer.typestore.types["std_msgs/msg/String"](data="hi"))
     with pytest.raises(BagError, match=r"no /stage/<axis>/joint_states topic.*/chatter"):
-        replay(path, tmp_path / "out", quiet=True)
+        replay(path, tmp_path / "out")
     assert not (tmp_path / "out").exists()
 
 

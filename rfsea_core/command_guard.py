@@ -1,11 +1,8 @@
-"""What the actuator hardware speaks: encoder counts and motor current.
+"""What the actuator driver enforces: torque and current limits, a command watchdog, travel limits.
 
-:class:`EncoderGeometry` turns raw counts into SI through the encoders'
-resolution and the drivetrain (motor encoder on the motor shaft; spring
-encoder on a spur gear driven by a timing belt over a pulley), and back for
-the simulator.  :class:`CommandGuard` is the actuator driver's safety logic
-(torque and current limits, command watchdog, travel limits), pure so that
-it is tested without ROS.
+:class:`CommandGuard` is the driver's safety logic, pure so that it is tested
+without ROS; :data:`LIMIT_DOCS` describes the :class:`DriveLimits` fields as
+parameters (``<axis>.limits.<name>`` of the driver).
 """
 
 from __future__ import annotations
@@ -14,67 +11,16 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .errors import ParameterError
-from .params import ActuatorParams
+from rfsea_core.errors import ParameterError
+from rfsea_core.validation import positive_number
 
-
-@dataclass(frozen=True)
-class EncoderGeometry:
-    """Encoder resolutions and the spring encoder's drivetrain.
-
-    Attributes
-    ----------
-    motor_counts_per_rev : int
-        Motor encoder counts per motor revolution (quadrature), counts.
-    spring_counts_per_rev : int
-        Spring encoder counts per encoder revolution, counts (13 bits: 8192).
-    spring_gear_ratio : float
-        Spur gear between the spring pulley and the spring encoder (4:1).
-    spring_pulley_radius : float
-        Pitch radius of the timing pulley that turns spring travel into
-        rotation, m.  0.052 m reproduces the thesis's simulation quantum
-        (9.97e-6 m); its hardware text gives 5.1 mm (see README).
-    """
-
-    motor_counts_per_rev: int = 20000
-    spring_counts_per_rev: int = 8192
-    spring_gear_ratio: float = 4.0
-    spring_pulley_radius: float = 0.052
-
-    def __post_init__(self) -> None:
-        for name in ("motor_counts_per_rev", "spring_counts_per_rev"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-                raise ParameterError(f"parameter '{name}' must be a positive integer, got {value!r}")
-        for name in ("spring_gear_ratio", "spring_pulley_radius"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 and math.isfinite(value)):
-                raise ParameterError(f"parameter '{name}' must be a finite number > 0, got {value!r}")
-
-    @property
-    def motor_angle_per_count(self) -> float:
-        """rad per motor encoder count."""
-        return 2.0 * math.pi / self.motor_counts_per_rev
-
-    @property
-    def spring_deformation_per_count(self) -> float:
-        """m of spring deformation per spring encoder count."""
-        return 2.0 * math.pi * self.spring_pulley_radius / (self.spring_counts_per_rev * self.spring_gear_ratio)
-
-    def to_si(self, motor_counts: int, spring_counts: int) -> tuple[float, float]:
-        """(theta_m rad, x_s m) from raw counts."""
-        return motor_counts * self.motor_angle_per_count, spring_counts * self.spring_deformation_per_count
-
-    def to_counts(self, motor_angle: float, spring_deformation: float) -> tuple[int, int]:
-        """Raw counts of an ideal encoder (rounded) at the given SI positions."""
-        return (int(round(motor_angle / self.motor_angle_per_count)),
-                int(round(spring_deformation / self.spring_deformation_per_count)))
-
-    def matches(self, params: ActuatorParams, rel_tol: float = 1e-6) -> bool:
-        """Whether the quanta the observers assume equal this geometry's."""
-        return (math.isclose(self.motor_angle_per_count, params.motor_angle_quantum, rel_tol=rel_tol)
-                and math.isclose(self.spring_deformation_per_count, params.spring_deformation_quantum,
-                                 rel_tol=rel_tol))
+#: Description and unit of every drive-limit parameter.
+LIMIT_DOCS: dict[str, str] = {
+    "torque_limit": "largest motor torque magnitude applied, N m",
+    "current_limit": "largest motor current magnitude commanded, A",
+    "watchdog_timeout_s": "no torque command for this long (steady clock) -> zero torque, s",
+    "travel_limit": "largest load travel from the start position, m",
+}
 
 
 @dataclass(frozen=True)
@@ -101,9 +47,7 @@ class DriveLimits:
 
     def __post_init__(self) -> None:
         for name in ("torque_limit", "current_limit", "watchdog_timeout_s", "travel_limit"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 and math.isfinite(value)):
-                raise ParameterError(f"parameter '{name}' must be a finite number > 0, got {value!r}")
+            positive_number(getattr(self, name), name)
 
 
 class GuardedCommand(NamedTuple):

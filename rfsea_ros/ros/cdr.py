@@ -16,7 +16,8 @@ import struct
 
 from rfsea_core.errors import SampleRejected
 
-from .conversions import FRAME_ID, JointSample, joint_sample
+from ..contract import FRAME_ID
+from ..messages import joint_sample, JointSample
 
 _LITTLE_ENDIAN_CDR = b"\x00\x01\x00\x00"
 _UINT32 = struct.Struct("<I")
@@ -139,7 +140,7 @@ class JointStateDecoder:
     """Reads one axis's ``/stage/<a>/joint_states`` from CDR into a :class:`JointSample`.
 
     Raises :class:`SampleRejected` with the reasons of
-    :func:`rfsea_ros.conversions.parse_joint_state`, and ``malformed`` for
+    :func:`rfsea_ros.messages.parse_joint_state`, and ``malformed`` for
     bytes that are not a little-endian CDR JointState.
     """
 

@@ -9,7 +9,7 @@ torque constant; a backend does no physics.
 To add your stage's bus (EtherCAT, CAN, serial), subclass
 :class:`ActuatorBackend` and select it with the driver's ``backend``
 parameter as ``"your_package.module:YourBackend"``; nothing else changes.
-A backend gets the driver's :class:`rfsea_ros.dataloop.DataLoop`: poll the
+A backend gets the driver's :class:`rfsea_ros.ros.dataloop.DataLoop`: poll the
 bus from it (``loop.every(period_s, poll)``) or subscribe through it, and
 call ``on_reading`` once per hardware sample from there (or from a thread
 of the bus library's: the driver's data path is thread-safe).
@@ -57,7 +57,7 @@ class ActuatorBackend(ABC):
     def open(self, loop: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
         """Start delivering readings to ``on_reading`` (one call per hardware sample).
 
-        ``loop`` is the driver's :class:`rfsea_ros.dataloop.DataLoop` (not yet
+        ``loop`` is the driver's :class:`rfsea_ros.ros.dataloop.DataLoop` (not yet
         started): add periodic polls or subscriptions to it here.
         """
 
@@ -83,8 +83,8 @@ class SimulatedBackend(ActuatorBackend):
 
         from rfsea_core.errors import SampleRejected
 
-        from .cdr import decode_joint_state
-        from .node_support import command_qos, sensor_qos
+        from ..ros.cdr import decode_joint_state
+        from ..ros.transport import command_qos, sensor_qos
 
         logger = loop.owner.get_logger()
 
@@ -103,7 +103,7 @@ class SimulatedBackend(ActuatorBackend):
 
     def write_current(self, amperes: float) -> None:
         if self._open:
-            from .cdr import encode_float64
+            from ..ros.cdr import encode_float64
             self._publisher.publish(encode_float64(float(amperes)))
 
     def close(self) -> None:

@@ -31,25 +31,26 @@ from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
 
 from rfsea_core.errors import ParameterError, RfseaError
-from rfsea_core.hardware import CommandGuard, GuardedCommand
+from rfsea_core.command_guard import CommandGuard, GuardedCommand
 
 from .backends import ActuatorBackend, EncoderReading, make_backend
-from .dataloop import DataLoop
-from .cdr import decode_float64
-from .conversions import FRAME_ID, JointSample, joint_names, joint_states_topic, torque_command_topic
-from .estimation import (ESTIMATOR_PARAMETERS, STREAMING_OBSERVERS, AxisEstimation, bias_topic,
-                         declare_estimator_parameters, estimator_settings)
-from .node_support import (ERROR, OK, WARN, DiagnosticsPublisher, JointStatePublisher,
-                           axis_name, axis_params, command_qos, current_values,
-                           declare_axis_parameters, diagnostic_status, drive_limits, encoder_geometry,
-                           latched_qos, number, print_help, sensor_qos, spin_node, wants_help, declare)
+from ..ros.dataloop import DataLoop
+from ..ros.cdr import decode_float64
+from ..contract import FRAME_ID, joint_names, joint_states_topic, torque_command_topic
+from ..messages import JointSample
+from ..ros.estimation import (ESTIMATOR_PARAMETERS, STREAMING_OBSERVERS, AxisEstimation, declare_estimator_parameters, estimator_settings)
+from ..contract import force_bias_topic
+from ..ros.diagnostics import ERROR, OK, WARN, diagnostic_status, DiagnosticsPublisher
+from ..ros.transport import command_qos, JointStatePublisher, latched_qos, sensor_qos
+from ..ros.parameters import (axis_name, axis_params, current_values, declare, declare_axis_parameters, drive_limits, encoder_geometry, number)
+from ..ros.executable import print_help, spin_node, wants_help
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 _NO_COMMAND = GuardedCommand(0.0, 0.0, False, False, False)
 
 
 class ActuatorDriver(LifecycleNode):
-    """Driver of one axis (parameter ``axis``); the hardware is a :mod:`rfsea_ros.backends` backend.
+    """Driver of one axis (parameter ``axis``); the hardware is a :mod:`rfsea_ros.nodes.backends` backend.
 
     ``backend`` (an :class:`ActuatorBackend` object) overrides the ``backend``
     parameter: the one-process ``stage`` hands its drivers the plant itself.
@@ -121,7 +122,7 @@ class ActuatorDriver(LifecycleNode):
         self._bias_sub = None
         if estimator_settings_ is not None:
             self.estimation = AxisEstimation(loop.node, self.axis, estimator_settings_, self.resolve_topic_name)
-            self._bias_sub = self.create_subscription(WrenchStamped, bias_topic(self.axis), self._on_bias,
+            self._bias_sub = self.create_subscription(WrenchStamped, force_bias_topic(self.axis), self._on_bias,
                                                       latched_qos())
         self._zero_position: float | None = None
         self._load_position = 0.0
@@ -328,7 +329,8 @@ def command_age_s(info: dict[str, Any], now_ns: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        from .node_support import ENCODER_DOCS, LIMIT_DOCS
+        from rfsea_core.encoders import ENCODER_DOCS
+        from rfsea_core.command_guard import LIMIT_DOCS
         from rfsea_core.params import PARAMETER_DOCS
         rows = [("axis", "x or y (default x); the node is named actuator_driver_<axis> from -p axis:=...; "
                          "with the axis only in a params file, name it too: -r __node:=actuator_driver_y"),

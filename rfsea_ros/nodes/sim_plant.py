@@ -18,7 +18,7 @@ must be true and the other nodes run with ``use_sim_time``.
 
 In one process (the ``stage`` executable) a driver may :meth:`SimPlant.connect`
 to an axis instead: it then gets each reading by a direct call and writes the
-current the same way (:class:`rfsea_ros.backends.InProcessPlantBackend`), as a
+current the same way (:class:`rfsea_ros.nodes.backends.InProcessPlantBackend`), as a
 driver on a fieldbus would, without a DDS hop that could lose samples.
 """
 
@@ -37,15 +37,15 @@ from rfsea_core.errors import ParameterError, RfseaError
 from rfsea_core.plant import AxisPlant, EndStops, SensorModel
 from rfsea_core.scenarios import SCENARIOS
 
-from .backends import EncoderReading, current_command_topic, encoder_names, encoders_topic
-from .cdr import decode_float64
-from .dataloop import DataLoop
-from .conversions import APPLIED_FORCE_TOPIC, load_cell_topic
-from .node_support import (OK, WARN, DiagnosticsPublisher, JointStatePublisher, WrenchPublisher, axis_list,
-                           axis_params, command_qos, data_publisher, data_subscription, number, current_values,
-                           declare, declare_axis_parameters,
-                           diagnostic_status, encoder_geometry, print_help, sensor_qos,
-                           spin_node, wants_help)
+from .backends import EncoderReading
+from ..contract import current_command_topic, encoder_names, encoders_topic
+from ..ros.cdr import decode_float64
+from ..ros.dataloop import DataLoop
+from ..contract import APPLIED_FORCE_TOPIC, load_cell_topic
+from ..ros.diagnostics import OK, WARN, diagnostic_status, DiagnosticsPublisher
+from ..ros.transport import (command_qos, data_publisher, data_subscription, JointStatePublisher, sensor_qos, WrenchPublisher)
+from ..ros.parameters import (axis_list, axis_params, current_values, declare, declare_axis_parameters, encoder_geometry, number)
+from ..ros.executable import print_help, spin_node, wants_help
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 

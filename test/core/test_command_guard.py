@@ -7,7 +7,8 @@ import math
 import pytest
 
 from rfsea_core import ActuatorParams, ParameterError
-from rfsea_core.hardware import CommandGuard, DriveLimits, EncoderGeometry
+from rfsea_core.command_guard import CommandGuard, DriveLimits
+from rfsea_core.encoders import EncoderGeometry
 
 KT = 0.0136
 

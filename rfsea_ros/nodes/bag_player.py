@@ -16,11 +16,13 @@ from typing import Any
 
 from rclpy.node import Node
 
-from rfsea_core.errors import BagError, ParameterError
+from rfsea_ros.bag.errors import BagError
+from rfsea_core.errors import ParameterError
 
-from .bagio import open_reader
-from .node_support import (data_publisher, declare, latched_qos, number, print_help, sensor_qos, spin_node,
-                           wants_help)
+from ..bag.reader import open_reader
+from ..ros.transport import data_publisher, latched_qos, sensor_qos
+from ..ros.parameters import declare, number
+from ..ros.executable import print_help, spin_node, wants_help
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 

@@ -30,7 +30,7 @@ does not jump.  Rejected samples (NaN, absurd values, wrong joint names,
 duplicate or out-of-order stamps, readings the innovation gate refuses) are
 counted in the diagnostics and get no output.
 
-The 1 kHz data path runs on a :class:`rfsea_ros.dataloop.DataLoop`: its
+The 1 kHz data path runs on a :class:`rfsea_ros.ros.dataloop.DataLoop`: its
 own thread and a companion node, ``<name>_data``, that no executor spins
 (an rclpy executor costs several times the observer per message).
 """
@@ -45,14 +45,15 @@ from rclpy.node import Node
 from rfsea_core.errors import ParameterError, RfseaError, SampleRejected
 from rfsea_core.tare import TareWindow
 
-from .cdr import JointStateDecoder, decode_wrench_stamped
-from .conversions import external_force_topic, joint_states_topic
-from .estimation import (ESTIMATOR_PARAMETERS, STREAMING_OBSERVERS, AxisEstimation, Combiner, EstimatorSettings,
-                         bias_topic, declare_estimator_parameters, estimator_settings)
-from .dataloop import DataLoop
-from .node_support import (OK, WARN, ERROR, DiagnosticsPublisher, ValidatedParameters, WrenchPublisher, axis_list,
-                           axis_params, current_values, declare, declare_axis_parameters, diagnostic_status,
-                           latched_qos, number, print_help, sensor_qos, spin_node, wants_help)
+from ..ros.cdr import decode_wrench_stamped, JointStateDecoder
+from ..contract import external_force_topic, joint_states_topic
+from ..ros.estimation import (ESTIMATOR_PARAMETERS, STREAMING_OBSERVERS, AxisEstimation, Combiner, declare_estimator_parameters, estimator_settings, EstimatorSettings)
+from ..contract import force_bias_topic
+from ..ros.dataloop import DataLoop
+from ..ros.diagnostics import ERROR, OK, WARN, diagnostic_status, DiagnosticsPublisher
+from ..ros.parameters import (axis_list, axis_params, current_values, declare, declare_axis_parameters, number, ValidatedParameters)
+from ..ros.transport import latched_qos, sensor_qos, WrenchPublisher
+from ..ros.executable import print_help, spin_node, wants_help
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 SOURCES = ("joint_states", "drivers")
@@ -87,7 +88,7 @@ class ForceEstimator(ValidatedParameters, Node):
         data, resolve = loop.node, self.resolve_topic_name
         self._combined_pub = WrenchPublisher(data, resolve(external_force_topic(None)), sensor_qos())
         self.combiner = Combiner(self.axes, lambda stamp, x, y: self._combined_pub.publish(stamp, x, y, 0.0))
-        self._bias_pubs = {a: WrenchPublisher(self, bias_topic(a), latched_qos()) for a in self.axes}
+        self._bias_pubs = {a: WrenchPublisher(self, force_bias_topic(a), latched_qos()) for a in self.axes}
         self.biases = {a: 0.0 for a in self.axes}
         self.estimations: dict[str, AxisEstimation] = {}
         self._driver_tares: dict[str, TareWindow] = {}

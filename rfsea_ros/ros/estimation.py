@@ -32,8 +32,11 @@ from rfsea_core.observers import RecentSamples
 from rfsea_core.params import ActuatorParams
 from rfsea_core.tare import TareWindow
 
-from .conversions import JointSample, external_force_topic, spring_force_topic
-from .node_support import ERROR, OK, WARN, WrenchPublisher, declare, number, sensor_qos
+from ..messages import JointSample
+from ..contract import external_force_topic, spring_force_topic
+from .diagnostics import ERROR, OK, WARN
+from .transport import sensor_qos, WrenchPublisher
+from .parameters import declare, number
 
 #: Observers that stream (the smoother needs a whole record: rfsea replay).
 STREAMING_OBSERVERS = ("kalman", "kalman_thesis", "lfo", "lfo_thesis")
@@ -53,11 +56,11 @@ ESTIMATOR_PARAMETERS: dict[str, tuple[Any, str]] = {
 }
 
 
-def std_topic(axis: str) -> str:
+def force_std_topic(axis: str) -> str:
     return f"/stage/{axis}/external_force_std"
 
 
-def bias_topic(axis: str) -> str:
+def force_bias_topic(axis: str) -> str:
     return f"/stage/{axis}/force_bias"
 
 
@@ -174,7 +177,7 @@ class AxisEstimation:
         qos = sensor_qos()
         self._force = WrenchPublisher(node, resolve(external_force_topic(axis)), qos)
         self._spring = WrenchPublisher(node, resolve(spring_force_topic(axis)), qos)
-        self._std = WrenchPublisher(node, resolve(std_topic(axis)), qos)
+        self._std = WrenchPublisher(node, resolve(force_std_topic(axis)), qos)
         self._published_std: float | None = None
         self._last_stamp: int | None = None
         self._health_at_window = self._health_counts()

@@ -31,7 +31,8 @@ from rclpy.parameter import Parameter
 from .actuator_driver import ActuatorDriver
 from .backends import InProcessPlantBackend
 from .force_estimator import ForceEstimator
-from .node_support import StopSignals, axis_list, declare, number, print_help, user_errors, wants_help
+from ..ros.executable import print_help, StopSignals, user_errors, wants_help
+from ..ros.parameters import axis_list, declare, number
 from .sim_plant import PROFILES, SimPlant
 from .torque_profile import TorqueProfile
 

@@ -1,9 +1,9 @@
-"""Message <-> core conversions, the one place that knows the topic contract.
+"""Messages <-> core values: one JointState is one :class:`JointSample`.
 
 The functions read messages by field name only, so they serve rclpy messages
-(nodes) and rosbags messages (offline tools) alike.  Building messages takes
+(nodes) and rosbags messages (offline tools) alike; building messages takes
 the message classes as arguments for the same reason.  Nothing here imports
-rclpy.
+rclpy.  Topic names and the frame are in :mod:`rfsea_ros.contract`.
 """
 
 from __future__ import annotations
@@ -13,50 +13,12 @@ from typing import Any, NamedTuple
 
 from rfsea_core.errors import SampleRejected
 
-NS_PER_S = 1_000_000_000
-FRAME_ID = "stage"
-AXES = ("x", "y")
-NAMESPACE = "/stage"
-
-
-def joint_states_topic(axis: str) -> str:
-    return f"{NAMESPACE}/{axis}/joint_states"
-
-
-def torque_command_topic(axis: str) -> str:
-    return f"{NAMESPACE}/{axis}/torque_command"
-
-
-def external_force_topic(axis: str | None = None) -> str:
-    """Per-axis estimate topic, or the combined one for ``axis=None``."""
-    return f"{NAMESPACE}/external_force" if axis is None else f"{NAMESPACE}/{axis}/external_force"
-
-
-def spring_force_topic(axis: str) -> str:
-    return f"{NAMESPACE}/{axis}/spring_force"
-
-
-def load_cell_topic(axis: str) -> str:
-    return f"{NAMESPACE}/{axis}/load_cell"
-
-
-APPLIED_FORCE_TOPIC = f"{NAMESPACE}/applied_force"
-
-
-def joint_names(axis: str) -> list[str]:
-    """``[a_motor, a_spring]``: the joints of one axis's JointState."""
-    return [f"{axis}_motor", f"{axis}_spring"]
+from .contract import FRAME_ID, join_stamp, joint_names, split_stamp
 
 
 def stamp_to_ns(stamp: Any) -> int:
     """builtin_interfaces/Time -> integer nanoseconds."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
-
-
-def ns_to_sec_nanosec(stamp_ns: int) -> tuple[int, int]:
-    """Integer nanoseconds -> (sec, nanosec) as builtin_interfaces/Time wants them."""
-    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
-    return sec, nanosec
+    return join_stamp(stamp.sec, stamp.nanosec)
 
 
 class JointSample(NamedTuple):
@@ -105,7 +67,7 @@ def force_vector(axis: str | None, force: float, *, other: dict[str, float] | No
 
 def make_wrench_stamped(types: Any, stamp_ns: int, force_xyz: tuple[float, float, float]) -> Any:
     """A WrenchStamped in frame ``stage``; ``types`` has WrenchStamped, Header, Time, Wrench, Vector3."""
-    sec, nanosec = ns_to_sec_nanosec(stamp_ns)
+    sec, nanosec = split_stamp(stamp_ns)
     header = types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=FRAME_ID)
     wrench = types.Wrench(force=types.Vector3(x=force_xyz[0], y=force_xyz[1], z=force_xyz[2]),
                           torque=types.Vector3(x=0.0, y=0.0, z=0.0))
@@ -119,7 +81,7 @@ def make_joint_state(types: Any, axis: str, stamp_ns: int, motor_angle: float,
 
     ``array`` builds the float arrays (``list`` for rclpy, a numpy constructor for rosbags).
     """
-    sec, nanosec = ns_to_sec_nanosec(stamp_ns)
+    sec, nanosec = split_stamp(stamp_ns)
     header = types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=FRAME_ID)
     return types.JointState(
         header=header, name=joint_names(axis),

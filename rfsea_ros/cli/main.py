@@ -22,7 +22,7 @@ from rfsea_core.errors import RfseaError
 from rfsea_core.evaluation import COMPARED, LABELS, compare
 from rfsea_core.scenarios import SCENARIOS, scenario
 
-from .progress import STOP
+from .progress import STOP, progress_bar
 
 REPLAY_OBSERVERS = tuple(rfsea_core.OBSERVER_KINDS)
 
@@ -142,16 +142,16 @@ def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from .replay import replay
+    from ..bag.replay import replay
     report = replay(args.input, args.output, observer=args.observer, params_file=args.params,
                     settings=_observer_settings(args), overwrite=args.overwrite, storage=args.storage,
-                    quiet=args.quiet)
+                    progress=progress_bar(quiet=args.quiet))
     print(report.table())
     return 0
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from .simbag import write_simulation_bag
+    from ..bag.simulated import write_simulation_bag
     chosen = [scenario(name) for name in args.scenarios]
     if not args.output_dir.is_dir():
         args.output_dir.mkdir(parents=True)
@@ -161,8 +161,8 @@ def _simulate(args: argparse.Namespace) -> int:
         results = {axis: sc.run(params[axis], args.dt, sensors=sensors, seed=args.seed + 17 * i)
                    for i, axis in enumerate(args.axes)}
         name = sc.name + ("_exact" if args.exact else "")
-        path = write_simulation_bag(args.output_dir / name, results, params,
-                                    storage=args.storage, overwrite=args.overwrite)
+        path = write_simulation_bag(args.output_dir / name, results, params, storage=args.storage,
+                                    overwrite=args.overwrite, progress=progress_bar(quiet=True))
         print(f"[{number + 1}/{len(chosen)}] {path}: {sc.description}, "
               f"{'exact encoders' if args.exact else 'quantized encoders'}, "
               f"{results[args.axes[0]].stamps_ns.size} samples per axis")
@@ -189,8 +189,8 @@ def _analyze(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     """The offline demo: the thesis's simulation table, a replay through a bag, the plots."""
     from .plots import bode_figure, estimation_figure, pole_zero_figure
-    from .replay import replay
-    from .simbag import write_simulation_bag
+    from ..bag.replay import replay
+    from ..bag.simulated import write_simulation_bag
 
     out = args.output_dir
     out.mkdir(parents=True, exist_ok=True)
@@ -217,7 +217,7 @@ def _demo(args: argparse.Namespace) -> int:
     results = {axis: scenario("thesis_drive").run(params, dt, seed=i) for i, axis in enumerate("xy")}
     bag = write_simulation_bag(out / "thesis_drive", results, {"x": params, "y": params}, overwrite=True)
     report = replay(bag, out / "thesis_drive_estimated", observer="kalman", params_file=args.params,
-                    overwrite=True, quiet=True)
+                    overwrite=True, progress=progress_bar(quiet=True))
     print(report.table())
     bode_figure(params, out / "plots" / "bode.png")
     pole_zero_figure(params, out / "plots" / "pole_zero.png")

@@ -5,12 +5,18 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import TextIO
+from typing import Callable, TextIO
 
 #: Set by the command line's SIGINT/SIGTERM handler (which raises nothing itself).  Long jobs
 #: call :meth:`Progress.update` often; it raises KeyboardInterrupt while this is set, in
 #: ordinary code, where nothing can swallow it.
 STOP = threading.Event()
+
+
+def progress_bar(quiet: bool = False) -> "Callable[[str, int], Progress]":
+    """A reporter for the bag tools (:mod:`rfsea_ros.bag.progress`): this bar, or a silent one that
+    still stops an interrupted job."""
+    return lambda label, total: Progress(label, total, quiet=quiet)
 
 
 class Progress:

@@ -10,10 +10,10 @@ import numpy as np
 from rfsea_core.params import ActuatorParams
 from rfsea_core.plant import SimulationResult
 
-from .bagio import BagOutput, BagWriter
-from .progress import Progress
-from .conversions import (APPLIED_FORCE_TOPIC, force_vector, joint_states_topic, load_cell_topic,
-                          make_joint_state, make_wrench_stamped)
+from .writer import BagOutput, BagWriter
+from .progress import Reporter, silent
+from ..contract import APPLIED_FORCE_TOPIC, joint_states_topic, load_cell_topic
+from ..messages import force_vector, make_joint_state, make_wrench_stamped
 
 #: Stamps of simulated bags start here (2026-01-01T00:00:00Z), so that bags are reproducible.
 SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000
@@ -21,7 +21,8 @@ SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000
 
 def write_simulation_bag(path: str | Path, results: Mapping[str, SimulationResult],
                          params: Mapping[str, ActuatorParams], *, storage: str = "mcap",
-                         overwrite: bool = False, epoch_ns: int = SIM_EPOCH_NS) -> Path:
+                         overwrite: bool = False, epoch_ns: int = SIM_EPOCH_NS,
+                         progress: Reporter | None = None) -> Path:
     """Write one bag of a simulated run: per axis joint states and load cell, plus the applied force.
 
     ``/stage/applied_force`` carries the true external force of every axis (the
@@ -38,10 +39,10 @@ def write_simulation_bag(path: str | Path, results: Mapping[str, SimulationResul
         writer.add_topic(APPLIED_FORCE_TOPIC, "geometry_msgs/msg/WrenchStamped")
         types = writer.types
         as_array = lambda values: np.asarray(values, dtype=np.float64)  # noqa: E731
-        progress = Progress("writing", n, quiet=True)          # honours an interrupt
+        report = (progress or silent)("writing", n)
         for k in range(n):
             if k % 1000 == 0:
-                progress.update(k)
+                report.update(k)
             stamp = epoch_ns + int(results[axes[0]].stamps_ns[k])
             for axis in axes:
                 r = results[axis]
@@ -53,4 +54,5 @@ def write_simulation_bag(path: str | Path, results: Mapping[str, SimulationResul
             truth = {axis: float(results[axis].external_force[k]) for axis in axes}
             writer.write(APPLIED_FORCE_TOPIC, stamp,
                          make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=truth)))
+        report.close()
     return path

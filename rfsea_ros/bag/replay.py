@@ -15,7 +15,7 @@ order), there is no output.  So no output holds a NaN and every output topic's
 stamps increase.  The report counts each kind and names stamp jumps.
 
 Everything that can be checked is checked before the bag is read: the output
-path (see :class:`rfsea_ros.bagio.BagOutput`), the storage, the parameter
+path (see :class:`rfsea_ros.bag.writer.BagOutput`), the storage, the parameter
 file and the observer settings.
 """
 
@@ -30,14 +30,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 import rfsea_core
-from rfsea_core.errors import BagError, InputError, ParameterError
+from rfsea_ros.bag.errors import BagError
+from rfsea_core.errors import InputError, ParameterError
 
-from .bagio import (AxisRecord, BagOutput, BagWriter, StageBag, iterate_raw, read_stage_bag, reader_connections,
-                    stage_axes, storage_plugin)
-from .conversions import (APPLIED_FORCE_TOPIC, external_force_topic, force_vector,
-                          joint_states_topic, load_cell_topic, make_wrench_stamped,
-                          spring_force_topic)
-from .progress import Progress
+from .reader import AxisRecord, iterate_raw, read_stage_bag, reader_connections, stage_axes, StageBag
+from .writer import BagOutput, BagWriter, storage_plugin
+from ..contract import (APPLIED_FORCE_TOPIC, external_force_topic, joint_states_topic, load_cell_topic, spring_force_topic)
+from ..messages import force_vector, make_wrench_stamped
+from .progress import Reporter, silent
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 
@@ -180,7 +180,7 @@ def combined_slots(estimates: Mapping[str, AxisEstimate]) -> dict[tuple[str, int
 
 def replay(input_bag: str | Path, output_bag: str | Path, *, observer: str = "kalman",
            params_file: str | Path | None = None, settings: Mapping[str, Any] | None = None,
-           overwrite: bool = False, storage: str = "mcap", quiet: bool = False) -> ReplayReport:
+           overwrite: bool = False, storage: str = "mcap", progress: Reporter | None = None) -> ReplayReport:
     """Estimate the external force over a bag and write the result bag (see the module docstring)."""
     input_bag, output_bag = Path(input_bag).expanduser(), Path(output_bag).expanduser()
     if observer not in rfsea_core.OBSERVER_KINDS:
@@ -192,18 +192,18 @@ def replay(input_bag: str | Path, output_bag: str | Path, *, observer: str = "ka
     params = {axis: rfsea_core.load_params(params_file, axis) for axis in axes}
     for axis in axes:       # the settings, checked with the default interval before the bag is read
         rfsea_core.make_observer(observer, params[axis], 1e-3, **dict(settings or {}))
-    bag = read_stage_bag(input_bag, quiet=quiet)
+    bag = read_stage_bag(input_bag, progress=progress)
     estimates = {axis: estimate_axis(record, params[axis], observer, settings)
                  for axis, record in bag.records.items()}
     with destination as temporary:
-        replaced = _write_output(bag, estimates, temporary, storage, quiet)
+        replaced = _write_output(bag, estimates, temporary, storage, progress)
     report = ReplayReport(input_bag, output_bag, observer, estimates, replaced)
     report.errors_against = reference_errors(bag, estimates)
     return report
 
 
 def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Path, storage: str,
-                  quiet: bool) -> list[str]:
+                  progress: Reporter | None) -> list[str]:
     produced = {external_force_topic(None)}
     for axis in estimates:
         produced |= {external_force_topic(axis), spring_force_topic(axis)}
@@ -214,7 +214,7 @@ def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Pa
     joint_topics = {joint_states_topic(axis): axis for axis in estimates}
     counters = {axis: 0 for axis in estimates}
     last_combined = -1
-    progress = Progress("writing", bag.message_count, quiet=quiet)
+    report = (progress or silent)("writing", bag.message_count)
     with BagWriter(path, storage) as writer:
         for connection in connections:
             if connection.topic not in produced and not writer.has_topic(connection.topic):
@@ -227,7 +227,7 @@ def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Pa
         for connection, timestamp, rawdata in iterate_raw(bag.path):
             written += 1
             if written % 5000 == 0:
-                progress.update(written)
+                report.update(written)
             if connection.topic in replaced:
                 continue
             writer.write_raw(connection.topic, timestamp, rawdata)
@@ -250,8 +250,8 @@ def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Pa
                     last_combined = stamp
                     writer.write(external_force_topic(None), timestamp,
                                  make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=combined)))
-    progress.update(bag.message_count)
-    progress.close()
+    report.update(bag.message_count)
+    report.close()
     return replaced
 
 

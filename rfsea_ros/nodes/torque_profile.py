@@ -15,11 +15,12 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from .cdr import encode_float64
-from .conversions import torque_command_topic
-from .dataloop import DataLoop
-from .node_support import (axis_list, axis_params, command_qos, current_values, declare,
-                           declare_axis_parameters, number, print_help, spin_node, wants_help)
+from ..ros.cdr import encode_float64
+from ..contract import torque_command_topic
+from ..ros.dataloop import DataLoop
+from ..ros.parameters import axis_list, axis_params, current_values, declare, declare_axis_parameters, number
+from ..ros.transport import command_qos
+from ..ros.executable import print_help, spin_node, wants_help
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 
