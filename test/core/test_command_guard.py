@@ -9,6 +9,8 @@ import pytest
 from rfsea_core import ActuatorParams, ParameterError
 from rfsea_core.command_guard import CommandGuard, DriveLimits
 
+KT = 0.0136
+
 
 @pytest.mark.parametrize("field", ["torque_limit", "current_limit", "watchdog_timeout_s", "travel_limit"])
 @pytest.mark.parametrize("value", [0.0, -1.0, math.inf, "1"])
