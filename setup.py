@@ -25,8 +25,15 @@ setup(
         # Machines without a ROS 2 Jazzy install take rclpy and the messages from PyPI;
         # with /opt/ros/jazzy sourced, leave this extra out.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-        "test": ["pytest", "filterpy", "colcon-core", "colcon-ros", "colcon-python-setup-py",
-                 "colcon-bash", "colcon-package-information"],
+        "test": [
+            "pytest",
+            "filterpy",
+            "colcon-core",
+            "colcon-ros",
+            "colcon-python-setup-py",
+            "colcon-bash",
+            "colcon-package-information",
+        ],
     },
     zip_safe=True,
     entry_points={

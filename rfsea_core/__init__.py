@@ -10,17 +10,60 @@ Pure Python (numpy/scipy); no ROS imports.  The stable API::
 
 from rfsea_core.errors import InputError, ParameterError, RfseaError, SampleRejected
 from rfsea_core.factory import OBSERVER_KINDS, make_observer
-from rfsea_core.kalman import (kalman_observer, KalmanDesign, KalmanObserver, ObserverHealth, RtsSmoother, thesis_kalman_observer)
-from rfsea_core.model import (continuous_state_space, discretize_zoh, load_position_per_torque, StateSpace, transfer_functions)
-from rfsea_core.observers import LinearObserver, load_force_observer, ObserverRecord, RecentSamples
+from rfsea_core.kalman import (
+    KalmanDesign,
+    KalmanObserver,
+    ObserverHealth,
+    RtsSmoother,
+    kalman_observer,
+    thesis_kalman_observer,
+)
+from rfsea_core.model import (
+    StateSpace,
+    continuous_state_space,
+    discretize_zoh,
+    load_position_per_torque,
+    transfer_functions,
+)
+from rfsea_core.observers import LinearObserver, ObserverRecord, RecentSamples, load_force_observer
 from rfsea_core.params import ActuatorParams, load_params
-from rfsea_core.plant import AxisPlant, EndStops, SensorModel, simulate, SimulationResult, StagePlant
+from rfsea_core.plant import (
+    AxisPlant,
+    EndStops,
+    SensorModel,
+    SimulationResult,
+    StagePlant,
+    simulate,
+)
 
 __all__ = [
-    "ActuatorParams", "AxisPlant", "InputError", "KalmanDesign", "KalmanObserver",
-    "LinearObserver", "OBSERVER_KINDS", "ObserverHealth", "ObserverRecord", "ParameterError", "RecentSamples", "RfseaError", "RtsSmoother",
-    "EndStops", "SampleRejected", "SensorModel", "SimulationResult", "StagePlant", "StateSpace",
-    "continuous_state_space", "discretize_zoh", "kalman_observer", "load_force_observer",
-    "load_params", "load_position_per_torque", "make_observer", "simulate",
-    "thesis_kalman_observer", "transfer_functions",
+    "ActuatorParams",
+    "AxisPlant",
+    "InputError",
+    "KalmanDesign",
+    "KalmanObserver",
+    "LinearObserver",
+    "OBSERVER_KINDS",
+    "ObserverHealth",
+    "ObserverRecord",
+    "ParameterError",
+    "RecentSamples",
+    "RfseaError",
+    "RtsSmoother",
+    "EndStops",
+    "SampleRejected",
+    "SensorModel",
+    "SimulationResult",
+    "StagePlant",
+    "StateSpace",
+    "continuous_state_space",
+    "discretize_zoh",
+    "kalman_observer",
+    "load_force_observer",
+    "load_params",
+    "load_position_per_torque",
+    "make_observer",
+    "simulate",
+    "thesis_kalman_observer",
+    "transfer_functions",
 ]

@@ -53,11 +53,11 @@ class DriveLimits:
 class GuardedCommand(NamedTuple):
     """The torque and current the driver applies, and why it differs from the request."""
 
-    torque: float           # N m, applied
-    current: float          # A, written to the drive
-    saturated: bool         # the request exceeded a torque or current limit
+    torque: float  # N m, applied
+    current: float  # A, written to the drive
+    saturated: bool  # the request exceeded a torque or current limit
     watchdog_expired: bool  # commands stopped for longer than the timeout: zero torque
-    travel_blocked: bool    # the load is past its travel limit and the torque pushed further out
+    travel_blocked: bool  # the load is past its travel limit and the torque pushed further out
 
 
 class CommandGuard:
@@ -69,7 +69,9 @@ class CommandGuard:
 
     def __init__(self, limits: DriveLimits, torque_constant: float) -> None:
         if not torque_constant > 0:
-            raise ParameterError(f"parameter 'torque_constant' must be > 0, got {torque_constant!r}")
+            raise ParameterError(
+                f"parameter 'torque_constant' must be > 0, got {torque_constant!r}"
+            )
         self.limits = limits
         self.torque_constant = float(torque_constant)
         self._requested = 0.0
@@ -89,7 +91,8 @@ class CommandGuard:
 
     def reset(self, now_s: float | None = None) -> None:
         """Forget the last request (deactivation), or arm the watchdog from ``now_s`` (activation):
-        then no command within the timeout counts as the commands having stopped."""
+        then no command within the timeout counts as the commands having stopped.
+        """
         self._requested = 0.0
         self._last_command_s = None
         self._armed_s = now_s
@@ -104,8 +107,9 @@ class CommandGuard:
         max_torque = self.max_torque
         saturated = abs(torque) > max_torque
         torque = max(-max_torque, min(max_torque, torque))
-        blocked = ((load_position > limits.travel_limit and torque > 0.0)
-                   or (load_position < -limits.travel_limit and torque < 0.0))
+        blocked = (load_position > limits.travel_limit and torque > 0.0) or (
+            load_position < -limits.travel_limit and torque < 0.0
+        )
         if blocked:
             torque = 0.0
         return GuardedCommand(torque, torque / self.torque_constant, saturated, expired, blocked)

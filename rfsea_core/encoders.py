@@ -55,27 +55,37 @@ class EncoderGeometry:
 
     @property
     def motor_angle_per_count(self) -> float:
-        """rad per motor encoder count."""
+        """Rad per motor encoder count."""
         return 2.0 * math.pi / self.motor_counts_per_rev
 
     @property
     def spring_deformation_per_count(self) -> float:
-        """m of spring deformation per spring encoder count."""
-        return 2.0 * math.pi * self.spring_pulley_radius / (self.spring_counts_per_rev * self.spring_gear_ratio)
+        """M of spring deformation per spring encoder count."""
+        return (
+            2.0
+            * math.pi
+            * self.spring_pulley_radius
+            / (self.spring_counts_per_rev * self.spring_gear_ratio)
+        )
 
     def to_si(self, motor_counts: int, spring_counts: int) -> tuple[float, float]:
         """(theta_m rad, x_s m) from raw counts."""
-        return motor_counts * self.motor_angle_per_count, spring_counts * self.spring_deformation_per_count
+        return (
+            motor_counts * self.motor_angle_per_count,
+            spring_counts * self.spring_deformation_per_count,
+        )
 
     def to_counts(self, motor_angle: float, spring_deformation: float) -> tuple[int, int]:
         """Raw counts of an ideal encoder (rounded) at the given SI positions."""
-        return (int(round(motor_angle / self.motor_angle_per_count)),
-                int(round(spring_deformation / self.spring_deformation_per_count)))
+        return (
+            int(round(motor_angle / self.motor_angle_per_count)),
+            int(round(spring_deformation / self.spring_deformation_per_count)),
+        )
 
     def matches(self, params: ActuatorParams, rel_tol: float = 1e-6) -> bool:
         """Whether the quanta the observers assume equal this geometry's."""
-        return (math.isclose(self.motor_angle_per_count, params.motor_angle_quantum, rel_tol=rel_tol)
-                and math.isclose(self.spring_deformation_per_count, params.spring_deformation_quantum,
-                                 rel_tol=rel_tol))
-
-
+        return math.isclose(
+            self.motor_angle_per_count, params.motor_angle_quantum, rel_tol=rel_tol
+        ) and math.isclose(
+            self.spring_deformation_per_count, params.spring_deformation_quantum, rel_tol=rel_tol
+        )

@@ -27,16 +27,21 @@ LABELS = {
 }
 
 
-def rms_error(estimate: NDArray[np.float64], truth: NDArray[np.float64], dt: float,
-              settle_s: float = SETTLE_S) -> float:
+def rms_error(
+    estimate: NDArray[np.float64], truth: NDArray[np.float64], dt: float, settle_s: float = SETTLE_S
+) -> float:
     """Root-mean-square of ``estimate - truth`` after the first ``settle_s`` seconds, N."""
     start = int(round(settle_s / dt))
     error = np.asarray(estimate)[start:] - np.asarray(truth)[start:]
     return float(np.sqrt(np.mean(error**2)))
 
 
-def estimate_all(result: SimulationResult, params: ActuatorParams, dt: float,
-                 settings: Mapping[str, Mapping[str, object]] | None = None) -> dict[str, NDArray[np.float64]]:
+def estimate_all(
+    result: SimulationResult,
+    params: ActuatorParams,
+    dt: float,
+    settings: Mapping[str, Mapping[str, object]] | None = None,
+) -> dict[str, NDArray[np.float64]]:
     """Every estimate of :data:`COMPARED` on one simulated record."""
     settings = settings or {}
     out = {"spring": params.spring_stiffness * result.spring_deformation}
@@ -51,8 +56,14 @@ class Comparison(NamedTuple):
     rms: dict[str, float]
 
 
-def compare(result: SimulationResult, params: ActuatorParams, dt: float,
-            settings: Mapping[str, Mapping[str, object]] | None = None) -> Comparison:
+def compare(
+    result: SimulationResult,
+    params: ActuatorParams,
+    dt: float,
+    settings: Mapping[str, Mapping[str, object]] | None = None,
+) -> Comparison:
     """Estimates and their RMS errors against the true external force."""
     estimates = estimate_all(result, params, dt, settings)
-    return Comparison(estimates, {k: rms_error(v, result.external_force, dt) for k, v in estimates.items()})
+    return Comparison(
+        estimates, {k: rms_error(v, result.external_force, dt) for k, v in estimates.items()}
+    )

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Union
 
 from rfsea_core.errors import ParameterError
-from rfsea_core.kalman import kalman_observer, KalmanObserver, RtsSmoother, thesis_kalman_observer
+from rfsea_core.kalman import KalmanObserver, RtsSmoother, kalman_observer, thesis_kalman_observer
 from rfsea_core.observers import LinearObserver, load_force_observer
 from rfsea_core.params import ActuatorParams
 
@@ -32,7 +32,9 @@ def make_observer(kind: str, params: ActuatorParams, dt: float = 1e-3, **setting
     ``lost_torque_factor``, ``initial_std_n``, ``settled_tolerance``).
     """
     if not isinstance(params, ActuatorParams):
-        raise ParameterError(f"params must be ActuatorParams (see load_params), got {type(params).__name__}")
+        raise ParameterError(
+            f"params must be ActuatorParams (see load_params), got {type(params).__name__}"
+        )
     try:
         if kind == "kalman":
             return kalman_observer(params, dt, **settings)

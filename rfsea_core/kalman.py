@@ -58,9 +58,24 @@ from scipy import linalg
 
 from rfsea_core.errors import ParameterError, RfseaError, SampleRejected
 from rfsea_core.model import continuous_state_space, zoh
-from rfsea_core.observers import (RESTART, check_observer_timing, check_sample, IntervalGrid, ObserverRecord, run_streaming, SampleClock)
+from rfsea_core.observers import (
+    RESTART,
+    IntervalGrid,
+    ObserverRecord,
+    SampleClock,
+    check_observer_timing,
+    check_sample,
+    run_streaming,
+)
 from rfsea_core.params import ActuatorParams
-from rfsea_core.validation import (check_interval, non_negative_number, non_negative_values, positive_integer, positive_number, validated_columns)
+from rfsea_core.validation import (
+    check_interval,
+    non_negative_number,
+    non_negative_values,
+    positive_integer,
+    positive_number,
+    validated_columns,
+)
 
 ForceModel = Literal["constant", "integrated_random_walk", "double_integrated_random_walk"]
 
@@ -137,7 +152,9 @@ def lost_torque_shapes(fractions: NDArray[np.float64]) -> NDArray[np.float64]:
     parabola of its curvature, and a change of that curvature).
     """
     f = np.asarray(fractions, dtype=float)
-    return np.column_stack([4.0 * f * (1.0 - f), 6.0 * math.sqrt(3.0) * f * (1.0 - f) * (1.0 - 2.0 * f)])
+    return np.column_stack(
+        [4.0 * f * (1.0 - f), 6.0 * math.sqrt(3.0) * f * (1.0 - f) * (1.0 - 2.0 * f)]
+    )
 
 
 @dataclass(frozen=True)
@@ -166,15 +183,19 @@ class KalmanDesign:
 
     def __post_init__(self) -> None:
         if self.force_model not in FORCE_MODEL_ORDER:
-            raise ParameterError(f"parameter 'force_model' must be one of {', '.join(FORCE_MODEL_ORDER)}, "
-                                 f"got {self.force_model!r}")
+            raise ParameterError(
+                f"parameter 'force_model' must be one of {', '.join(FORCE_MODEL_ORDER)}, "
+                f"got {self.force_model!r}"
+            )
         check_interval(self.dt)
         n = self.n_states
         non_negative_values(self.process_noise_density, "process_noise", n)
         non_negative_values(self.measurement_variance, "measurement_noise", 2)
         if not any(v > 0 for v in self.process_noise_density[FORCE:]):
-            raise ParameterError("parameter 'process_noise' must let the external force vary "
-                                 "(its force entries are all zero)")
+            raise ParameterError(
+                "parameter 'process_noise' must let the external force vary "
+                "(its force entries are all zero)"
+            )
         p = self.params
         position = np.array([p.spring_stiffness / p.transmission_ratio, p.spring_stiffness])
         force = _VELOCITY_SCALE_FREQUENCY ** -np.arange(n - 4)
@@ -196,9 +217,9 @@ class KalmanDesign:
         mech = continuous_state_space(self.params)
         a = np.zeros((n, n))
         a[:4, :4] = mech.A
-        a[:4, FORCE] = mech.B[:, 1]      # d_l drives the mechanics
+        a[:4, FORCE] = mech.B[:, 1]  # d_l drives the mechanics
         for i in range(FORCE, n - 1):
-            a[i, i + 1] = 1.0            # each force derivative integrates into the one before
+            a[i, i + 1] = 1.0  # each force derivative integrates into the one before
         b = np.zeros((n, 1))
         b[:4, 0] = mech.B[:, 0]
         s = self.scales
@@ -251,8 +272,9 @@ class KalmanDesign:
         try:
             prior = linalg.solve_discrete_are(ad.T, c.T, qd, r)
         except (np.linalg.LinAlgError, ValueError) as err:
-            raise ParameterError(f"Kalman design failed ({err}); check 'process_noise' and "
-                                 "'measurement_noise'") from err
+            raise ParameterError(
+                f"Kalman design failed ({err}); check 'process_noise' and 'measurement_noise'"
+            ) from err
         prior = 0.5 * (prior + prior.T)
         gain, posterior = measurement_update(prior, c, r)
         return SteadyState(gain, prior, posterior)
@@ -302,7 +324,7 @@ class KalmanDesign:
         """
         n = self.n_states
         spread = np.full(n, float(initial_std_n))
-        spread[FORCE + 1:] *= 0.1
+        spread[FORCE + 1 :] *= 0.1
         covariance = np.diag(spread**2)
         covariance[:2, :2] = self._continuous.R
         return covariance
@@ -320,15 +342,25 @@ def measurement_update(prior: NDArray, c: NDArray, r: NDArray) -> tuple[NDArray,
     return gain, 0.5 * (posterior + posterior.T)
 
 
-def encoder_measurement_variance(params: ActuatorParams, motor_angle_noise_std: float = 0.0,
-                                 spring_deformation_noise_std: float = 0.0) -> tuple[float, float]:
+def encoder_measurement_variance(
+    params: ActuatorParams,
+    motor_angle_noise_std: float = 0.0,
+    spring_deformation_noise_std: float = 0.0,
+) -> tuple[float, float]:
     """Per-sample variance of the encoder readings: quantum^2/12 plus white noise."""
-    return (params.motor_angle_quantum**2 / 12.0 + motor_angle_noise_std**2,
-            params.spring_deformation_quantum**2 / 12.0 + spring_deformation_noise_std**2)
+    return (
+        params.motor_angle_quantum**2 / 12.0 + motor_angle_noise_std**2,
+        params.spring_deformation_quantum**2 / 12.0 + spring_deformation_noise_std**2,
+    )
 
 
-def bandwidth_process_noise(params: ActuatorParams, dt: float, force_bandwidth_hz: float,
-                            measurement_variance: tuple[float, float], order: int = 2) -> tuple[float, ...]:
+def bandwidth_process_noise(
+    params: ActuatorParams,
+    dt: float,
+    force_bandwidth_hz: float,
+    measurement_variance: tuple[float, float],
+    order: int = 2,
+) -> tuple[float, ...]:
     """Process noise of an ``order``-fold integrated random walk force model from one knob.
 
     For d_l^(n) = w (n = ``order``) observed directly with white noise of
@@ -340,12 +372,18 @@ def bandwidth_process_noise(params: ActuatorParams, dt: float, force_bandwidth_h
     sees the force through the motion, so its actual bandwidth differs; the
     knob is monotone and the benchmark states what it gives.)
     """
-    if not (isinstance(force_bandwidth_hz, (int, float)) and math.isfinite(force_bandwidth_hz)
-            and 0.0 < force_bandwidth_hz < 0.5 / dt):
-        raise ParameterError("parameter 'force_bandwidth_hz' must be between 0 and the Nyquist "
-                             f"frequency {0.5 / dt:g} Hz, got {force_bandwidth_hz!r}")
-    spring_force_variance = max(params.spring_stiffness**2 * measurement_variance[1],
-                                _MEASUREMENT_FLOOR_N**2)
+    if not (
+        isinstance(force_bandwidth_hz, (int, float))
+        and math.isfinite(force_bandwidth_hz)
+        and 0.0 < force_bandwidth_hz < 0.5 / dt
+    ):
+        raise ParameterError(
+            "parameter 'force_bandwidth_hz' must be between 0 and the Nyquist "
+            f"frequency {0.5 / dt:g} Hz, got {force_bandwidth_hz!r}"
+        )
+    spring_force_variance = max(
+        params.spring_stiffness**2 * measurement_variance[1], _MEASUREMENT_FLOOR_N**2
+    )
     intensity = (2.0 * math.pi * force_bandwidth_hz) ** (2 * order) * spring_force_variance * dt
     return (0.0,) * (3 + order) + (intensity,)
 
@@ -379,16 +417,17 @@ class FastRows(NamedTuple):
     torque), so their rows act on the force states alone.
     """
 
-    mechanics: tuple[tuple[float, ...], ...]    # rows 0-3 of [A | b_previous]
-    force: tuple[tuple[float, ...], ...]        # rows 4.. of A, force columns only
-    gain_angle: tuple[float, ...]               # K[:, 0]
-    gain_spring: tuple[float, ...]              # K[:, 1]
+    mechanics: tuple[tuple[float, ...], ...]  # rows 0-3 of [A | b_previous]
+    force: tuple[tuple[float, ...], ...]  # rows 4.. of A, force columns only
+    gain_angle: tuple[float, ...]  # K[:, 0]
+    gain_spring: tuple[float, ...]  # K[:, 1]
 
     def predict(self, x: list[float], previous_torque: float) -> list[float]:
         augmented = x + [previous_torque]
         forces = x[FORCE:]
-        return ([sum(map(mul, row, augmented)) for row in self.mechanics]
-                + [sum(map(mul, row, forces)) for row in self.force])
+        return [sum(map(mul, row, augmented)) for row in self.mechanics] + [
+            sum(map(mul, row, forces)) for row in self.force
+        ]
 
 
 class ObserverHealth(NamedTuple):
@@ -448,14 +487,26 @@ class KalmanObserver:
     INNOVATION_SMOOTHING = 0.01
     CURVATURE_SMOOTHING = 0.01
 
-    def __init__(self, design: KalmanDesign, *, name: str, reset_after_s: float = 0.25,
-                 gate_sigma: float = 8.0, outlier_run_limit: int = 25, lost_torque_factor: float = 2.0,
-                 initial_std_n: float = 100.0, settled_tolerance: float = 1e-2,
-                 interval_resolution_s: float = 1e-5) -> None:
+    def __init__(
+        self,
+        design: KalmanDesign,
+        *,
+        name: str,
+        reset_after_s: float = 0.25,
+        gate_sigma: float = 8.0,
+        outlier_run_limit: int = 25,
+        lost_torque_factor: float = 2.0,
+        initial_std_n: float = 100.0,
+        settled_tolerance: float = 1e-2,
+        interval_resolution_s: float = 1e-5,
+    ) -> None:
         check_observer_timing(design.dt, reset_after_s, interval_resolution_s)
-        if isinstance(settled_tolerance, bool) or not (isinstance(settled_tolerance, numbers.Real)
-                                                        and 0.0 <= settled_tolerance < 1.0):
-            raise ParameterError(f"parameter 'settled_tolerance' must be in [0, 1), got {settled_tolerance!r}")
+        if isinstance(settled_tolerance, bool) or not (
+            isinstance(settled_tolerance, numbers.Real) and 0.0 <= settled_tolerance < 1.0
+        ):
+            raise ParameterError(
+                f"parameter 'settled_tolerance' must be in [0, 1), got {settled_tolerance!r}"
+            )
         self.settled_tolerance = float(settled_tolerance)
         positive_number(gate_sigma, "gate_sigma")
         positive_integer(outlier_run_limit, "outlier_run_limit")
@@ -496,12 +547,12 @@ class KalmanObserver:
     def reset(self) -> None:
         """Forget all samples; the next one initializes the observer."""
         self._x: list[float] | None = None
-        self._covariance: NDArray[np.float64] | None = None     # None: the steady posterior
+        self._covariance: NDArray[np.float64] | None = None  # None: the steady posterior
         self.clock.last_ns = None
         self._previous_torque = 0.0
-        self._torques = (0.0, 0.0)           # tau_{k-2}, tau_{k-1} of regularly spaced samples
+        self._torques = (0.0, 0.0)  # tau_{k-2}, tau_{k-1} of regularly spaced samples
         self._regular_run = 0
-        self._curvature_ms = 0.0             # running mean of squared second differences of the torque
+        self._curvature_ms = 0.0  # running mean of squared second differences of the torque
         self._innovation_mean = 1.0
         self._outlier_run = 0
         self.estimate = math.nan
@@ -515,14 +566,23 @@ class KalmanObserver:
         """
         if self._x is None:
             return math.nan
-        variance = (self.steady.posterior if self._covariance is None else self._covariance)[FORCE, FORCE]
+        variance = (self.steady.posterior if self._covariance is None else self._covariance)[
+            FORCE, FORCE
+        ]
         return math.sqrt(max(variance, 0.0) * max(1.0, self._innovation_mean))
 
     @property
     def health(self) -> ObserverHealth:
         """The observer's trust figures now (see :class:`ObserverHealth`)."""
-        return ObserverHealth(self.estimate_std, self._innovation_mean, self._covariance is None,
-                              self._outlier_run, self.outliers, self.restarts, self.bridged_gaps)
+        return ObserverHealth(
+            self.estimate_std,
+            self._innovation_mean,
+            self._covariance is None,
+            self._outlier_run,
+            self.outliers,
+            self.restarts,
+            self.bridged_gaps,
+        )
 
     def state(self) -> NDArray[np.float64]:
         """The current posterior state in SI units ([theta_m, x_s, theta_m', x_s', d_l, ...])."""
@@ -531,8 +591,13 @@ class KalmanObserver:
         return np.asarray(self._x) / self._scales
 
     # -- streaming ---------------------------------------------------------------
-    def update(self, motor_angle: float, spring_deformation: float, motor_torque: float,
-               stamp_ns: int | None = None) -> float:
+    def update(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        motor_torque: float,
+        stamp_ns: int | None = None,
+    ) -> float:
         """Use one sample; return the external-force estimate at it, N.
 
         Raises :class:`SampleRejected` (state untouched) for a non-finite or
@@ -547,8 +612,12 @@ class KalmanObserver:
         if x is None:
             return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
         interval = self.clock.advance(stamp_ns)
-        if (interval == self.grid.nominal_ns and self._covariance is None and self._regular_run >= 2
-                and self.recorder is None):
+        if (
+            interval == self.grid.nominal_ns
+            and self._covariance is None
+            and self._regular_run >= 2
+            and self.recorder is None
+        ):
             # the common case, inlined: settled, one nominal interval after two regular ones
             # (the same arithmetic as _fast_step and _track_torque)
             rows = self._nominal_fast
@@ -556,17 +625,25 @@ class KalmanObserver:
             nu_angle = motor_angle * self._scale_angle - predicted[0]
             nu_spring = spring_deformation * self._scale_spring - predicted[1]
             s00, s01, s11 = self._s_inverse
-            nis = s00 * nu_angle * nu_angle + 2.0 * s01 * nu_angle * nu_spring + s11 * nu_spring * nu_spring
+            nis = (
+                s00 * nu_angle * nu_angle
+                + 2.0 * s01 * nu_angle * nu_spring
+                + s11 * nu_spring * nu_spring
+            )
             mean = self._innovation_mean
             if nis <= self._gate * (mean if mean > 1.0 else 1.0):
                 self._innovation_mean = mean + self.INNOVATION_SMOOTHING * (0.5 * nis - mean)
-                self._x = x = [p + ka * nu_angle + ks * nu_spring
-                               for p, ka, ks in zip(predicted, rows.gain_angle, rows.gain_spring)]
+                self._x = x = [
+                    p + ka * nu_angle + ks * nu_spring
+                    for p, ka, ks in zip(predicted, rows.gain_angle, rows.gain_spring)
+                ]
                 self._outlier_run = 0
                 self.clock.accept(stamp_ns, interval)
                 previous = self._torques[1]
                 second = motor_torque - 2.0 * previous + self._torques[0]
-                self._curvature_ms += self.CURVATURE_SMOOTHING * (second * second - self._curvature_ms)
+                self._curvature_ms += self.CURVATURE_SMOOTHING * (
+                    second * second - self._curvature_ms
+                )
                 self._torques = (previous, motor_torque)
                 self._regular_run += 1
                 self._previous_torque = motor_torque
@@ -608,14 +685,22 @@ class KalmanObserver:
         predicted = rows.predict(self._x, self._previous_torque)
         nu_angle, nu_spring = y_angle - predicted[0], y_spring - predicted[1]
         s00, s01, s11 = self._s_inverse
-        nis = s00 * nu_angle * nu_angle + 2.0 * s01 * nu_angle * nu_spring + s11 * nu_spring * nu_spring
+        nis = (
+            s00 * nu_angle * nu_angle
+            + 2.0 * s01 * nu_angle * nu_spring
+            + s11 * nu_spring * nu_spring
+        )
         self._gate_reading(nis)
-        self._x = [p + ka * nu_angle + ks * nu_spring
-                   for p, ka, ks in zip(predicted, rows.gain_angle, rows.gain_spring)]
+        self._x = [
+            p + ka * nu_angle + ks * nu_spring
+            for p, ka, ks in zip(predicted, rows.gain_angle, rows.gain_spring)
+        ]
         if self.recorder is not None:
             self.recorder.append((interval_ns, predicted, None, list(self._x), None))
 
-    def _full_step(self, interval_ns: int, y_angle: float, y_spring: float, motor_torque: float) -> None:
+    def _full_step(
+        self, interval_ns: int, y_angle: float, y_spring: float, motor_torque: float
+    ) -> None:
         """A Kalman step with the full covariance (after gaps, restarts and outliers, until settled)."""
         model, fused = self._model_between(interval_ns)
         covariance = self.steady.posterior if self._covariance is None else self._covariance
@@ -631,7 +716,11 @@ class KalmanObserver:
         determinant = s00 * s11 - s01 * s01
         i00, i01, i11 = s11 / determinant, -s01 / determinant, s00 / determinant
         nu_angle, nu_spring = y_angle - float(predicted[0]), y_spring - float(predicted[1])
-        nis = i00 * nu_angle * nu_angle + 2.0 * i01 * nu_angle * nu_spring + i11 * nu_spring * nu_spring
+        nis = (
+            i00 * nu_angle * nu_angle
+            + 2.0 * i01 * nu_angle * nu_spring
+            + i11 * nu_spring * nu_spring
+        )
         self._gate_reading(nis)
         gain = prior[:, :2].dot(np.array([[i00, i01], [i01, i11]]))
         self._x = (predicted + gain.dot(np.array([nu_angle, nu_spring]))).tolist()
@@ -642,12 +731,22 @@ class KalmanObserver:
         posterior *= 0.5
         if model.lost_ticks:
             self.bridged_gaps += 1
-        settled = (not model.lost_ticks and self._band_ns[0] <= interval_ns <= self._band_ns[1]
-                   and self._is_settled(posterior))
+        settled = (
+            not model.lost_ticks
+            and self._band_ns[0] <= interval_ns <= self._band_ns[1]
+            and self._is_settled(posterior)
+        )
         self._covariance = None if settled else posterior
         if self.recorder is not None:
-            self.recorder.append((interval_ns, predicted.tolist(), prior, list(self._x),
-                                  None if settled else posterior))
+            self.recorder.append(
+                (
+                    interval_ns,
+                    predicted.tolist(),
+                    prior,
+                    list(self._x),
+                    None if settled else posterior,
+                )
+            )
 
     def _gate_reading(self, nis: float) -> None:
         """Accept a reading or raise SampleRejected("outlier"); keep the running innovation ratio.
@@ -666,14 +765,16 @@ class KalmanObserver:
             return
         capped = 0.5 * min(nis, 4.0 * limit) if nis == nis else 2.0 * limit
         self._innovation_mean += self.INNOVATION_SMOOTHING * (capped - self._innovation_mean)
-        raise SampleRejected("outlier", f"reading {math.sqrt(nis):.1f} sigma off the prediction "
-                                        f"(gate {math.sqrt(limit):.1f})")
+        raise SampleRejected(
+            "outlier",
+            f"reading {math.sqrt(nis):.1f} sigma off the prediction (gate {math.sqrt(limit):.1f})",
+        )
 
     def _is_settled(self, posterior: NDArray[np.float64]) -> bool:
         """Whether every variance is within ``settled_tolerance`` (relative) of its steady value."""
         tolerance = self.settled_tolerance
         if abs(posterior[FORCE, FORCE] / self._steady_variances[FORCE] - 1.0) > tolerance:
-            return False      # the usual answer, at the price of one element
+            return False  # the usual answer, at the price of one element
         return bool(np.abs(posterior.diagonal() / self._steady_variances - 1.0).max() <= tolerance)
 
     def _lost_torque_std(self, lost_ticks: int) -> tuple[float, float]:
@@ -690,7 +791,10 @@ class KalmanObserver:
         return self.lost_torque_factor * c * m * m / 8.0, c / math.sqrt(6.0)
 
     def _track_torque(self, motor_torque: float, interval_ns: int) -> None:
-        if interval_ns != self.grid.nominal_ns and not self._band_ns[0] <= interval_ns <= self._band_ns[1]:
+        if (
+            interval_ns != self.grid.nominal_ns
+            and not self._band_ns[0] <= interval_ns <= self._band_ns[1]
+        ):
             self._regular_run = 0
         else:
             self._regular_run += 1
@@ -699,8 +803,13 @@ class KalmanObserver:
             self._curvature_ms += self.CURVATURE_SMOOTHING * (second * second - self._curvature_ms)
         self._torques = (self._torques[1], motor_torque)
 
-    def _start(self, motor_angle: float, spring_deformation: float, motor_torque: float,
-                 stamp_ns: int | None) -> float:
+    def _start(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        motor_torque: float,
+        stamp_ns: int | None,
+    ) -> float:
         """Initialize from this sample alone, with the wide initial covariance.
 
         The mean is the plain guess: the measured positions, at rest, the
@@ -734,8 +843,14 @@ class KalmanObserver:
             qd = self.design.discrete_scaled(interval)[2]
             prior = t.A @ self.steady.posterior @ t.A.T + qd
             fused = np.hstack([t.A, t.b_previous[:, None], t.b_current[:, None]])
-            model = self._models[key] = IntervalModel(t, fused, qd, t.lost_shapes @ t.lost_shapes.T,
-                                                      t.lost_independent, 0.5 * (prior + prior.T))
+            model = self._models[key] = IntervalModel(
+                t,
+                fused,
+                qd,
+                t.lost_shapes @ t.lost_shapes.T,
+                t.lost_independent,
+                0.5 * (prior + prior.T),
+            )
         return model
 
     def _model_between(self, interval_ns: int) -> tuple[IntervalModel, NDArray[np.float64]]:
@@ -750,10 +865,12 @@ class KalmanObserver:
         if fraction == 0.0:
             return lower, lower.fused
         upper = self.interval_model(key + 1)
-        if lower.lost_ticks != upper.lost_ticks:   # the grid points straddle a tick boundary
+        if lower.lost_ticks != upper.lost_ticks:  # the grid points straddle a tick boundary
             nearest = lower if fraction < 0.5 else upper
             return nearest, nearest.fused
-        return (lower if fraction < 0.5 else upper), lower.fused + fraction * (upper.fused - lower.fused)
+        return (lower if fraction < 0.5 else upper), lower.fused + fraction * (
+            upper.fused - lower.fused
+        )
 
     def _fast_rows(self, key: int) -> FastRows:
         rows = self._fast.get(key)
@@ -764,9 +881,12 @@ class KalmanObserver:
             if t.A[FORCE:, :FORCE].any() or t.b_previous[FORCE:].any():
                 raise RfseaError("internal: the force model is not decoupled from the mechanics")
             fused = np.hstack([t.A[:FORCE], t.b_previous[:FORCE, None]])
-            rows = self._fast[key] = FastRows(_float_rows(fused), _float_rows(t.A[FORCE:, FORCE:]),
-                                              tuple(float(v) for v in gain[:, 0]),
-                                              tuple(float(v) for v in gain[:, 1]))
+            rows = self._fast[key] = FastRows(
+                _float_rows(fused),
+                _float_rows(t.A[FORCE:, FORCE:]),
+                tuple(float(v) for v in gain[:, 0]),
+                tuple(float(v) for v in gain[:, 1]),
+            )
         return rows
 
     def _fast_between(self, interval_ns: int) -> FastRows:
@@ -778,13 +898,22 @@ class KalmanObserver:
 
         def mix(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
             return tuple(u + fraction * (v - u) for u, v in zip(a, b))
-        return FastRows(tuple(mix(a, b) for a, b in zip(lower.mechanics, upper.mechanics)),
-                        tuple(mix(a, b) for a, b in zip(lower.force, upper.force)),
-                        mix(lower.gain_angle, upper.gain_angle), mix(lower.gain_spring, upper.gain_spring))
+
+        return FastRows(
+            tuple(mix(a, b) for a, b in zip(lower.mechanics, upper.mechanics)),
+            tuple(mix(a, b) for a, b in zip(lower.force, upper.force)),
+            mix(lower.gain_angle, upper.gain_angle),
+            mix(lower.gain_spring, upper.gain_spring),
+        )
 
     # -- batch -----------------------------------------------------------------------
-    def run(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-            stamps_ns: ArrayLike | None = None) -> NDArray[np.float64]:
+    def run(
+        self,
+        motor_angle: ArrayLike,
+        spring_deformation: ArrayLike,
+        motor_torque: ArrayLike,
+        stamps_ns: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
         """Estimate over whole arrays (same step as :meth:`update`); starts afresh.
 
         Raises :class:`InputError` on arrays of different lengths, non-finite
@@ -793,18 +922,31 @@ class KalmanObserver:
         """
         return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
 
-    def run_detailed(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-                     stamps_ns: ArrayLike | None = None) -> ObserverRecord:
+    def run_detailed(
+        self,
+        motor_angle: ArrayLike,
+        spring_deformation: ArrayLike,
+        motor_torque: ArrayLike,
+        stamps_ns: ArrayLike | None = None,
+    ) -> ObserverRecord:
         """As :meth:`run`, with the standard deviation and the rejected samples (:class:`ObserverRecord`)."""
-        columns, stamps = validated_columns(motor_angle, spring_deformation, motor_torque, stamps_ns)
+        columns, stamps = validated_columns(
+            motor_angle, spring_deformation, motor_torque, stamps_ns
+        )
         self.reset()
         return run_streaming(self.update, columns, stamps, lambda: self.estimate_std)
 
 
-def kalman_observer(params: ActuatorParams, dt: float = 1e-3, *, force_bandwidth_hz: float = 20.0,
-                    force_model: ForceModel = "double_integrated_random_walk",
-                    motor_angle_noise_std: float = 0.0, spring_deformation_noise_std: float = 0.0,
-                    **options: float) -> KalmanObserver:
+def kalman_observer(
+    params: ActuatorParams,
+    dt: float = 1e-3,
+    *,
+    force_bandwidth_hz: float = 20.0,
+    force_model: ForceModel = "double_integrated_random_walk",
+    motor_angle_noise_std: float = 0.0,
+    spring_deformation_noise_std: float = 0.0,
+    **options: float,
+) -> KalmanObserver:
     """The default observer: a double-integrated random walk for the force, physically tuned.
 
     R comes from the encoder quanta (quantum^2/12) plus any known white noise,
@@ -816,19 +958,29 @@ def kalman_observer(params: ActuatorParams, dt: float = 1e-3, *, force_bandwidth
     check_interval(dt)
     non_negative_number(motor_angle_noise_std, "motor_angle_noise_std")
     non_negative_number(spring_deformation_noise_std, "spring_deformation_noise_std")
-    variance = encoder_measurement_variance(params, motor_angle_noise_std, spring_deformation_noise_std)
+    variance = encoder_measurement_variance(
+        params, motor_angle_noise_std, spring_deformation_noise_std
+    )
     if force_model not in FORCE_MODEL_ORDER:
-        raise ParameterError(f"parameter 'force_model' must be one of {', '.join(FORCE_MODEL_ORDER)}, "
-                             f"got {force_model!r}")
-    q = bandwidth_process_noise(params, dt, force_bandwidth_hz, variance, FORCE_MODEL_ORDER[force_model])
+        raise ParameterError(
+            f"parameter 'force_model' must be one of {', '.join(FORCE_MODEL_ORDER)}, "
+            f"got {force_model!r}"
+        )
+    q = bandwidth_process_noise(
+        params, dt, force_bandwidth_hz, variance, FORCE_MODEL_ORDER[force_model]
+    )
     design = KalmanDesign(params, force_model, q, variance, dt)
     return KalmanObserver(design, name="kalman", **options)
 
 
-def thesis_kalman_observer(params: ActuatorParams, dt: float = 1e-3, *,
-                           process_noise: Sequence[float] = THESIS_PROCESS_NOISE,
-                           measurement_noise: Sequence[float] = THESIS_MEASUREMENT_NOISE,
-                           **options: float) -> KalmanObserver:
+def thesis_kalman_observer(
+    params: ActuatorParams,
+    dt: float = 1e-3,
+    *,
+    process_noise: Sequence[float] = THESIS_PROCESS_NOISE,
+    measurement_noise: Sequence[float] = THESIS_MEASUREMENT_NOISE,
+    **options: float,
+) -> KalmanObserver:
     """The thesis's observer: constant-force model, 5 + 2 hand-set intensities.
 
     ``process_noise`` and ``measurement_noise`` are continuous-time
@@ -839,8 +991,13 @@ def thesis_kalman_observer(params: ActuatorParams, dt: float = 1e-3, *,
     measurement, process = tuple(measurement_noise), tuple(process_noise)
     non_negative_values(measurement, "measurement_noise", 2)
     non_negative_values(process, "process_noise", 5)
-    design = KalmanDesign(params, "constant", tuple(float(v) for v in process),
-                          (float(measurement[0]) / dt, float(measurement[1]) / dt), dt)
+    design = KalmanDesign(
+        params,
+        "constant",
+        tuple(float(v) for v in process),
+        (float(measurement[0]) / dt, float(measurement[1]) / dt),
+        dt,
+    )
     return KalmanObserver(design, name="kalman_thesis", **options)
 
 
@@ -863,16 +1020,27 @@ class RtsSmoother:
         self.dt = forward.dt
 
     def update(self, *args: object, **kwargs: object) -> float:
-        raise RfseaError("the smoother needs the whole record: call run() on arrays "
-                         "(use 'kalman' for streaming)")
+        raise RfseaError(
+            "the smoother needs the whole record: call run() on arrays (use 'kalman' for streaming)"
+        )
 
-    def run(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-            stamps_ns: ArrayLike | None = None) -> NDArray[np.float64]:
+    def run(
+        self,
+        motor_angle: ArrayLike,
+        spring_deformation: ArrayLike,
+        motor_torque: ArrayLike,
+        stamps_ns: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
         """Smoothed external force, N, one value per sample."""
         return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
 
-    def run_detailed(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-                     stamps_ns: ArrayLike | None = None) -> ObserverRecord:
+    def run_detailed(
+        self,
+        motor_angle: ArrayLike,
+        spring_deformation: ArrayLike,
+        motor_torque: ArrayLike,
+        stamps_ns: ArrayLike | None = None,
+    ) -> ObserverRecord:
         """As :meth:`run`, with the rejected samples (the std is NaN: not computed)."""
         forward = self.forward
         forward.recorder = steps = []
@@ -905,17 +1073,20 @@ def smooth_states(forward: KalmanObserver, steps: list) -> NDArray[np.float64]:
     for k in range(n - 2, -1, -1):
         interval_ns, predicted, prior, _, _ = steps[k + 1]
         if interval_ns is None:
-            continue                      # a restart: segments are smoothed apart
+            continue  # a restart: segments are smoothed apart
         posterior = steps[k][4]
         model, _ = forward._model_between(interval_ns)
         a = model.transition.A
-        if prior is None and posterior is None:      # both settled: one gain per interval
+        if prior is None and posterior is None:  # both settled: one gain per interval
             gain = gains.get(interval_ns)
             if gain is None:
-                gain = gains[interval_ns] = linalg.solve(model.steady_prior, a @ steady_posterior,
-                                                         assume_a="pos").T
+                gain = gains[interval_ns] = linalg.solve(
+                    model.steady_prior, a @ steady_posterior, assume_a="pos"
+                ).T
         else:
             p = steady_posterior if posterior is None else posterior
-            gain = linalg.solve(model.steady_prior if prior is None else prior, a @ p, assume_a="pos").T
+            gain = linalg.solve(
+                model.steady_prior if prior is None else prior, a @ p, assume_a="pos"
+            ).T
         smoothed[k] = states[k] + gain @ (smoothed[k + 1] - np.asarray(predicted))
     return smoothed

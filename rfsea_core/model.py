@@ -46,16 +46,24 @@ def mass_matrix(params: ActuatorParams) -> NDArray[np.float64]:
     """Generalized mass matrix M of q = [theta_m, x_s]."""
     p = params
     n = p.transmission_ratio
-    return np.array([[p.motor_inertia + p.load_mass / n**2, p.load_mass / n],
-                     [p.load_mass / n, p.spring_mass + p.load_mass]])
+    return np.array(
+        [
+            [p.motor_inertia + p.load_mass / n**2, p.load_mass / n],
+            [p.load_mass / n, p.spring_mass + p.load_mass],
+        ]
+    )
 
 
 def damping_matrix(params: ActuatorParams) -> NDArray[np.float64]:
     """Generalized damping matrix C (Rayleigh dissipation function)."""
     p = params
     n = p.transmission_ratio
-    return np.array([[p.motor_damping + p.load_damping / n**2, p.load_damping / n],
-                     [p.load_damping / n, p.spring_damping + p.load_damping]])
+    return np.array(
+        [
+            [p.motor_damping + p.load_damping / n**2, p.load_damping / n],
+            [p.load_damping / n, p.spring_damping + p.load_damping],
+        ]
+    )
 
 
 def stiffness_matrix(params: ActuatorParams) -> NDArray[np.float64]:
@@ -90,13 +98,19 @@ def continuous_state_space(params: ActuatorParams) -> StateSpace:
     return StateSpace(a, b, c, np.zeros((4, 2)))
 
 
-def zoh(a: NDArray[np.float64], b: NDArray[np.float64], dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def zoh(
+    a: NDArray[np.float64], b: NDArray[np.float64], dt: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(Ad, Bd) of x' = A x + B u over ``dt`` seconds with u held (zero-order hold), exactly.
 
     The matrix exponential of the augmented matrix [[A, B], [0, 0]] dt; the
     one discretization of the package (plant, observers).
     """
-    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not (dt > 0.0 and math.isfinite(dt)):
+    if (
+        isinstance(dt, bool)
+        or not isinstance(dt, numbers.Real)
+        or not (dt > 0.0 and math.isfinite(dt))
+    ):
         raise InputError(f"sample interval must be > 0 s and finite, got {dt!r}")
     n, m = b.shape
     augmented = np.zeros((n + m, n + m))
@@ -179,7 +193,9 @@ def frequency_response(system: StateSpace, frequencies_hz: ArrayLike) -> NDArray
         try:
             resolvent = np.linalg.solve(2j * np.pi * fi * np.eye(n) - system.A, system.B)
         except np.linalg.LinAlgError:
-            raise InputError(f"the system has a pole at {fi} Hz: no finite response there") from None
+            raise InputError(
+                f"the system has a pole at {fi} Hz: no finite response there"
+            ) from None
         out[i] = system.C @ resolvent + system.D
     return out
 
@@ -203,9 +219,15 @@ def load_position_per_torque(params: ActuatorParams) -> PolesZeros:
     """
     p = params
     n = p.transmission_ratio
-    jm, bm, ml, bl, ms, bs, ks = (p.motor_inertia, p.motor_damping, p.load_mass,
-                                  p.load_damping, p.spring_mass, p.spring_damping,
-                                  p.spring_stiffness)
+    jm, bm, ml, bl, ms, bs, ks = (
+        p.motor_inertia,
+        p.motor_damping,
+        p.load_mass,
+        p.load_damping,
+        p.spring_mass,
+        p.spring_damping,
+        p.spring_stiffness,
+    )
     a1 = ml * ms / n**2 + jm * ms + jm * ml
     a2 = (ml * bs + ms * bl) / n**2 + jm * bs + (ms + ml) * bm + jm * bl
     a3 = (ml * ks + bs * bl) / n**2 + jm * ks + bm * bs + bm * bl

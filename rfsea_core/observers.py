@@ -61,20 +61,23 @@ _LOG_STEP = math.log(LOG_GRID_RATIO)
 #: (a million motor turns, a spring deformed by 10 m, a 10 kN m motor): such a
 #: sample is corrupt and rejected as ``implausible``.  They are far outside
 #: anything real and far inside the range where arithmetic would overflow.
-PLAUSIBLE_MOTOR_ANGLE = 2.0 * math.pi * 1e6      # rad
-PLAUSIBLE_SPRING_DEFORMATION = 10.0              # m
-PLAUSIBLE_MOTOR_TORQUE = 1e4                     # N m
+PLAUSIBLE_MOTOR_ANGLE = 2.0 * math.pi * 1e6  # rad
+PLAUSIBLE_SPRING_DEFORMATION = 10.0  # m
+PLAUSIBLE_MOTOR_TORQUE = 1e4  # N m
 
 
 def check_sample(motor_angle: float, spring_deformation: float, motor_torque: float) -> None:
     """Raise :class:`SampleRejected` for a non-finite (``not_finite``) or absurd (``implausible``) sample."""
-    if not (-PLAUSIBLE_MOTOR_ANGLE <= motor_angle <= PLAUSIBLE_MOTOR_ANGLE
-            and -PLAUSIBLE_SPRING_DEFORMATION <= spring_deformation <= PLAUSIBLE_SPRING_DEFORMATION
-            and -PLAUSIBLE_MOTOR_TORQUE <= motor_torque <= PLAUSIBLE_MOTOR_TORQUE):
+    if not (
+        -PLAUSIBLE_MOTOR_ANGLE <= motor_angle <= PLAUSIBLE_MOTOR_ANGLE
+        and -PLAUSIBLE_SPRING_DEFORMATION <= spring_deformation <= PLAUSIBLE_SPRING_DEFORMATION
+        and -PLAUSIBLE_MOTOR_TORQUE <= motor_torque <= PLAUSIBLE_MOTOR_TORQUE
+    ):
         values = (motor_angle, spring_deformation, motor_torque)
         if all(-_INF < v < _INF for v in values):
-            raise SampleRejected("implausible", f"sample {values} is physically impossible "
-                                                "(a corrupt reading)")
+            raise SampleRejected(
+                "implausible", f"sample {values} is physically impossible (a corrupt reading)"
+            )
         raise SampleRejected("not_finite", "sample has a NaN or infinite value")
 
 
@@ -167,7 +170,9 @@ class SampleClock:
             return RESTART
         if interval <= 0:
             kind = "duplicate_stamp" if interval == 0 else "stamp_out_of_order"
-            raise SampleRejected(kind, f"stamp {stamp_ns} ns is not after the previous sample's {last} ns")
+            raise SampleRejected(
+                kind, f"stamp {stamp_ns} ns is not after the previous sample's {last} ns"
+            )
         return interval
 
     def accept(self, stamp_ns: int | None, interval_ns: int) -> None:
@@ -180,17 +185,30 @@ class SampleClock:
 def check_observer_timing(dt: float, reset_after_s: float, interval_resolution_s: float) -> None:
     """The timing settings every observer takes, checked together."""
     check_interval(dt)
-    if not (isinstance(reset_after_s, numbers.Real) and not isinstance(reset_after_s, bool)
-            and math.isfinite(reset_after_s) and reset_after_s > dt):
-        raise ParameterError(f"parameter 'reset_after_s' must exceed dt = {dt} s, got {reset_after_s!r}")
-    if not (isinstance(interval_resolution_s, (int, float)) and 1e-9 <= interval_resolution_s <= dt):
-        raise ParameterError("parameter 'interval_resolution_s' must be between 1 ns and dt, "
-                             f"got {interval_resolution_s!r}")
+    if not (
+        isinstance(reset_after_s, numbers.Real)
+        and not isinstance(reset_after_s, bool)
+        and math.isfinite(reset_after_s)
+        and reset_after_s > dt
+    ):
+        raise ParameterError(
+            f"parameter 'reset_after_s' must exceed dt = {dt} s, got {reset_after_s!r}"
+        )
+    if not (
+        isinstance(interval_resolution_s, (int, float)) and 1e-9 <= interval_resolution_s <= dt
+    ):
+        raise ParameterError(
+            "parameter 'interval_resolution_s' must be between 1 ns and dt, "
+            f"got {interval_resolution_s!r}"
+        )
 
 
-def run_streaming(update: Callable[..., float], columns: NDArray[np.float64],
-                  stamps: NDArray[np.int64] | None,
-                  std: Callable[[], float]) -> ObserverRecord:
+def run_streaming(
+    update: Callable[..., float],
+    columns: NDArray[np.float64],
+    stamps: NDArray[np.int64] | None,
+    std: Callable[[], float],
+) -> ObserverRecord:
     """Loop ``update`` over validated columns; rejected samples repeat the previous estimate."""
     n = columns.shape[0]
     force = np.empty(n)
@@ -220,13 +238,20 @@ class RecentSamples:
 
     def __init__(self, duration_s: float, dt: float) -> None:
         from collections import deque
+
         check_interval(duration_s, "duration_s")
         check_interval(dt)
         self._samples: deque[tuple[float, float, float, int | None]] = deque(
-            maxlen=max(1, int(round(duration_s / dt))))
+            maxlen=max(1, int(round(duration_s / dt)))
+        )
 
-    def add(self, motor_angle: float, spring_deformation: float, motor_torque: float,
-            stamp_ns: int | None = None) -> None:
+    def add(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        motor_torque: float,
+        stamp_ns: int | None = None,
+    ) -> None:
         """Keep one accepted sample (the oldest one goes when full)."""
         self._samples.append((motor_angle, spring_deformation, motor_torque, stamp_ns))
 
@@ -260,8 +285,13 @@ class Streaming(Protocol):
 
     def reset(self) -> None: ...
 
-    def update(self, motor_angle: float, spring_deformation: float, motor_torque: float,
-               stamp_ns: int | None = None) -> float: ...
+    def update(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        motor_torque: float,
+        stamp_ns: int | None = None,
+    ) -> float: ...
 
 
 class Discretization(NamedTuple):
@@ -297,8 +327,15 @@ class LinearObserver:
     #: No covariance: the standard deviation of the estimate is unknown.
     force_std: float | None = None
 
-    def __init__(self, discretize: Callable[[float], Discretization], dt: float, *,
-                 name: str, reset_after_s: float = 0.25, interval_resolution_s: float = 1e-5) -> None:
+    def __init__(
+        self,
+        discretize: Callable[[float], Discretization],
+        dt: float,
+        *,
+        name: str,
+        reset_after_s: float = 0.25,
+        interval_resolution_s: float = 1e-5,
+    ) -> None:
         check_observer_timing(dt, reset_after_s, interval_resolution_s)
         self.name = name
         self.dt = float(dt)
@@ -326,8 +363,13 @@ class LinearObserver:
         self._previous_torque = 0.0
         self.estimate = math.nan
 
-    def update(self, motor_angle: float, spring_deformation: float, motor_torque: float,
-               stamp_ns: int | None = None) -> float:
+    def update(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        motor_torque: float,
+        stamp_ns: int | None = None,
+    ) -> float:
         """Use one sample; return the external-force estimate at it, N.
 
         Raises :class:`SampleRejected` (state untouched) for a non-finite or
@@ -340,17 +382,29 @@ class LinearObserver:
         interval = self.clock.advance(stamp_ns)
         if interval == RESTART:
             return self._start(motor_angle, spring_deformation, motor_torque, stamp_ns)
-        rows = self._nominal_rows if interval == self.grid.nominal_ns else self._rows_between(interval)
+        rows = (
+            self._nominal_rows if interval == self.grid.nominal_ns else self._rows_between(interval)
+        )
         self.clock.accept(stamp_ns, interval)
-        augmented = self._state + [motor_angle, spring_deformation, self._previous_torque, motor_torque]
+        augmented = self._state + [
+            motor_angle,
+            spring_deformation,
+            self._previous_torque,
+            motor_torque,
+        ]
         values = [sum(map(mul, row, augmented)) for row in rows]
         self.estimate = values.pop()
         self._state = values
         self._previous_torque = motor_torque
         return self.estimate
 
-    def _start(self, motor_angle: float, spring_deformation: float, motor_torque: float,
-               stamp_ns: int | None) -> float:
+    def _start(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        motor_torque: float,
+        stamp_ns: int | None,
+    ) -> float:
         """Initialize as if the sample, its torque included, had been held for ever (filter at rest)."""
         d = self._nominal
         w = np.array([motor_angle, spring_deformation, motor_torque, motor_torque])
@@ -368,17 +422,27 @@ class LinearObserver:
         if fraction == 0.0:
             return lower
         upper = self._grid_rows(key + 1)
-        return [[a + fraction * (b - a) for a, b in zip(row_a, row_b)] for row_a, row_b in zip(lower, upper)]
+        return [
+            [a + fraction * (b - a) for a, b in zip(row_a, row_b)]
+            for row_a, row_b in zip(lower, upper)
+        ]
 
     def _grid_rows(self, key: int) -> tuple[tuple[float, ...], ...]:
         rows = self._rows_by_key.get(key)
         if rows is None:
-            rows = self._rows_by_key[key] = _fused_rows(self._discretize(self.grid.seconds(key, self.dt)))
+            rows = self._rows_by_key[key] = _fused_rows(
+                self._discretize(self.grid.seconds(key, self.dt))
+            )
         return rows
 
     # -- batch -----------------------------------------------------------
-    def run(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-            stamps_ns: ArrayLike | None = None) -> NDArray[np.float64]:
+    def run(
+        self,
+        motor_angle: ArrayLike,
+        spring_deformation: ArrayLike,
+        motor_torque: ArrayLike,
+        stamps_ns: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
         """Estimate over whole arrays (same step as :meth:`update`); starts afresh.
 
         Raises :class:`InputError` on arrays of different lengths, non-finite
@@ -386,10 +450,17 @@ class LinearObserver:
         """
         return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
 
-    def run_detailed(self, motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-                     stamps_ns: ArrayLike | None = None) -> ObserverRecord:
+    def run_detailed(
+        self,
+        motor_angle: ArrayLike,
+        spring_deformation: ArrayLike,
+        motor_torque: ArrayLike,
+        stamps_ns: ArrayLike | None = None,
+    ) -> ObserverRecord:
         """As :meth:`run`, with the standard deviation and the rejected samples (:class:`ObserverRecord`)."""
-        columns, stamps = validated_columns(motor_angle, spring_deformation, motor_torque, stamps_ns)
+        columns, stamps = validated_columns(
+            motor_angle, spring_deformation, motor_torque, stamps_ns
+        )
         self.reset()
         return run_streaming(self.update, columns, stamps, lambda: math.nan)
 
@@ -410,8 +481,15 @@ def _fused_rows(d: Discretization) -> tuple[tuple[float, ...], ...]:
 # Load force observer (eqs. 24-26)
 # ---------------------------------------------------------------------------
 
-def load_force_observer(params: ActuatorParams, dt: float = 1e-3, *, cutoff_hz: float = 50.0,
-                        neglect_spring_motion: bool = False, reset_after_s: float = 0.25) -> LinearObserver:
+
+def load_force_observer(
+    params: ActuatorParams,
+    dt: float = 1e-3,
+    *,
+    cutoff_hz: float = 50.0,
+    neglect_spring_motion: bool = False,
+    reset_after_s: float = 0.25,
+) -> LinearObserver:
     """Load force observer of eq. (25) with the sign convention of eq. (12).
 
     From (12), d_l = Pl^-1 x_l + Ps^-1 x_s with Pl^-1 = Ml s^2 + Bl s and
@@ -432,20 +510,26 @@ def load_force_observer(params: ActuatorParams, dt: float = 1e-3, *, cutoff_hz: 
         raise ParameterError(f"parameter 'cutoff_hz' must be a frequency > 0 Hz, got {cutoff_hz!r}")
     check_interval(dt)
     if cutoff_hz >= 0.5 / dt:
-        raise ParameterError(f"parameter 'cutoff_hz' ({cutoff_hz} Hz) must be below the Nyquist "
-                             f"frequency {0.5 / dt:g} Hz of dt = {dt} s")
+        raise ParameterError(
+            f"parameter 'cutoff_hz' ({cutoff_hz} Hz) must be below the Nyquist "
+            f"frequency {0.5 / dt:g} Hz of dt = {dt} s"
+        )
     p = params
     n = p.transmission_ratio
     spring_mass = 0.0 if neglect_spring_motion else p.spring_mass
     spring_damping = 0.0 if neglect_spring_motion else p.spring_damping
     wc = 2.0 * math.pi * cutoff_hz
     # Numerator coefficients (s^2, s, 1) of Pl^-1/Nm on theta_m and of Pl^-1 + Ps^-1 on x_s.
-    numerators = np.array([[p.load_mass / n, p.load_damping / n, 0.0],
-                           [p.load_mass + spring_mass, p.load_damping + spring_damping, p.spring_stiffness]])
+    numerators = np.array(
+        [
+            [p.load_mass / n, p.load_damping / n, 0.0],
+            [p.load_mass + spring_mass, p.load_damping + spring_damping, p.spring_stiffness],
+        ]
+    )
     # Both channels share Q's denominator s^2 + 2 wc s + wc^2: one observable-canonical
     # realization with two inputs.  wc^2 (a s^2 + b s + c) / den = wc^2 a + wc^2 ((b - 2 wc a) s
     # + (c - wc^2 a)) / den.
-    a_c = np.array([[-2.0 * wc, 1.0], [-wc**2, 0.0]])
+    a_c = np.array([[-2.0 * wc, 1.0], [-(wc**2), 0.0]])
     b_c = np.zeros((2, 2))
     b_c[0] = wc**2 * (numerators[:, 1] - 2.0 * wc * numerators[:, 0])
     b_c[1] = wc**2 * (numerators[:, 2] - wc**2 * numerators[:, 0])

@@ -20,8 +20,6 @@ agree on every number.
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -85,8 +83,13 @@ class ActuatorParams:
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             name = field.name
-            value = finite_number(getattr(self, name), name, positive=name in _STRICTLY_POSITIVE,
-                                  minimum=0.0 if name in _NON_NEGATIVE else None, what=PARAMETER_DOCS[name])
+            value = finite_number(
+                getattr(self, name),
+                name,
+                positive=name in _STRICTLY_POSITIVE,
+                minimum=0.0 if name in _NON_NEGATIVE else None,
+                what=PARAMETER_DOCS[name],
+            )
             object.__setattr__(self, name, value)
 
     def replace(self, **changes: float) -> "ActuatorParams":
@@ -120,10 +123,21 @@ PARAMETER_DOCS: dict[str, str] = {
     "spring_deformation_quantum": "spring encoder resolution, m/count",
 }
 
-_STRICTLY_POSITIVE = ("motor_inertia", "load_mass", "spring_stiffness",
-                      "transmission_ratio", "torque_constant")
-_NON_NEGATIVE = ("motor_damping", "load_damping", "spring_mass", "spring_damping",
-                 "motor_angle_quantum", "spring_deformation_quantum")
+_STRICTLY_POSITIVE = (
+    "motor_inertia",
+    "load_mass",
+    "spring_stiffness",
+    "transmission_ratio",
+    "torque_constant",
+)
+_NON_NEGATIVE = (
+    "motor_damping",
+    "load_damping",
+    "spring_mass",
+    "spring_damping",
+    "motor_angle_quantum",
+    "spring_deformation_quantum",
+)
 
 
 #: Sub-blocks an axis block may hold besides the actuator parameters, read by
@@ -139,13 +153,16 @@ def params_from_mapping(values: Mapping[str, Any], *, where: str = "parameters")
     default); the sub-blocks of :data:`AXIS_SUB_BLOCKS` are skipped.
     """
     if not isinstance(values, Mapping):
-        raise ParameterError(f"{where}: expected a mapping of parameters, got {type(values).__name__}")
+        raise ParameterError(
+            f"{where}: expected a mapping of parameters, got {type(values).__name__}"
+        )
     values = {k: v for k, v in values.items() if k not in AXIS_SUB_BLOCKS}
     unknown = sorted(set(values) - set(PARAMETER_DOCS))
     if unknown:
         raise ParameterError(
             f"{where}: unknown parameter(s) {', '.join(unknown)}; "
-            f"known: {', '.join(PARAMETER_DOCS)}")
+            f"known: {', '.join(PARAMETER_DOCS)}"
+        )
     return ActuatorParams(**dict(values))
 
 
@@ -169,7 +186,9 @@ def read_parameter_file(path: str | Path) -> dict[str, Any]:
     except IsADirectoryError:
         raise ParameterError(f"parameter file {path} is a directory") from None
     except UnicodeDecodeError:
-        raise ParameterError(f"parameter file {path} is not a text file (a ROS 2 parameter file is YAML)") from None
+        raise ParameterError(
+            f"parameter file {path} is not a text file (a ROS 2 parameter file is YAML)"
+        ) from None
     except OSError as err:
         raise ParameterError(f"cannot read parameter file {path}: {err.strerror}") from err
     try:
@@ -195,16 +214,25 @@ def _collect_sections(node: Mapping[str, Any], prefix: str, out: list, path: Pat
         full = f"{prefix}/{str(name).strip('/')}" if prefix else str(name)
         if isinstance(body, Mapping) and "ros__parameters" in body:
             out.append((full, body["ros__parameters"] or {}))
-        elif (isinstance(body, Mapping) and body and all(isinstance(v, Mapping) for v in body.values())
-              and _has_section(body)):
-            _collect_sections(body, full, out, path)   # a namespace holding node sections
+        elif (
+            isinstance(body, Mapping)
+            and body
+            and all(isinstance(v, Mapping) for v in body.values())
+            and _has_section(body)
+        ):
+            _collect_sections(body, full, out, path)  # a namespace holding node sections
         else:
-            raise ParameterError(f"{path}: section '{full}' has no 'ros__parameters' "
-                                 "(ROS 2 parameter-file layout expected)")
+            raise ParameterError(
+                f"{path}: section '{full}' has no 'ros__parameters' "
+                "(ROS 2 parameter-file layout expected)"
+            )
 
 
 def _has_section(node: Mapping[str, Any]) -> bool:
-    return any(isinstance(v, Mapping) and ("ros__parameters" in v or _has_section(v)) for v in node.values())
+    return any(
+        isinstance(v, Mapping) and ("ros__parameters" in v or _has_section(v))
+        for v in node.values()
+    )
 
 
 def _rcl_like_loader() -> type:
@@ -218,7 +246,8 @@ def _rcl_like_loader() -> type:
     Loader.add_implicit_resolver(
         "tag:yaml.org,2002:float",
         re.compile(r"^[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+$"),
-        list("-+0123456789."))
+        list("-+0123456789."),
+    )
     return Loader
 
 
@@ -258,7 +287,9 @@ def load_params(path: str | Path | None = None, axis: str = "x") -> ActuatorPara
         return ActuatorParams()
     merged = read_parameter_file(path)
     if axis not in merged:
-        raise ParameterError(f"{path}: no parameters for axis '{axis}' (expected a '{axis}:' block)")
+        raise ParameterError(
+            f"{path}: no parameters for axis '{axis}' (expected a '{axis}:' block)"
+        )
     return params_from_mapping(merged[axis], where=f"{path}, axis '{axis}'")
 
 

@@ -12,7 +12,6 @@ external force given as a function of time is re-evaluated inside each sample.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Callable, Mapping, NamedTuple, Union
 
@@ -21,8 +20,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from rfsea_core.errors import InputError, ParameterError
 from rfsea_core.model import continuous_state_space, discretize_zoh
-from rfsea_core.validation import check_interval, non_negative_number, positive_integer, positive_number
 from rfsea_core.params import ActuatorParams
+from rfsea_core.validation import (
+    check_interval,
+    non_negative_number,
+    positive_integer,
+    positive_number,
+)
 
 #: A signal is a constant, an array with one value per sample, or a function of
 #: time (seconds, numpy array in, array out).
@@ -51,7 +55,11 @@ class SensorModel:
     load_cell_noise_std: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("motor_angle_noise_std", "spring_deformation_noise_std", "load_cell_noise_std"):
+        for name in (
+            "motor_angle_noise_std",
+            "spring_deformation_noise_std",
+            "load_cell_noise_std",
+        ):
             non_negative_number(getattr(self, name), name)
 
 
@@ -85,9 +93,15 @@ class EndStops:
     def force(self, load_position: float, load_velocity: float) -> float:
         """The stops' force on the load, N (0 between them)."""
         if load_position > self.travel_m:
-            return min(0.0, -self.stiffness * (load_position - self.travel_m) - self.damping * load_velocity)
+            return min(
+                0.0,
+                -self.stiffness * (load_position - self.travel_m) - self.damping * load_velocity,
+            )
         if load_position < -self.travel_m:
-            return max(0.0, -self.stiffness * (load_position + self.travel_m) - self.damping * load_velocity)
+            return max(
+                0.0,
+                -self.stiffness * (load_position + self.travel_m) - self.damping * load_velocity,
+            )
         return 0.0
 
 
@@ -101,12 +115,12 @@ class AxisSample(NamedTuple):
     """One sample of one axis, as the hardware and a reference sensor see it."""
 
     stamp_ns: int
-    motor_angle: float           # measured theta_m, rad
-    spring_deformation: float    # measured x_s, m
-    motor_torque: float          # tau_m applied from this stamp on, N m
-    load_cell: float             # reference force sensor, N
-    external_force: float        # true d_l at this stamp, N
-    state: NDArray[np.float64]   # true [theta_m, x_s, theta_m', x_s']
+    motor_angle: float  # measured theta_m, rad
+    spring_deformation: float  # measured x_s, m
+    motor_torque: float  # tau_m applied from this stamp on, N m
+    load_cell: float  # reference force sensor, N
+    external_force: float  # true d_l at this stamp, N
+    state: NDArray[np.float64]  # true [theta_m, x_s, theta_m', x_s']
 
 
 class SimulationResult(NamedTuple):
@@ -149,9 +163,17 @@ class AxisPlant:
         is in contact, every sub-step re-evaluates the stops' force.
     """
 
-    def __init__(self, params: ActuatorParams, dt: float = 1e-3, *, substeps: int = 1,
-                 sensors: SensorModel = SensorModel(), seed: int | np.random.Generator | None = 0,
-                 initial_state: ArrayLike | None = None, end_stops: EndStops | None = None) -> None:
+    def __init__(
+        self,
+        params: ActuatorParams,
+        dt: float = 1e-3,
+        *,
+        substeps: int = 1,
+        sensors: SensorModel = SensorModel(),
+        seed: int | np.random.Generator | None = 0,
+        initial_state: ArrayLike | None = None,
+        end_stops: EndStops | None = None,
+    ) -> None:
         check_interval(dt)
         positive_integer(substeps, "substeps")
         self.params = params
@@ -179,7 +201,11 @@ class AxisPlant:
         """Stamp of the sample the next :meth:`step` reports."""
         return self.sample_index * self._dt_ns
 
-    def step(self, motor_torque: float, external_force: float | Callable[[NDArray[np.float64]], NDArray[np.float64]]) -> AxisSample:
+    def step(
+        self,
+        motor_torque: float,
+        external_force: float | Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    ) -> AxisSample:
         """Measure at the current time, then advance one sample.
 
         ``motor_torque`` is held over the sample.  ``external_force`` is either
@@ -208,8 +234,15 @@ class AxisPlant:
         load_cell = external_force
         if sensors.load_cell_noise_std:
             load_cell += sensors.load_cell_noise_std * self._rng.standard_normal()
-        return AxisSample(self.stamp_ns, float(angle), float(deformation), float(motor_torque),
-                          float(load_cell), float(external_force), x.copy())
+        return AxisSample(
+            self.stamp_ns,
+            float(angle),
+            float(deformation),
+            float(motor_torque),
+            float(load_cell),
+            float(external_force),
+            x.copy(),
+        )
 
     @property
     def load_position(self) -> float:
@@ -224,9 +257,13 @@ class AxisPlant:
         if self.end_stops is not None and (self._stop_force() != 0.0 or self._near_stop()):
             a, b = self._sub.A, self._sub.B
             for force in forces:
-                self.state = a @ self.state + b @ np.array([motor_torque, force + self._stop_force()])
+                self.state = a @ self.state + b @ np.array(
+                    [motor_torque, force + self._stop_force()]
+                )
         elif np.all(forces == forces[0]):
-            self.state = self._full.A @ self.state + self._full.B @ np.array([motor_torque, forces[0]])
+            self.state = self._full.A @ self.state + self._full.B @ np.array(
+                [motor_torque, forces[0]]
+            )
         else:
             a, b = self._sub.A, self._sub.B
             for force in forces:
@@ -240,10 +277,18 @@ class AxisPlant:
         return abs(x[1] + x[0] / n) + reach >= self.end_stops.travel_m  # type: ignore[union-attr]
 
 
-def simulate(params: ActuatorParams, n_samples: int, dt: float = 1e-3, *,
-             motor_torque: Signal = 0.0, external_force: Signal = 0.0, substeps: int = 10,
-             sensors: SensorModel = SensorModel(), seed: int | np.random.Generator | None = 0,
-             initial_state: ArrayLike | None = None) -> SimulationResult:
+def simulate(
+    params: ActuatorParams,
+    n_samples: int,
+    dt: float = 1e-3,
+    *,
+    motor_torque: Signal = 0.0,
+    external_force: Signal = 0.0,
+    substeps: int = 10,
+    sensors: SensorModel = SensorModel(),
+    seed: int | np.random.Generator | None = 0,
+    initial_state: ArrayLike | None = None,
+) -> SimulationResult:
     """Simulate ``n_samples`` samples of one axis (the batch form of :class:`AxisPlant`).
 
     ``motor_torque`` is held over each sample (ZOH, as a drive applies it); a
@@ -253,14 +298,19 @@ def simulate(params: ActuatorParams, n_samples: int, dt: float = 1e-3, *,
     """
     if not (isinstance(n_samples, (int, np.integer)) and n_samples >= 1):
         raise InputError(f"n_samples must be an integer >= 1, got {n_samples!r}")
-    plant = AxisPlant(params, dt, substeps=substeps, sensors=sensors, seed=seed,
-                      initial_state=initial_state)
+    plant = AxisPlant(
+        params, dt, substeps=substeps, sensors=sensors, seed=seed, initial_state=initial_state
+    )
     times = np.arange(n_samples) * plant.dt
     torques = _per_sample(motor_torque, times, "motor_torque")
     if callable(external_force):
-        forces = _evaluate(external_force, times[:, None] + plant._sub_offsets[None, :], "external_force")
+        forces = _evaluate(
+            external_force, times[:, None] + plant._sub_offsets[None, :], "external_force"
+        )
     else:
-        forces = np.repeat(_per_sample(external_force, times, "external_force")[:, None], substeps, axis=1)
+        forces = np.repeat(
+            _per_sample(external_force, times, "external_force")[:, None], substeps, axis=1
+        )
     samples = [None] * n_samples
     for k in range(n_samples):
         samples[k] = plant._measure(torques[k], forces[k, 0])
@@ -268,9 +318,13 @@ def simulate(params: ActuatorParams, n_samples: int, dt: float = 1e-3, *,
     columns = list(zip(*samples))
     return SimulationResult(
         stamps_ns=np.asarray(columns[0], dtype=np.int64),
-        motor_angle=np.asarray(columns[1]), spring_deformation=np.asarray(columns[2]),
-        motor_torque=np.asarray(columns[3]), load_cell=np.asarray(columns[4]),
-        external_force=np.asarray(columns[5]), states=np.asarray(columns[6]))
+        motor_angle=np.asarray(columns[1]),
+        spring_deformation=np.asarray(columns[2]),
+        motor_torque=np.asarray(columns[3]),
+        load_cell=np.asarray(columns[4]),
+        external_force=np.asarray(columns[5]),
+        states=np.asarray(columns[6]),
+    )
 
 
 def _finite(value: object, name: str) -> float:
@@ -287,8 +341,12 @@ def _finite(value: object, name: str) -> float:
 def _evaluate(function: Callable, times: NDArray[np.float64], name: str) -> NDArray[np.float64]:
     """A function of time on a grid of times: finite values of the grid's shape."""
     values = np.asarray(function(times), dtype=float)
-    return _shaped(values, times.shape, name, f": the function returned shape {values.shape} for times "
-                                              f"of shape {times.shape}")
+    return _shaped(
+        values,
+        times.shape,
+        name,
+        f": the function returned shape {values.shape} for times of shape {times.shape}",
+    )
 
 
 def _per_sample(signal: Signal, times: NDArray[np.float64], name: str) -> NDArray[np.float64]:
@@ -296,11 +354,18 @@ def _per_sample(signal: Signal, times: NDArray[np.float64], name: str) -> NDArra
     if callable(signal):
         return _evaluate(signal, times, name)
     values = np.asarray(signal, dtype=float)
-    return _shaped(values, times.shape, name, f" must be a number, a function of time or an array of "
-                                              f"{times.size} samples, got shape {values.shape}")
+    return _shaped(
+        values,
+        times.shape,
+        name,
+        f" must be a number, a function of time or an array of "
+        f"{times.size} samples, got shape {values.shape}",
+    )
 
 
-def _shaped(values: NDArray[np.float64], shape: tuple[int, ...], name: str, shape_error: str) -> NDArray[np.float64]:
+def _shaped(
+    values: NDArray[np.float64], shape: tuple[int, ...], name: str, shape_error: str
+) -> NDArray[np.float64]:
     try:
         values = np.broadcast_to(values, shape).astype(float)
     except ValueError:
@@ -313,20 +378,35 @@ def _shaped(values: NDArray[np.float64], shape: tuple[int, ...], name: str, shap
 class StagePlant:
     """The 2-DOF XY stage: one independent :class:`AxisPlant` per axis."""
 
-    def __init__(self, params_by_axis: Mapping[str, ActuatorParams], dt: float = 1e-3, *,
-                 substeps: int = 1, sensors: SensorModel = SensorModel(), seed: int | None = 0) -> None:
+    def __init__(
+        self,
+        params_by_axis: Mapping[str, ActuatorParams],
+        dt: float = 1e-3,
+        *,
+        substeps: int = 1,
+        sensors: SensorModel = SensorModel(),
+        seed: int | None = 0,
+    ) -> None:
         if not params_by_axis:
             raise ParameterError("StagePlant needs at least one axis")
         seeds = np.random.SeedSequence(seed).spawn(len(params_by_axis))
-        self.axes = {axis: AxisPlant(p, dt, substeps=substeps, sensors=sensors,
-                                     seed=np.random.default_rng(s))
-                     for (axis, p), s in zip(params_by_axis.items(), seeds)}
+        self.axes = {
+            axis: AxisPlant(
+                p, dt, substeps=substeps, sensors=sensors, seed=np.random.default_rng(s)
+            )
+            for (axis, p), s in zip(params_by_axis.items(), seeds)
+        }
 
-    def step(self, motor_torques: Mapping[str, float],
-             external_forces: Mapping[str, float | Callable]) -> dict[str, AxisSample]:
+    def step(
+        self, motor_torques: Mapping[str, float], external_forces: Mapping[str, float | Callable]
+    ) -> dict[str, AxisSample]:
         """Advance every axis one sample; missing entries mean zero, unknown axes are refused."""
         unknown = (set(motor_torques) | set(external_forces)) - set(self.axes)
         if unknown:
-            raise InputError(f"unknown axis {', '.join(sorted(unknown))}; the stage has {', '.join(self.axes)}")
-        return {axis: plant.step(motor_torques.get(axis, 0.0), external_forces.get(axis, 0.0))
-                for axis, plant in self.axes.items()}
+            raise InputError(
+                f"unknown axis {', '.join(sorted(unknown))}; the stage has {', '.join(self.axes)}"
+            )
+        return {
+            axis: plant.step(motor_torques.get(axis, 0.0), external_forces.get(axis, 0.0))
+            for axis, plant in self.axes.items()
+        }

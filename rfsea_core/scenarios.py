@@ -11,30 +11,36 @@ from numpy.typing import NDArray
 
 from rfsea_core.errors import ParameterError
 from rfsea_core.params import ActuatorParams
-from rfsea_core.plant import SensorModel, simulate, SimulationResult
+from rfsea_core.plant import SensorModel, SimulationResult, simulate
 
 Profile = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 
 def sinusoid(amplitude: float, frequency_hz: float) -> Profile:
-    """amplitude * sin(2 pi f t)."""
+    """Amplitude * sin(2 pi f t)."""
     return lambda t: amplitude * np.sin(2.0 * math.pi * frequency_hz * np.asarray(t))
 
 
 def push(peak: float, duration_s: float, start_s: float = 0.2) -> Profile:
     """A human-like push: a raised-cosine bump of ``peak`` newtons lasting ``duration_s``."""
+
     def profile(t: NDArray[np.float64]) -> NDArray[np.float64]:
         phase = (np.asarray(t) - start_s) / duration_s
         inside = (phase >= 0.0) & (phase <= 1.0)
-        return np.where(inside, 0.5 * peak * (1.0 - np.cos(2.0 * math.pi * np.clip(phase, 0, 1))), 0.0)
+        return np.where(
+            inside, 0.5 * peak * (1.0 - np.cos(2.0 * math.pi * np.clip(phase, 0, 1))), 0.0
+        )
+
     return profile
 
 
 def chirp(amplitude: float, start_hz: float, stop_hz: float, duration_s: float) -> Profile:
     """Linear chirp from ``start_hz`` to ``stop_hz`` over ``duration_s``."""
     rate = (stop_hz - start_hz) / duration_s
-    return lambda t: amplitude * np.sin(2.0 * math.pi * (start_hz * np.asarray(t)
-                                                         + 0.5 * rate * np.asarray(t) ** 2))
+    return lambda t: (
+        amplitude
+        * np.sin(2.0 * math.pi * (start_hz * np.asarray(t) + 0.5 * rate * np.asarray(t) ** 2))
+    )
 
 
 @dataclass(frozen=True)
@@ -47,14 +53,28 @@ class Scenario:
     motor_current: Profile | None
     duration_s: float
 
-    def run(self, params: ActuatorParams, dt: float = 1e-3, *, quantize: bool = True,
-            sensors: SensorModel | None = None, seed: int = 0) -> SimulationResult:
+    def run(
+        self,
+        params: ActuatorParams,
+        dt: float = 1e-3,
+        *,
+        quantize: bool = True,
+        sensors: SensorModel | None = None,
+        seed: int = 0,
+    ) -> SimulationResult:
         """Simulate the scenario on one axis (motor current times the torque constant)."""
         sensors = sensors or SensorModel(quantize=quantize)
         current = self.motor_current
         torque = 0.0 if current is None else (lambda t: params.torque_constant * current(t))
-        return simulate(params, int(round(self.duration_s / dt)), dt, motor_torque=torque,
-                        external_force=self.external_force, sensors=sensors, seed=seed)
+        return simulate(
+            params,
+            int(round(self.duration_s / dt)),
+            dt,
+            motor_torque=torque,
+            external_force=self.external_force,
+            sensors=sensors,
+            seed=seed,
+        )
 
 
 #: 1 Hz, 50 N external force; 8 Hz, 2 A motor drive (Sec. 4.3, Figs. 11-14).
@@ -62,18 +82,40 @@ THESIS_FORCE = sinusoid(50.0, 1.0)
 THESIS_DRIVE = sinusoid(2.0, 8.0)
 
 SCENARIOS: dict[str, Scenario] = {
-    "thesis_no_drive": Scenario("thesis_no_drive", "Fig. 11/13: 50 N at 1 Hz, motor not driven",
-                                THESIS_FORCE, None, 3.0),
-    "thesis_drive": Scenario("thesis_drive", "Fig. 12/14: 50 N at 1 Hz, motor driven 2 A at 8 Hz",
-                             THESIS_FORCE, THESIS_DRIVE, 3.0),
-    "slow_push": Scenario("slow_push", "slow human-like push, 12 N over 2 s, motor driven",
-                          push(12.0, 2.0), THESIS_DRIVE, 3.0),
-    "fast_push": Scenario("fast_push", "fast push, 45 N over 0.5 s, motor driven",
-                          push(45.0, 0.5), THESIS_DRIVE, 1.5),
-    "chirp": Scenario("chirp", "20 N chirp 0.2 to 5 Hz over 4 s (human force band), motor driven",
-                      chirp(20.0, 0.2, 5.0, 4.0), THESIS_DRIVE, 4.0),
-    "chirp_10hz": Scenario("chirp_10hz", "20 N chirp 0.5 to 10 Hz over 4 s (stress case), motor driven",
-                           chirp(20.0, 0.5, 10.0, 4.0), THESIS_DRIVE, 4.0),
+    "thesis_no_drive": Scenario(
+        "thesis_no_drive", "Fig. 11/13: 50 N at 1 Hz, motor not driven", THESIS_FORCE, None, 3.0
+    ),
+    "thesis_drive": Scenario(
+        "thesis_drive",
+        "Fig. 12/14: 50 N at 1 Hz, motor driven 2 A at 8 Hz",
+        THESIS_FORCE,
+        THESIS_DRIVE,
+        3.0,
+    ),
+    "slow_push": Scenario(
+        "slow_push",
+        "slow human-like push, 12 N over 2 s, motor driven",
+        push(12.0, 2.0),
+        THESIS_DRIVE,
+        3.0,
+    ),
+    "fast_push": Scenario(
+        "fast_push", "fast push, 45 N over 0.5 s, motor driven", push(45.0, 0.5), THESIS_DRIVE, 1.5
+    ),
+    "chirp": Scenario(
+        "chirp",
+        "20 N chirp 0.2 to 5 Hz over 4 s (human force band), motor driven",
+        chirp(20.0, 0.2, 5.0, 4.0),
+        THESIS_DRIVE,
+        4.0,
+    ),
+    "chirp_10hz": Scenario(
+        "chirp_10hz",
+        "20 N chirp 0.5 to 10 Hz over 4 s (stress case), motor driven",
+        chirp(20.0, 0.5, 10.0, 4.0),
+        THESIS_DRIVE,
+        4.0,
+    ),
 }
 
 
@@ -82,4 +124,6 @@ def scenario(name: str) -> Scenario:
     try:
         return SCENARIOS[name]
     except KeyError:
-        raise ParameterError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}") from None
+        raise ParameterError(
+            f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}"
+        ) from None

@@ -40,6 +40,8 @@ class TareWindow:
         mean = math.fsum(self._values) / n
         std = math.sqrt(math.fsum((v - mean) ** 2 for v in self._values) / (n - 1))
         if std > self.max_std:
-            raise RfseaError(f"not at rest: the estimate varied by {std:.3f} N (std) over the window, "
-                             f"more than {self.max_std:g} N")
+            raise RfseaError(
+                f"not at rest: the estimate varied by {std:.3f} N (std) over the window, "
+                f"more than {self.max_std:g} N"
+            )
         return mean

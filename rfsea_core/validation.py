@@ -23,8 +23,9 @@ def _is_real(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
-def finite_number(value: Any, name: str, *, minimum: float | None = None, positive: bool = False,
-                  what: str = "") -> float:
+def finite_number(
+    value: Any, name: str, *, minimum: float | None = None, positive: bool = False, what: str = ""
+) -> float:
     """A finite float (``bool`` refused), > 0 with ``positive``, >= ``minimum`` if given.
 
     ``what`` (e.g. "Ks, total spring stiffness, N/m") is added to range errors.
@@ -65,7 +66,9 @@ def positive_integer(value: Any, name: str, minimum: int = 1) -> int:
 def check_interval(dt: Any, name: str = "dt") -> float:
     """A sample interval in seconds: a finite number > 0."""
     if not (_is_real(dt) and math.isfinite(dt) and dt > 0):
-        raise ParameterError(f"parameter '{name}' must be a finite number of seconds > 0, got {dt!r}")
+        raise ParameterError(
+            f"parameter '{name}' must be a finite number of seconds > 0, got {dt!r}"
+        )
     return float(dt)
 
 
@@ -79,8 +82,12 @@ def non_negative_values(values: Sequence[Any], name: str, length: int) -> tuple[
     return tuple(float(v) for v in values)
 
 
-def validated_columns(motor_angle: ArrayLike, spring_deformation: ArrayLike, motor_torque: ArrayLike,
-                      stamps_ns: ArrayLike | None) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
+def validated_columns(
+    motor_angle: ArrayLike,
+    spring_deformation: ArrayLike,
+    motor_torque: ArrayLike,
+    stamps_ns: ArrayLike | None,
+) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
     """The batch inputs of an observer's ``run`` as an (n, 3) array and int64 stamps.
 
     Raises :class:`InputError` naming the signal: not one-dimensional,
@@ -93,8 +100,10 @@ def validated_columns(motor_angle: ArrayLike, spring_deformation: ArrayLike, mot
         if a.ndim != 1:
             raise InputError(f"{name} must be one-dimensional, got shape {a.shape}")
     if len({a.size for a in arrays}) != 1:
-        raise InputError("motor_angle, spring_deformation and motor_torque must have the same "
-                         f"length, got {[a.size for a in arrays]}")
+        raise InputError(
+            "motor_angle, spring_deformation and motor_torque must have the same "
+            f"length, got {[a.size for a in arrays]}"
+        )
     for name, a in zip(names, arrays):
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
@@ -103,10 +112,14 @@ def validated_columns(motor_angle: ArrayLike, spring_deformation: ArrayLike, mot
     if stamps_ns is not None:
         stamps = np.asarray(stamps_ns)
         if stamps.shape != arrays[0].shape or not np.issubdtype(stamps.dtype, np.integer):
-            raise InputError(f"stamps_ns must be integers (ns), one per sample; got "
-                             f"{stamps.dtype} of shape {stamps.shape}")
+            raise InputError(
+                f"stamps_ns must be integers (ns), one per sample; got "
+                f"{stamps.dtype} of shape {stamps.shape}"
+            )
         bad = np.flatnonzero(np.diff(stamps) <= 0)
         if bad.size:
-            raise InputError(f"stamps_ns must increase; sample {bad[0] + 1} is not after sample {bad[0]}")
+            raise InputError(
+                f"stamps_ns must increase; sample {bad[0] + 1} is not after sample {bad[0]}"
+            )
         stamps = stamps.astype(np.int64)
     return np.column_stack(arrays), stamps

@@ -24,7 +24,8 @@ NS_PER_S = 1_000_000_000
 
 def joint_states_topic(axis: str) -> str:
     """sensor_msgs/JointState: ``[a_motor, a_spring]``, position [theta_m rad, x_s m], effort
-    [tau_m N m applied from this stamp on, Ks x_s N]; the stamp is the sample time."""
+    [tau_m N m applied from this stamp on, Ks x_s N]; the stamp is the sample time.
+    """
     return f"{NAMESPACE}/{axis}/joint_states"
 
 
@@ -35,7 +36,8 @@ def torque_command_topic(axis: str) -> str:
 
 def external_force_topic(axis: str | None = None) -> str:
     """geometry_msgs/WrenchStamped: the estimate of one axis (in its component), or of both
-    (``axis=None``: ``/stage/external_force``)."""
+    (``axis=None``: ``/stage/external_force``).
+    """
     return f"{NAMESPACE}/external_force" if axis is None else f"{NAMESPACE}/{axis}/external_force"
 
 
@@ -60,6 +62,7 @@ APPLIED_FORCE_TOPIC = f"{NAMESPACE}/applied_force"
 
 # -- beyond the contract: what this package adds ------------------------------------------
 
+
 def force_std_topic(axis: str) -> str:
     """geometry_msgs/WrenchStamped: the standard deviation of the axis's estimate, N."""
     return f"{NAMESPACE}/{axis}/external_force_std"
@@ -77,7 +80,8 @@ CLEAR_TARE_SERVICE = f"{NAMESPACE}/clear_tare"
 def encoders_topic(axis: str) -> str:
     """The simulated hardware: sensor_msgs/JointState, name ``[a_motor_encoder,
     a_spring_encoder]``, position = counts, effort[0] = the actual motor current [A]
-    applied from this stamp on."""
+    applied from this stamp on.
+    """
     return f"{NAMESPACE}/{axis}/hw/encoders"
 
 
@@ -96,6 +100,7 @@ def encoder_names(axis: str) -> list[str]:
 
 
 # -- QoS ---------------------------------------------------------------------------------------
+
 
 class QosSpec(NamedTuple):
     """A QoS profile as plain data (see :func:`rfsea_ros.ros.transport.qos`)."""
@@ -119,6 +124,7 @@ LATCHED_QOS = QosSpec(depth=1, durability="transient_local")
 
 
 # -- stamps -------------------------------------------------------------------------------------
+
 
 def join_stamp(sec: int, nanosec: int) -> int:
     """builtin_interfaces/Time fields -> integer nanoseconds."""

@@ -25,9 +25,9 @@ class JointSample(NamedTuple):
     """One axis sample in SI units, from a JointState."""
 
     stamp_ns: int
-    motor_angle: float          # theta_m, rad
-    spring_deformation: float   # x_s, m
-    motor_torque: float         # tau_m applied from this stamp on, N m
+    motor_angle: float  # theta_m, rad
+    spring_deformation: float  # x_s, m
+    motor_torque: float  # tau_m applied from this stamp on, N m
 
 
 def parse_joint_state(msg: Any, axis: str) -> JointSample:
@@ -36,10 +36,14 @@ def parse_joint_state(msg: Any, axis: str) -> JointSample:
     Raises :class:`SampleRejected` with reason ``wrong_names``,
     ``missing_position``, ``missing_effort`` or ``not_finite``.
     """
-    return joint_sample(axis, stamp_to_ns(msg.header.stamp), list(msg.name), msg.position, msg.effort)
+    return joint_sample(
+        axis, stamp_to_ns(msg.header.stamp), list(msg.name), msg.position, msg.effort
+    )
 
 
-def joint_sample(axis: str, stamp_ns: int, names: list[str], position: Any, effort: Any) -> JointSample:
+def joint_sample(
+    axis: str, stamp_ns: int, names: list[str], position: Any, effort: Any
+) -> JointSample:
     """The checks of one axis's joint state, whatever it was decoded from (message object or CDR)."""
     expected = joint_names(axis)
     if names[:2] != expected:
@@ -49,13 +53,18 @@ def joint_sample(axis: str, stamp_ns: int, names: list[str], position: Any, effo
     if len(effort) < 1:
         raise SampleRejected("missing_effort", "effort is empty: the motor torque is needed")
     sample = JointSample(stamp_ns, float(position[0]), float(position[1]), float(effort[0]))
-    if not (math.isfinite(sample.motor_angle) and math.isfinite(sample.spring_deformation)
-            and math.isfinite(sample.motor_torque)):
+    if not (
+        math.isfinite(sample.motor_angle)
+        and math.isfinite(sample.spring_deformation)
+        and math.isfinite(sample.motor_torque)
+    ):
         raise SampleRejected("not_finite", "joint state has a NaN or infinite value")
     return sample
 
 
-def force_vector(axis: str | None, force: float, *, other: dict[str, float] | None = None) -> tuple[float, float, float]:
+def force_vector(
+    axis: str | None, force: float, *, other: dict[str, float] | None = None
+) -> tuple[float, float, float]:
     """(x, y, z) force components: ``force`` in the axis's component, or several axes."""
     values = {"x": 0.0, "y": 0.0, "z": 0.0}
     if axis is not None:
@@ -69,14 +78,23 @@ def make_wrench_stamped(types: Any, stamp_ns: int, force_xyz: tuple[float, float
     """A WrenchStamped in frame ``stage``; ``types`` has WrenchStamped, Header, Time, Wrench, Vector3."""
     sec, nanosec = split_stamp(stamp_ns)
     header = types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=FRAME_ID)
-    wrench = types.Wrench(force=types.Vector3(x=force_xyz[0], y=force_xyz[1], z=force_xyz[2]),
-                          torque=types.Vector3(x=0.0, y=0.0, z=0.0))
+    wrench = types.Wrench(
+        force=types.Vector3(x=force_xyz[0], y=force_xyz[1], z=force_xyz[2]),
+        torque=types.Vector3(x=0.0, y=0.0, z=0.0),
+    )
     return types.WrenchStamped(header=header, wrench=wrench)
 
 
-def make_joint_state(types: Any, axis: str, stamp_ns: int, motor_angle: float,
-                     spring_deformation: float, motor_torque: float, spring_stiffness: float,
-                     array: Any = list) -> Any:
+def make_joint_state(
+    types: Any,
+    axis: str,
+    stamp_ns: int,
+    motor_angle: float,
+    spring_deformation: float,
+    motor_torque: float,
+    spring_stiffness: float,
+    array: Any = list,
+) -> Any:
     """A ``/stage/<axis>/joint_states`` message per the contract (velocity empty).
 
     ``array`` builds the float arrays (``list`` for rclpy, a numpy constructor for rosbags).
@@ -84,6 +102,9 @@ def make_joint_state(types: Any, axis: str, stamp_ns: int, motor_angle: float,
     sec, nanosec = split_stamp(stamp_ns)
     header = types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=FRAME_ID)
     return types.JointState(
-        header=header, name=joint_names(axis),
-        position=array([motor_angle, spring_deformation]), velocity=array([]),
-        effort=array([motor_torque, spring_stiffness * spring_deformation]))
+        header=header,
+        name=joint_names(axis),
+        position=array([motor_angle, spring_deformation]),
+        velocity=array([]),
+        effort=array([motor_torque, spring_stiffness * spring_deformation]),
+    )

@@ -36,11 +36,15 @@ AXES = ("x", "y")
 def role_publisher(rate: float, duration: float, expect_subscribers: int) -> None:
     import rclpy
     from sensor_msgs.msg import JointState
+
     from rfsea_ros.ros.transport import sensor_qos
 
     rclpy.init()
     node = rclpy.create_node("bench_publisher")
-    publishers = {a: node.create_publisher(JointState, f"/stage/{a}/joint_states", sensor_qos(1000)) for a in AXES}
+    publishers = {
+        a: node.create_publisher(JointState, f"/stage/{a}/joint_states", sensor_qos(1000))
+        for a in AXES
+    }
     deadline = time.monotonic() + 30
     while min(p.get_subscription_count() for p in publishers.values()) < expect_subscribers:
         rclpy.spin_once(node, timeout_sec=0.1)
@@ -49,14 +53,22 @@ def role_publisher(rate: float, duration: float, expect_subscribers: int) -> Non
     time.sleep(2.0)  # let every side finish matching
     import rfsea_core
     from rfsea_core.scenarios import scenario
+
     params = rfsea_core.ActuatorParams()
     import dataclasses
+
     # one continuous physical trajectory for the whole run (a looped one jumps at each loop,
     # which the observers' innovation gate rightly refuses)
-    sim = dataclasses.replace(scenario("thesis_drive"), duration_s=duration + 1.0).run(params, 1.0 / rate)
-    rows = list(zip(sim.motor_angle.tolist(), sim.spring_deformation.tolist(), sim.motor_torque.tolist()))
-    messages = {a: JointState(name=[f"{a}_motor", f"{a}_spring"], position=[0.0, 0.0], effort=[0.0, 0.0])
-                for a in AXES}
+    sim = dataclasses.replace(scenario("thesis_drive"), duration_s=duration + 1.0).run(
+        params, 1.0 / rate
+    )
+    rows = list(
+        zip(sim.motor_angle.tolist(), sim.spring_deformation.tolist(), sim.motor_torque.tolist())
+    )
+    messages = {
+        a: JointState(name=[f"{a}_motor", f"{a}_spring"], position=[0.0, 0.0], effort=[0.0, 0.0])
+        for a in AXES
+    }
     sent = {a: 0 for a in AXES}
     end = time.monotonic() + duration
     state = {"k": 0}
@@ -96,7 +108,8 @@ def role_relay() -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
-    from rfsea_ros.ros.transport import data_subscription, sensor_qos, WrenchPublisher
+
+    from rfsea_ros.ros.transport import WrenchPublisher, data_subscription, sensor_qos
 
     rclpy.init()
     node = rclpy.create_node("bench_relay")
@@ -106,6 +119,7 @@ def role_relay() -> None:
         def relay(msg, out=out, a=a) -> None:
             stamp = msg.header.stamp
             out.publish_axis(stamp.sec * 1_000_000_000 + stamp.nanosec, a, msg.position[1])
+
         data_subscription(node, JointState, f"/stage/{a}/joint_states", relay, sensor_qos(1000))
     try:
         rclpy.spin(node)
@@ -118,12 +132,14 @@ def role_relay() -> None:
 
 def role_measurer(duration: float, warmup: float) -> None:
     """Receives both sinks' outputs as raw CDR on a data loop of its own (the stamp read straight
-    from the bytes), so that the measurer itself is not what falls behind."""
+    from the bytes), so that the measurer itself is not what falls behind.
+    """
     import struct
 
     import numpy as np
     import rclpy
     from geometry_msgs.msg import WrenchStamped
+
     from rfsea_ros.ros.dataloop import DataLoop
     from rfsea_ros.ros.transport import sensor_qos
 
@@ -132,12 +148,16 @@ def role_measurer(duration: float, warmup: float) -> None:
     node = rclpy.create_node("bench_measurer")
     loop = DataLoop(node)
     sinks = {"relay": "/bench/{a}/relay", "force_estimator": "/stage/{a}/external_force"}
-    records: dict[tuple[str, str], list[tuple[int, int]]] = {(s, a): [] for s in sinks for a in AXES}
+    records: dict[tuple[str, str], list[tuple[int, int]]] = {
+        (s, a): [] for s in sinks for a in AXES
+    }
     for sink, pattern in sinks.items():
         for a in AXES:
+
             def store(data, rows=records[(sink, a)]) -> None:
                 sec, nanosec = stamp_of(data, 4)
                 rows.append((sec * 1_000_000_000 + nanosec, time.time_ns()))
+
             loop.subscribe(WrenchStamped, pattern.format(a=a), store, sensor_qos(1000))
     loop.start()
     end = time.monotonic() + duration + 60
@@ -159,57 +179,114 @@ def role_measurer(duration: float, warmup: float) -> None:
         stamps = np.array([r[0] for r in rows])
         first_ns = stamps.min()
         latency = np.array([r[1] - r[0] for r in rows if r[0] >= first_ns + warmup * 1e9]) * 1e-6
-        result[f"{sink}/{a}"] = {"received": len(rows), "unique_stamps": int(np.unique(stamps).size),
-                                 "p50_ms": float(np.percentile(latency, 50)), "p99_ms": float(np.percentile(latency, 99)),
-                                 "max_ms": float(latency.max())}
+        result[f"{sink}/{a}"] = {
+            "received": len(rows),
+            "unique_stamps": int(np.unique(stamps).size),
+            "p50_ms": float(np.percentile(latency, 50)),
+            "p99_ms": float(np.percentile(latency, 99)),
+            "max_ms": float(latency.max()),
+        }
     print(json.dumps(result), flush=True)
     node.destroy_node()
     rclpy.shutdown()
 
 
 def orchestrate(args: argparse.Namespace) -> None:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(0, 101)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1")
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(random.randint(0, 101)),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        PYTHONUNBUFFERED="1",
+    )
     python = sys.executable
     estimator_exe = Path(python).with_name("force_estimator")
     me = [python, str(HERE)]
-    print(f"{args.duration:g} s at {args.rate:g} Hz per axis, axes x and y, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}",
-          flush=True)
+    print(
+        f"{args.duration:g} s at {args.rate:g} Hz per axis, axes x and y, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}",
+        flush=True,
+    )
     background = [
         subprocess.Popen(me + ["--role", "relay"], env=env),
-        subprocess.Popen([str(estimator_exe), "--ros-args", "-p", f"sample_interval_s:={1.0 / args.rate}",
-                          "--log-level", "warn"], env=env),
+        subprocess.Popen(
+            [
+                str(estimator_exe),
+                "--ros-args",
+                "-p",
+                f"sample_interval_s:={1.0 / args.rate}",
+                "--log-level",
+                "warn",
+            ],
+            env=env,
+        ),
     ]
-    measurer = subprocess.Popen(me + ["--role", "measurer", "--duration", str(args.duration),
-                                      "--warmup", str(args.warmup)], env=env, stdout=subprocess.PIPE, text=True)
+    measurer = subprocess.Popen(
+        me + ["--role", "measurer", "--duration", str(args.duration), "--warmup", str(args.warmup)],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(1.0)
-    publisher = subprocess.Popen(me + ["--role", "publisher", "--rate", str(args.rate), "--duration",
-                                       str(args.duration), "--expect-subscribers", "2"],
-                                 env=env, stdout=subprocess.PIPE, text=True)
-    sent = json.loads(publisher.communicate(timeout=args.duration + 120)[0].strip().splitlines()[-1])["sent"]
+    publisher = subprocess.Popen(
+        me
+        + [
+            "--role",
+            "publisher",
+            "--rate",
+            str(args.rate),
+            "--duration",
+            str(args.duration),
+            "--expect-subscribers",
+            "2",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    sent = json.loads(
+        publisher.communicate(timeout=args.duration + 120)[0].strip().splitlines()[-1]
+    )["sent"]
     result = json.loads(measurer.communicate(timeout=180)[0].strip().splitlines()[-1])
     for process in background:
         process.send_signal(signal.SIGINT)
         process.wait(timeout=20)
-    print(f"\n{'sink':<22}{'sent':>8}{'received':>10}{'lost':>7}{'p50 [ms]':>10}{'p99 [ms]':>10}{'max [ms]':>10}")
+    print(
+        f"\n{'sink':<22}{'sent':>8}{'received':>10}{'lost':>7}{'p50 [ms]':>10}{'p99 [ms]':>10}{'max [ms]':>10}"
+    )
     for key, row in result.items():
         sink, axis = key.split("/")
         lost = sent[axis] - row.get("unique_stamps", 0)
-        print(f"{key:<22}{sent[axis]:>8}{row['received']:>10}{lost:>7}"
-              + (f"{row['p50_ms']:>10.2f}{row['p99_ms']:>10.2f}{row['max_ms']:>10.2f}" if row["received"] else ""))
-    ratios = [result[f"force_estimator/{a}"]["p99_ms"] / result[f"relay/{a}"]["p99_ms"]
-              for a in AXES if result[f"relay/{a}"].get("received")]
+        print(
+            f"{key:<22}{sent[axis]:>8}{row['received']:>10}{lost:>7}"
+            + (
+                f"{row['p50_ms']:>10.2f}{row['p99_ms']:>10.2f}{row['max_ms']:>10.2f}"
+                if row["received"]
+                else ""
+            )
+        )
+    ratios = [
+        result[f"force_estimator/{a}"]["p99_ms"] / result[f"relay/{a}"]["p99_ms"]
+        for a in AXES
+        if result[f"relay/{a}"].get("received")
+    ]
     losses = sum(sent[a] - result[f"force_estimator/{a}"].get("unique_stamps", 0) for a in AXES)
-    print(f"\nestimator p99 / relay p99: {', '.join(f'{r:.2f}' for r in ratios)} (target <= 1.5); "
-          f"estimator lost samples: {losses} (target 0)")
+    print(
+        f"\nestimator p99 / relay p99: {', '.join(f'{r:.2f}' for r in ratios)} (target <= 1.5); "
+        f"estimator lost samples: {losses} (target 0)"
+    )
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--role", choices=("orchestrate", "publisher", "relay", "measurer"), default="orchestrate")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--role", choices=("orchestrate", "publisher", "relay", "measurer"), default="orchestrate"
+    )
     parser.add_argument("--duration", type=float, default=30.0)
     parser.add_argument("--rate", type=float, default=1000.0)
-    parser.add_argument("--warmup", type=float, default=1.0, help="left out of the latency figures, s")
+    parser.add_argument(
+        "--warmup", type=float, default=1.0, help="left out of the latency figures, s"
+    )
     parser.add_argument("--expect-subscribers", type=int, default=2)
     args = parser.parse_args()
     if args.role == "publisher":

@@ -47,10 +47,26 @@ class Graph:
 
     COMMANDS = {
         "sim_plant": ["sim_plant", "--ros-args", "-p", "profile:=thesis"],
-        "driver_x": ["actuator_driver", "--ros-args", "-p", "axis:=x", "-p", "autostart:=true",
-                     "-p", "estimator:=kalman"],
-        "driver_y": ["actuator_driver", "--ros-args", "-p", "axis:=y", "-p", "autostart:=true",
-                     "-p", "estimator:=kalman"],
+        "driver_x": [
+            "actuator_driver",
+            "--ros-args",
+            "-p",
+            "axis:=x",
+            "-p",
+            "autostart:=true",
+            "-p",
+            "estimator:=kalman",
+        ],
+        "driver_y": [
+            "actuator_driver",
+            "--ros-args",
+            "-p",
+            "axis:=y",
+            "-p",
+            "autostart:=true",
+            "-p",
+            "estimator:=kalman",
+        ],
         "force_estimator": ["force_estimator", "--ros-args", "-p", "source:=drivers"],
         "torque_profile": ["torque_profile"],
     }
@@ -63,9 +79,13 @@ class Graph:
 
     def start(self, name: str) -> None:
         executable, *args = self.COMMANDS[name]
-        self.processes[name] = subprocess.Popen([str(BIN / executable), *args, "--log-level", "warn"],
-                                                env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                                text=True)
+        self.processes[name] = subprocess.Popen(
+            [str(BIN / executable), *args, "--log-level", "warn"],
+            env=self.env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
 
     def kill(self, name: str) -> None:
         self.processes[name].send_signal(signal.SIGKILL)
@@ -107,22 +127,34 @@ class Recorder:
         self.node = rclpy.create_node("fault_recorder")
         self.loop = DataLoop(self.node)
         self.lock = threading.Lock()
-        self.currents: dict[str, list[tuple[float, float]]] = defaultdict(list)       # driver -> plant
-        self.applied: dict[str, list[tuple[float, float]]] = defaultdict(list)        # plant's actual current
+        self.currents: dict[str, list[tuple[float, float]]] = defaultdict(list)  # driver -> plant
+        self.applied: dict[str, list[tuple[float, float]]] = defaultdict(
+            list
+        )  # plant's actual current
         self.forces: dict[str, dict[int, dict[str, float]]] = defaultdict(dict)
         self.diagnostics: dict[str, dict[str, str]] = {}
         from rfsea_ros.ros.cdr import decode_float64, decode_joint_state, decode_wrench_stamped
-        for axis in "x":         # one axis: a recorder of both would load the machine it measures
-            self.loop.subscribe(Float64, f"/stage/{axis}/hw/current_command",
-                                lambda raw, a=axis: self._keep(self.currents[a], decode_float64(raw)), sensor_qos())
-            self.loop.subscribe(JointState, f"/stage/{axis}/hw/encoders",
-                                lambda raw, a=axis: self._keep(self.applied[a], decode_joint_state(raw)[3][0]),
-                                sensor_qos())
+
+        for axis in "x":  # one axis: a recorder of both would load the machine it measures
+            self.loop.subscribe(
+                Float64,
+                f"/stage/{axis}/hw/current_command",
+                lambda raw, a=axis: self._keep(self.currents[a], decode_float64(raw)),
+                sensor_qos(),
+            )
+            self.loop.subscribe(
+                JointState,
+                f"/stage/{axis}/hw/encoders",
+                lambda raw, a=axis: self._keep(self.applied[a], decode_joint_state(raw)[3][0]),
+                sensor_qos(),
+            )
             for kind in ("external_force", "spring_force", "load_cell"):
+
                 def force(raw: bytes, a: str = axis, k: str = kind) -> None:
                     stamp, xyz = decode_wrench_stamped(raw)
                     with self.lock:
                         self.forces[a].setdefault(stamp, {})[k] = xyz[0 if a == "x" else 1]
+
                 self.loop.subscribe(WrenchStamped, f"/stage/{axis}/{kind}", force, sensor_qos())
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
         self.loop.start()
@@ -132,6 +164,7 @@ class Recorder:
 
     def _spin_forever(self) -> None:
         import rclpy
+
         while self._running:
             rclpy.spin_once(self.node, timeout_sec=0.1)
 
@@ -150,7 +183,9 @@ class Recorder:
         with self.lock:
             return dict(self.diagnostics.get(name, {}))
 
-    def first_after(self, series: list[tuple[float, float]], since: float, predicate) -> float | None:
+    def first_after(
+        self, series: list[tuple[float, float]], since: float, predicate
+    ) -> float | None:
         with self.lock:
             for t, value in series:
                 if t >= since and predicate(value):
@@ -160,7 +195,9 @@ class Recorder:
     def delivered(self, axis: str, since_stamp: int) -> tuple[int, int]:
         """(stamps with an estimate, stamps the plant sampled: its load cell) since a stamp."""
         with self.lock:
-            rows = [r for s, r in self.forces[axis].items() if s >= since_stamp and "load_cell" in r]
+            rows = [
+                r for s, r in self.forces[axis].items() if s >= since_stamp and "load_cell" in r
+            ]
         return sum("external_force" in r for r in rows), len(rows)
 
     def rms_errors(self, axis: str, since_stamp: int) -> tuple[float, float, int]:
@@ -170,10 +207,11 @@ class Recorder:
             return float("nan"), float("nan"), 0
         est = sum((r["external_force"] - r["load_cell"]) ** 2 for r in rows) / len(rows)
         spring = sum((r["spring_force"] - r["load_cell"]) ** 2 for r in rows) / len(rows)
-        return est ** 0.5, spring ** 0.5, len(rows)
+        return est**0.5, spring**0.5, len(rows)
 
     def close(self) -> None:
         import rclpy
+
         self._running = False
         self._spin.join(timeout=2)
         self.loop.destroy()
@@ -181,7 +219,7 @@ class Recorder:
         rclpy.try_shutdown()
 
 
-FLOOD = r'''
+FLOOD = r"""
 import sys, time, rclpy
 from std_msgs.msg import Float64
 from rfsea_ros.ros.cdr import encode_float64
@@ -195,12 +233,16 @@ while time.monotonic() < end:
     value = 0.001 if time.monotonic() < switch else 0.005
     pub.publish(encode_float64(value)); sent += 1
 print(sent, switch)     # CLOCK_MONOTONIC is the same in every process of the machine
-'''
+"""
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--busy", action="store_true", help="keep one core busy meanwhile (yes > /dev/null)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--busy", action="store_true", help="keep one core busy meanwhile (yes > /dev/null)"
+    )
     parser.add_argument("--seconds", type=float, default=6.0, help="length of the baseline, s")
     args = parser.parse_args()
     env = environment()
@@ -210,10 +252,12 @@ def main() -> None:
     graph = Graph(env)
     recorder = Recorder()
     try:
-        time.sleep(4.0)                                    # start-up and discovery
+        time.sleep(4.0)  # start-up and discovery
         print(f"graph: 5 processes at 1 kHz{', one core busy' if busy else ''}")
         start_samples = int(recorder.status("rfsea sim_plant").get("samples", 0))
-        start_accepted = {a: int(recorder.status(f"rfsea force_estimator {a}").get("accepted", 0)) for a in "xy"}
+        start_accepted = {
+            a: int(recorder.status(f"rfsea force_estimator {a}").get("accepted", 0)) for a in "xy"
+        }
         start_stamp = time.time_ns()
         time.sleep(args.seconds)
         plant = recorder.status("rfsea sim_plant")
@@ -222,15 +266,21 @@ def main() -> None:
         for axis in "xy":
             estimation = recorder.status(f"rfsea force_estimator {axis}")
             accepted = int(estimation.get("accepted", 0)) - start_accepted[axis]
-            line = (f"   {axis}: estimated {accepted} of {produced} samples (~{100 * accepted / max(produced, 1):.0f} %, "
-                    f"from diagnostics), max gap {estimation.get('max_stamp_gap_ms')} ms")
+            line = (
+                f"   {axis}: estimated {accepted} of {produced} samples (~{100 * accepted / max(produced, 1):.0f} %, "
+                f"from diagnostics), max gap {estimation.get('max_stamp_gap_ms')} ms"
+            )
             if axis == "x":
                 estimated, sampled = recorder.delivered(axis, start_stamp)
-                line = (f"   {axis}: estimated {estimated} of the {sampled} samples the plant took "
-                        f"({100 * estimated / max(sampled, 1):.1f} %), max gap {estimation.get('max_stamp_gap_ms')} ms")
+                line = (
+                    f"   {axis}: estimated {estimated} of the {sampled} samples the plant took "
+                    f"({100 * estimated / max(sampled, 1):.1f} %), max gap {estimation.get('max_stamp_gap_ms')} ms"
+                )
                 estimate, spring, rows = recorder.rms_errors(axis, start_stamp)
-                line += (f"; RMS error against the load cell: estimate {estimate:.2f} N, spring {spring:.2f} N "
-                         f"({rows} samples)")
+                line += (
+                    f"; RMS error against the load cell: estimate {estimate:.2f} N, spring {spring:.2f} N "
+                    f"({rows} samples)"
+                )
             print(line)
 
         killed = time.monotonic()
@@ -238,22 +288,29 @@ def main() -> None:
         zero = recorder.first_after(recorder.currents["x"], killed, lambda v: v == 0.0)
         time.sleep(0.6)
         zero = recorder.first_after(recorder.currents["x"], killed, lambda v: v == 0.0)
-        print(f"2. kill -9 torque_profile: driver x commands zero current after "
-              f"{'never' if zero is None else f'{zero * 1e3:.0f} ms'} (watchdog 100 ms, bound 250 ms)")
+        print(
+            f"2. kill -9 torque_profile: driver x commands zero current after "
+            f"{'never' if zero is None else f'{zero * 1e3:.0f} ms'} (watchdog 100 ms, bound 250 ms)"
+        )
 
         seconds = 4.0
         rate_before = float(recorder.status("rfsea actuator x").get("reading_rate_hz", 0))
-        flooder = subprocess.Popen([sys.executable, "-c", FLOOD, str(seconds)], env=env, stdout=subprocess.PIPE,
-                                   text=True)
+        flooder = subprocess.Popen(
+            [sys.executable, "-c", FLOOD, str(seconds)], env=env, stdout=subprocess.PIPE, text=True
+        )
         sent_text, switch_text = flooder.communicate(timeout=60)[0].split()
         sent, switched = int(sent_text), float(switch_text)
-        landed = recorder.first_after(recorder.currents["x"], switched, lambda v: abs(v - 0.005 / kt) < 1e-9)
+        landed = recorder.first_after(
+            recorder.currents["x"], switched, lambda v: abs(v - 0.005 / kt) < 1e-9
+        )
         rate_during = float(recorder.status("rfsea actuator x").get("reading_rate_hz", 0))
         dropped = recorder.status("rfsea actuator x").get("stale_commands_dropped")
-        print(f"3. command flood: {sent / seconds:.0f} commands/s for {seconds:g} s; driver x read "
-              f"{rate_during:.0f} samples/s meanwhile ({rate_before:.0f} before); a changed command "
-              f"applied after {'never' if landed is None else f'{landed * 1e3:.0f} ms'}; "
-              f"{dropped} stale commands dropped")
+        print(
+            f"3. command flood: {sent / seconds:.0f} commands/s for {seconds:g} s; driver x read "
+            f"{rate_during:.0f} samples/s meanwhile ({rate_before:.0f} before); a changed command "
+            f"applied after {'never' if landed is None else f'{landed * 1e3:.0f} ms'}; "
+            f"{dropped} stale commands dropped"
+        )
         time.sleep(0.5)
 
         graph.start("torque_profile")
@@ -263,22 +320,30 @@ def main() -> None:
         time.sleep(1.5)
         zeroed = recorder.first_after(recorder.applied["x"], killed, lambda v: v == 0.0)
         plant = recorder.status("rfsea sim_plant")
-        print(f"4. kill -9 driver x: the plant applies zero current after "
-              f"{'never' if zeroed is None else f'{zeroed * 1e3:.0f} ms'} (its watchdog 100 ms, bound 250 ms); "
-              f"load x at {plant.get('x_load_position_m')} m; plant says: {plant.get('_message')}")
+        print(
+            f"4. kill -9 driver x: the plant applies zero current after "
+            f"{'never' if zeroed is None else f'{zeroed * 1e3:.0f} ms'} (its watchdog 100 ms, bound 250 ms); "
+            f"load x at {plant.get('x_load_position_m')} m; plant says: {plant.get('_message')}"
+        )
 
         graph.kill("force_estimator")
         before = int(recorder.status("rfsea force_estimator y").get("accepted", 0))
         time.sleep(2.2)
         after = int(recorder.status("rfsea force_estimator y").get("accepted", 0))
-        print(f"5. kill -9 force_estimator: driver y kept estimating ({after - before} samples in ~2 s)")
+        print(
+            f"5. kill -9 force_estimator: driver y kept estimating ({after - before} samples in ~2 s)"
+        )
         graph.kill("sim_plant")
         time.sleep(2.5)
         driver = recorder.status("rfsea actuator y")
-        print(f"   kill -9 sim_plant: driver y says '{driver.get('_message')}' (level {driver.get('_level')})")
+        print(
+            f"   kill -9 sim_plant: driver y says '{driver.get('_message')}' (level {driver.get('_level')})"
+        )
         print("6. SIGTERM to the rest:")
         for name, code, seconds_, traceback in graph.terminate_all():
-            print(f"   {name}: exit status {code} after {seconds_:.2f} s{', TRACEBACK' if traceback else ''}")
+            print(
+                f"   {name}: exit status {code} after {seconds_:.2f} s{', TRACEBACK' if traceback else ''}"
+            )
     finally:
         recorder.close()
         for process in graph.processes.values():

@@ -10,18 +10,25 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "rfsea_ros"
-IGNORED = shutil.ignore_patterns(".venv", ".git", "out", "build", "install", "log", "__pycache__",
-                                 "*.egg-info", ".pytest_cache")
+IGNORED = shutil.ignore_patterns(
+    ".venv", ".git", "out", "build", "install", "log", "__pycache__", "*.egg-info", ".pytest_cache"
+)
 
 
 def build_workspace(ws: Path) -> Path:
     """Copy the repository into ``ws/src`` and ``colcon build`` it; checks colcon sees an ament_python package."""
     shutil.copytree(REPO, ws / "src" / PACKAGE, ignore=IGNORED)
     colcon = Path(sys.executable).with_name("colcon")
-    listed = subprocess.run([str(colcon), "list"], cwd=ws, capture_output=True, text=True, timeout=120)
+    listed = subprocess.run(
+        [str(colcon), "list"], cwd=ws, capture_output=True, text=True, timeout=120
+    )
     assert listed.returncode == 0, listed.stderr
-    assert listed.stdout.split()[:3] == [PACKAGE, f"src/{PACKAGE}", "(ros.ament_python)"], listed.stdout
-    built = subprocess.run([str(colcon), "build"], cwd=ws, capture_output=True, text=True, timeout=600)
+    assert listed.stdout.split()[:3] == [PACKAGE, f"src/{PACKAGE}", "(ros.ament_python)"], (
+        listed.stdout
+    )
+    built = subprocess.run(
+        [str(colcon), "build"], cwd=ws, capture_output=True, text=True, timeout=600
+    )
     assert built.returncode == 0, built.stdout + built.stderr
     return ws
 
@@ -41,5 +48,9 @@ def ros2run_resolve(env: dict[str, str], package: str, executable: str) -> Path:
             candidate = Path(prefix) / "lib" / package / executable
             if candidate.is_file() and os.access(candidate, os.X_OK):
                 return candidate
-            raise AssertionError(f"{package} is indexed in {prefix} but has no executable {executable}")
-    raise AssertionError(f"package {package} not found on AMENT_PREFIX_PATH={env.get('AMENT_PREFIX_PATH')}")
+            raise AssertionError(
+                f"{package} is indexed in {prefix} but has no executable {executable}"
+            )
+    raise AssertionError(
+        f"package {package} not found on AMENT_PREFIX_PATH={env.get('AMENT_PREFIX_PATH')}"
+    )

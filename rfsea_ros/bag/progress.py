@@ -8,7 +8,7 @@ the command line's reporter stops a job that was interrupted.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Protocol
+from typing import Callable, Protocol
 
 
 class Report(Protocol):

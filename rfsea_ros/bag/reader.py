@@ -24,7 +24,8 @@ from .progress import Reporter, silent
 
 
 def jazzy_typestore() -> Any:
-    from rosbags.typesys import get_typestore, Stores
+    from rosbags.typesys import Stores, get_typestore
+
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -32,9 +33,13 @@ def message_types(typestore: Any) -> SimpleNamespace:
     """The message classes the conversions need, from a rosbags typestore."""
     t = typestore.types
     return SimpleNamespace(
-        Time=t["builtin_interfaces/msg/Time"], Header=t["std_msgs/msg/Header"],
-        Vector3=t["geometry_msgs/msg/Vector3"], Wrench=t["geometry_msgs/msg/Wrench"],
-        WrenchStamped=t["geometry_msgs/msg/WrenchStamped"], JointState=t["sensor_msgs/msg/JointState"])
+        Time=t["builtin_interfaces/msg/Time"],
+        Header=t["std_msgs/msg/Header"],
+        Vector3=t["geometry_msgs/msg/Vector3"],
+        Wrench=t["geometry_msgs/msg/Wrench"],
+        WrenchStamped=t["geometry_msgs/msg/WrenchStamped"],
+        JointState=t["sensor_msgs/msg/JointState"],
+    )
 
 
 def open_reader(path: str | Path) -> Any:
@@ -49,7 +54,7 @@ def open_reader(path: str | Path) -> Any:
         reader.open()
     except AnyReaderError as err:
         raise BagError(f"cannot read bag {path}: {_one_line(err)}") from err
-    except Exception as err:   # corrupt metadata or data: the library raises many unrelated types
+    except Exception as err:  # corrupt metadata or data: the library raises many unrelated types
         raise BagError(f"cannot read bag {path}: {type(err).__name__}: {_one_line(err)}") from err
     return reader
 
@@ -74,7 +79,7 @@ class AxisRecord:
     motor_torque: NDArray[np.float64]
     valid: NDArray[np.bool_]
     rejected: dict[str, int] = field(default_factory=dict)
-    sequence: NDArray[np.int64] | None = None   # position among all joint states of the bag
+    sequence: NDArray[np.int64] | None = None  # position among all joint states of the bag
 
     @property
     def size(self) -> int:
@@ -96,7 +101,11 @@ def collect_axis(axis: str, messages: list[Any], sequence: list[int] | None = No
                 values[k, :2] = msg.position[0], msg.position[1]
             sample = parse_joint_state(msg, axis)
             if last_valid_stamp is not None and sample.stamp_ns <= last_valid_stamp:
-                kind = "duplicate_stamp" if sample.stamp_ns == last_valid_stamp else "stamp_out_of_order"
+                kind = (
+                    "duplicate_stamp"
+                    if sample.stamp_ns == last_valid_stamp
+                    else "stamp_out_of_order"
+                )
                 raise SampleRejected(kind, "stamp does not increase")
         except SampleRejected as err:
             rejected[err.reason] = rejected.get(err.reason, 0) + 1
@@ -105,7 +114,9 @@ def collect_axis(axis: str, messages: list[Any], sequence: list[int] | None = No
         valid[k] = True
         last_valid_stamp = sample.stamp_ns
     order = np.arange(n) if sequence is None else np.asarray(sequence, dtype=np.int64)
-    return AxisRecord(axis, stamps, values[:, 0], values[:, 1], values[:, 2], valid, rejected, order)
+    return AxisRecord(
+        axis, stamps, values[:, 0], values[:, 1], values[:, 2], valid, rejected, order
+    )
 
 
 @dataclass
@@ -134,11 +145,15 @@ def stage_axes(path: str | Path) -> list[str]:
     axes = [a for a in AXES if joint_states_topic(a) in topics]
     if not axes:
         listing = ", ".join(sorted(topics)) or "none"
-        raise BagError(f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); topics in the bag: {listing}")
+        raise BagError(
+            f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); topics in the bag: {listing}"
+        )
     for axis in axes:
         topic = joint_states_topic(axis)
         if topics[topic] != "sensor_msgs/msg/JointState":
-            raise BagError(f"{path}: {topic} has type {topics[topic]}, expected sensor_msgs/msg/JointState")
+            raise BagError(
+                f"{path}: {topic} has type {topics[topic]}, expected sensor_msgs/msg/JointState"
+            )
     return axes
 
 
@@ -151,15 +166,22 @@ def read_stage_bag(path: str | Path, *, progress: Reporter | None = None) -> Sta
         present = [t for t in wanted if t in topics]
         if not present:
             listing = ", ".join(sorted(topics)) or "none"
-            raise BagError(f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); "
-                           f"topics in the bag: {listing}")
+            raise BagError(
+                f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); "
+                f"topics in the bag: {listing}"
+            )
         for topic in present:
             if topics[topic] != "sensor_msgs/msg/JointState":
-                raise BagError(f"{path}: {topic} has type {topics[topic]}, expected sensor_msgs/msg/JointState")
+                raise BagError(
+                    f"{path}: {topic} has type {topics[topic]}, expected sensor_msgs/msg/JointState"
+                )
         reference_topics = {load_cell_topic(a): a for a in AXES}
         reference_topics[APPLIED_FORCE_TOPIC] = None
-        reference_topics = {t: a for t, a in reference_topics.items()
-                            if topics.get(t) == "geometry_msgs/msg/WrenchStamped"}
+        reference_topics = {
+            t: a
+            for t, a in reference_topics.items()
+            if topics.get(t) == "geometry_msgs/msg/WrenchStamped"
+        }
         joint_messages: dict[str, list[Any]] = {wanted[t]: [] for t in present}
         sequences: dict[str, list[int]] = {wanted[t]: [] for t in present}
         joint_count = 0
@@ -167,7 +189,9 @@ def read_stage_bag(path: str | Path, *, progress: Reporter | None = None) -> Sta
         total = sum(c.msgcount for c in reader.connections)
         report = (progress or silent)("reading", total)
         count = 0
-        connections = [c for c in reader.connections if c.topic in wanted or c.topic in reference_topics]
+        connections = [
+            c for c in reader.connections if c.topic in wanted or c.topic in reference_topics
+        ]
         for connection, _, rawdata in reader.messages(connections=connections):
             msg = _deserialize(reader, rawdata, connection, path)
             if connection.topic in wanted:
@@ -177,7 +201,9 @@ def read_stage_bag(path: str | Path, *, progress: Reporter | None = None) -> Sta
             else:
                 force = msg.wrench.force
                 axis = reference_topics[connection.topic]
-                values = {"x": force.x, "y": force.y} if axis is None else {axis: getattr(force, axis)}
+                values = (
+                    {"x": force.x, "y": force.y} if axis is None else {axis: getattr(force, axis)}
+                )
                 references[connection.topic][stamp_to_ns(msg.header.stamp)] = values
             count += 1
             if count % 2000 == 0:
@@ -187,7 +213,9 @@ def read_stage_bag(path: str | Path, *, progress: Reporter | None = None) -> Sta
         message_count = total
     finally:
         reader.close()
-    records = {axis: collect_axis(axis, msgs, sequences[axis]) for axis, msgs in joint_messages.items()}
+    records = {
+        axis: collect_axis(axis, msgs, sequences[axis]) for axis, msgs in joint_messages.items()
+    }
     return StageBag(Path(path), topics, records, references, message_count)
 
 

@@ -30,14 +30,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 import rfsea_core
-from rfsea_ros.bag.errors import BagError
 from rfsea_core.errors import InputError, ParameterError
+from rfsea_ros.bag.errors import BagError
 
-from .reader import AxisRecord, iterate_raw, read_stage_bag, reader_connections, stage_axes, StageBag
-from .writer import BagOutput, BagWriter, storage_plugin
-from ..contract import (APPLIED_FORCE_TOPIC, external_force_topic, joint_states_topic, load_cell_topic, spring_force_topic)
+from ..contract import (
+    APPLIED_FORCE_TOPIC,
+    external_force_topic,
+    joint_states_topic,
+    load_cell_topic,
+    spring_force_topic,
+)
 from ..messages import force_vector, make_wrench_stamped
 from .progress import Reporter, silent
+from .reader import (
+    AxisRecord,
+    StageBag,
+    iterate_raw,
+    read_stage_bag,
+    reader_connections,
+    stage_axes,
+)
+from .writer import BagOutput, BagWriter, storage_plugin
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 
@@ -70,24 +83,36 @@ class ReplayReport:
 
     def table(self) -> str:
         """A plain-text summary (under 100 columns): samples and rejections per axis, stamp jumps,
-        then the RMS errors of the spring force and of the estimate against each reference."""
-        lines = [f"replay (observer {self.observer})", f"  input:  {self.input}", f"  output: {self.output}",
-                 f"{'axis':<6}{'samples':>9}{'rejected':>10}{'no output':>11}{'dt [ms]':>9}"]
+        then the RMS errors of the spring force and of the estimate against each reference.
+        """
+        lines = [
+            f"replay (observer {self.observer})",
+            f"  input:  {self.input}",
+            f"  output: {self.output}",
+            f"{'axis':<6}{'samples':>9}{'rejected':>10}{'no output':>11}{'dt [ms]':>9}",
+        ]
         for axis, est in self.axes.items():
             silent = int(est.record.size - est.written.sum())
-            lines.append(f"{axis:<6}{est.record.size:>9}{sum(est.rejected.values()):>10}{silent:>11}"
-                         f"{est.dt * 1e3:>9.3f}")
+            lines.append(
+                f"{axis:<6}{est.record.size:>9}{sum(est.rejected.values()):>10}{silent:>11}"
+                f"{est.dt * 1e3:>9.3f}"
+            )
             if est.rejected:
                 reasons = ", ".join(f"{k} {v}" for k, v in sorted(est.rejected.items()))
                 lines.append(f"      rejected: {reasons} (outputs repeat the last good estimate)")
             for jump in est.jumps:
                 lines.append(f"      {jump}")
-        rows = [(axis, ref, values) for axis, per_axis in self.errors_against.items()
-                for ref, values in sorted(per_axis.items())]
+        rows = [
+            (axis, ref, values)
+            for axis, per_axis in self.errors_against.items()
+            for ref, values in sorted(per_axis.items())
+        ]
         if rows:
             lines.append(f"{'RMS error [N]':<24}{'spring force':>14}{'estimate':>11}{'samples':>9}")
             for axis, ref, (spring_rms, estimate_rms, count) in rows:
-                lines.append(f"{axis + ' vs ' + ref:<24}{spring_rms:>14.3f}{estimate_rms:>11.3f}{count:>9}")
+                lines.append(
+                    f"{axis + ' vs ' + ref:<24}{spring_rms:>14.3f}{estimate_rms:>11.3f}{count:>9}"
+                )
         if self.replaced_topics:
             lines.append("replaced topics already in the input: " + ", ".join(self.replaced_topics))
         return "\n".join(lines)
@@ -101,19 +126,30 @@ def nominal_interval(stamps_ns: NDArray[np.int64]) -> float:
     return max(round(median / 1000.0), 1) * 1e-6
 
 
-def estimate_axis(record: AxisRecord, params: rfsea_core.ActuatorParams, observer: str,
-                  settings: Mapping[str, Any] | None = None, reset_after_s: float = 0.25) -> AxisEstimate:
+def estimate_axis(
+    record: AxisRecord,
+    params: rfsea_core.ActuatorParams,
+    observer: str,
+    settings: Mapping[str, Any] | None = None,
+    reset_after_s: float = 0.25,
+) -> AxisEstimate:
     """Run an observer over one axis and decide each joint state's outputs (module docstring)."""
     valid = record.valid
     if valid.sum() < 2:
         reasons = ", ".join(f"{k} {v}" for k, v in sorted(record.rejected.items())) or "none"
-        raise BagError(f"{joint_states_topic(record.axis)}: fewer than two usable joint states "
-                       f"({record.size} messages; rejected: {reasons})")
+        raise BagError(
+            f"{joint_states_topic(record.axis)}: fewer than two usable joint states "
+            f"({record.size} messages; rejected: {reasons})"
+        )
     stamps = record.stamps_ns[valid]
     dt = nominal_interval(stamps)
     obs = rfsea_core.make_observer(observer, params, dt, **dict(settings or {}))
-    detailed = obs.run_detailed(record.motor_angle[valid], record.spring_deformation[valid],
-                                record.motor_torque[valid], stamps_ns=stamps)
+    detailed = obs.run_detailed(
+        record.motor_angle[valid],
+        record.spring_deformation[valid],
+        record.motor_torque[valid],
+        stamps_ns=stamps,
+    )
     rejected = dict(record.rejected)
     gated = int((~detailed.accepted).sum())
     if gated:
@@ -124,14 +160,28 @@ def estimate_axis(record: AxisRecord, params: rfsea_core.ActuatorParams, observe
     estimate[valid] = detailed.force
     spring_all = params.spring_stiffness * record.spring_deformation
     force, spring, written = _outputs(record.stamps_ns, good, estimate, spring_all)
-    return AxisEstimate(record.axis, record, force, spring, written, dt, observer, rejected,
-                        stamp_jumps(record, int(reset_after_s * 1e9)))
+    return AxisEstimate(
+        record.axis,
+        record,
+        force,
+        spring,
+        written,
+        dt,
+        observer,
+        rejected,
+        stamp_jumps(record, int(reset_after_s * 1e9)),
+    )
 
 
-def _outputs(stamps: NDArray[np.int64], good: NDArray[np.bool_], estimate: NDArray[np.float64],
-             spring: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+def _outputs(
+    stamps: NDArray[np.int64],
+    good: NDArray[np.bool_],
+    estimate: NDArray[np.float64],
+    spring: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """What each joint state writes: its own values if good, else the last good ones; nothing
-    before the first good sample or for a stamp not after the last written one."""
+    before the first good sample or for a stamp not after the last written one.
+    """
     force_out, spring_out = np.full(stamps.size, np.nan), np.full(stamps.size, np.nan)
     written = np.zeros(stamps.size, dtype=bool)
     last_force = last_spring = math.nan
@@ -153,11 +203,15 @@ def stamp_jumps(record: AxisRecord, reset_after_ns: int) -> list[str]:
     for k in np.flatnonzero(np.abs(steps) > reset_after_ns).tolist():
         seconds = steps[k] * 1e-9
         if seconds > 0:
-            lines.append(f"stamps jump forward by {seconds:.3f} s after joint state {k} (the observer restarted)")
+            lines.append(
+                f"stamps jump forward by {seconds:.3f} s after joint state {k} (the observer restarted)"
+            )
         else:
-            later = int((record.stamps_ns[k + 1:] <= record.stamps_ns[k]).sum())
-            lines.append(f"stamps jump back by {-seconds:.3f} s after joint state {k}: the {later} joint "
-                         "states before the previous stamp have no output (two recordings in one bag?)")
+            later = int((record.stamps_ns[k + 1 :] <= record.stamps_ns[k]).sum())
+            lines.append(
+                f"stamps jump back by {-seconds:.3f} s after joint state {k}: the {later} joint "
+                "states before the previous stamp have no output (two recordings in one bag?)"
+            )
     return lines
 
 
@@ -178,23 +232,34 @@ def combined_slots(estimates: Mapping[str, AxisEstimate]) -> dict[tuple[str, int
     return {(axis, k): stamp for stamp, (_, axis, k) in last.items()}
 
 
-def replay(input_bag: str | Path, output_bag: str | Path, *, observer: str = "kalman",
-           params_file: str | Path | None = None, settings: Mapping[str, Any] | None = None,
-           overwrite: bool = False, storage: str = "mcap", progress: Reporter | None = None) -> ReplayReport:
+def replay(
+    input_bag: str | Path,
+    output_bag: str | Path,
+    *,
+    observer: str = "kalman",
+    params_file: str | Path | None = None,
+    settings: Mapping[str, Any] | None = None,
+    overwrite: bool = False,
+    storage: str = "mcap",
+    progress: Reporter | None = None,
+) -> ReplayReport:
     """Estimate the external force over a bag and write the result bag (see the module docstring)."""
     input_bag, output_bag = Path(input_bag).expanduser(), Path(output_bag).expanduser()
     if observer not in rfsea_core.OBSERVER_KINDS:
-        raise ParameterError(f"unknown observer {observer!r}; choose one of "
-                             f"{', '.join(rfsea_core.OBSERVER_KINDS)}")
+        raise ParameterError(
+            f"unknown observer {observer!r}; choose one of {', '.join(rfsea_core.OBSERVER_KINDS)}"
+        )
     destination = BagOutput(output_bag, overwrite=overwrite, inputs=(input_bag,))
     storage_plugin(storage)
     axes = stage_axes(input_bag)
     params = {axis: rfsea_core.load_params(params_file, axis) for axis in axes}
-    for axis in axes:       # the settings, checked with the default interval before the bag is read
+    for axis in axes:  # the settings, checked with the default interval before the bag is read
         rfsea_core.make_observer(observer, params[axis], 1e-3, **dict(settings or {}))
     bag = read_stage_bag(input_bag, progress=progress)
-    estimates = {axis: estimate_axis(record, params[axis], observer, settings)
-                 for axis, record in bag.records.items()}
+    estimates = {
+        axis: estimate_axis(record, params[axis], observer, settings)
+        for axis, record in bag.records.items()
+    }
     with destination as temporary:
         replaced = _write_output(bag, estimates, temporary, storage, progress)
     report = ReplayReport(input_bag, output_bag, observer, estimates, replaced)
@@ -202,8 +267,13 @@ def replay(input_bag: str | Path, output_bag: str | Path, *, observer: str = "ka
     return report
 
 
-def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Path, storage: str,
-                  progress: Reporter | None) -> list[str]:
+def _write_output(
+    bag: StageBag,
+    estimates: Mapping[str, AxisEstimate],
+    path: Path,
+    storage: str,
+    progress: Reporter | None,
+) -> list[str]:
     produced = {external_force_topic(None)}
     for axis in estimates:
         produced |= {external_force_topic(axis), spring_force_topic(axis)}
@@ -219,7 +289,9 @@ def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Pa
         for connection in connections:
             if connection.topic not in produced and not writer.has_topic(connection.topic):
                 qos = getattr(connection.ext, "offered_qos_profiles", ())
-                writer.add_topic(connection.topic, connection.msgtype, typestore=input_types, qos=qos)
+                writer.add_topic(
+                    connection.topic, connection.msgtype, typestore=input_types, qos=qos
+                )
         for topic in sorted(produced):
             writer.add_topic(topic, WRENCH)
         types = writer.types
@@ -240,33 +312,45 @@ def _write_output(bag: StageBag, estimates: Mapping[str, AxisEstimate], path: Pa
             if not est.written[k]:
                 continue
             stamp = int(est.record.stamps_ns[k])
-            writer.write(external_force_topic(axis), timestamp,
-                         make_wrench_stamped(types, stamp, force_vector(axis, float(est.external_force[k]))))
-            writer.write(spring_force_topic(axis), timestamp,
-                         make_wrench_stamped(types, stamp, force_vector(axis, float(est.spring_force[k]))))
+            writer.write(
+                external_force_topic(axis),
+                timestamp,
+                make_wrench_stamped(types, stamp, force_vector(axis, float(est.external_force[k]))),
+            )
+            writer.write(
+                spring_force_topic(axis),
+                timestamp,
+                make_wrench_stamped(types, stamp, force_vector(axis, float(est.spring_force[k]))),
+            )
             if (axis, k) in slots and stamp > last_combined:
                 combined = {a: lookup(stamp) for a, lookup in at_stamp.items()}
                 if all(math.isfinite(v) for v in combined.values()):
                     last_combined = stamp
-                    writer.write(external_force_topic(None), timestamp,
-                                 make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=combined)))
+                    writer.write(
+                        external_force_topic(None),
+                        timestamp,
+                        make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=combined)),
+                    )
     report.update(bag.message_count)
     report.close()
     return replaced
 
 
 def _estimate_at_stamp(est: AxisEstimate) -> Any:
-    """stamp -> the axis's written estimate at that stamp or the latest before it (NaN if none)."""
-    stamps = est.record.stamps_ns[est.written]            # increasing: see _outputs
+    """Stamp -> the axis's written estimate at that stamp or the latest before it (NaN if none)."""
+    stamps = est.record.stamps_ns[est.written]  # increasing: see _outputs
     values = est.external_force[est.written]
 
     def lookup(stamp_ns: int) -> float:
         k = int(np.searchsorted(stamps, stamp_ns, side="right")) - 1
         return float(values[k]) if k >= 0 else float("nan")
+
     return lookup
 
 
-def reference_errors(bag: StageBag, estimates: Mapping[str, AxisEstimate]) -> dict[str, dict[str, tuple[float, float, int]]]:
+def reference_errors(
+    bag: StageBag, estimates: Mapping[str, AxisEstimate]
+) -> dict[str, dict[str, tuple[float, float, int]]]:
     """RMS of (spring force - reference) and (estimate - reference) per axis.
 
     References are the load cell (``/stage/<a>/load_cell``) and, in simulated
@@ -274,20 +358,28 @@ def reference_errors(bag: StageBag, estimates: Mapping[str, AxisEstimate]) -> di
     """
     out: dict[str, dict[str, tuple[float, float, int]]] = {}
     for axis, est in estimates.items():
-        for topic, label in ((load_cell_topic(axis), "load cell"), (APPLIED_FORCE_TOPIC, "applied")):
+        for topic, label in (
+            (load_cell_topic(axis), "load cell"),
+            (APPLIED_FORCE_TOPIC, "applied"),
+        ):
             table = bag.references.get(topic)
             if not table:
                 continue
             stamps = est.record.stamps_ns.tolist()
-            pairs = [(k, table[s][axis]) for k, s in enumerate(stamps)
-                     if s in table and axis in table[s] and est.written[k]]
+            pairs = [
+                (k, table[s][axis])
+                for k, s in enumerate(stamps)
+                if s in table and axis in table[s] and est.written[k]
+            ]
             if not pairs:
                 continue
             index = np.array([k for k, _ in pairs])
             reference = np.array([v for _, v in pairs])
             estimate = est.external_force[index]
             keep = np.isfinite(estimate)
-            spring_rms = float(np.sqrt(np.mean((est.spring_force[index][keep] - reference[keep]) ** 2)))
+            spring_rms = float(
+                np.sqrt(np.mean((est.spring_force[index][keep] - reference[keep]) ** 2))
+            )
             estimate_rms = float(np.sqrt(np.mean((estimate[keep] - reference[keep]) ** 2)))
             out.setdefault(axis, {})[label] = (spring_rms, estimate_rms, int(keep.sum()))
     return out

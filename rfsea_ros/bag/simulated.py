@@ -10,19 +10,25 @@ import numpy as np
 from rfsea_core.params import ActuatorParams
 from rfsea_core.plant import SimulationResult
 
-from .writer import BagOutput, BagWriter
-from .progress import Reporter, silent
 from ..contract import APPLIED_FORCE_TOPIC, joint_states_topic, load_cell_topic
 from ..messages import force_vector, make_joint_state, make_wrench_stamped
+from .progress import Reporter, silent
+from .writer import BagOutput, BagWriter
 
 #: Stamps of simulated bags start here (2026-01-01T00:00:00Z), so that bags are reproducible.
 SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000
 
 
-def write_simulation_bag(path: str | Path, results: Mapping[str, SimulationResult],
-                         params: Mapping[str, ActuatorParams], *, storage: str = "mcap",
-                         overwrite: bool = False, epoch_ns: int = SIM_EPOCH_NS,
-                         progress: Reporter | None = None) -> Path:
+def write_simulation_bag(
+    path: str | Path,
+    results: Mapping[str, SimulationResult],
+    params: Mapping[str, ActuatorParams],
+    *,
+    storage: str = "mcap",
+    overwrite: bool = False,
+    epoch_ns: int = SIM_EPOCH_NS,
+    progress: Reporter | None = None,
+) -> Path:
     """Write one bag of a simulated run: per axis joint states and load cell, plus the applied force.
 
     ``/stage/applied_force`` carries the true external force of every axis (the
@@ -46,13 +52,30 @@ def write_simulation_bag(path: str | Path, results: Mapping[str, SimulationResul
             stamp = epoch_ns + int(results[axes[0]].stamps_ns[k])
             for axis in axes:
                 r = results[axis]
-                writer.write(joint_states_topic(axis), stamp, make_joint_state(
-                    types, axis, stamp, float(r.motor_angle[k]), float(r.spring_deformation[k]),
-                    float(r.motor_torque[k]), params[axis].spring_stiffness, array=as_array))
-                writer.write(load_cell_topic(axis), stamp, make_wrench_stamped(
-                    types, stamp, force_vector(axis, float(r.load_cell[k]))))
+                writer.write(
+                    joint_states_topic(axis),
+                    stamp,
+                    make_joint_state(
+                        types,
+                        axis,
+                        stamp,
+                        float(r.motor_angle[k]),
+                        float(r.spring_deformation[k]),
+                        float(r.motor_torque[k]),
+                        params[axis].spring_stiffness,
+                        array=as_array,
+                    ),
+                )
+                writer.write(
+                    load_cell_topic(axis),
+                    stamp,
+                    make_wrench_stamped(types, stamp, force_vector(axis, float(r.load_cell[k]))),
+                )
             truth = {axis: float(results[axis].external_force[k]) for axis in axes}
-            writer.write(APPLIED_FORCE_TOPIC, stamp,
-                         make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=truth)))
+            writer.write(
+                APPLIED_FORCE_TOPIC,
+                stamp,
+                make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=truth)),
+            )
         report.close()
     return path

@@ -20,10 +20,10 @@ STORAGES = ("mcap", "sqlite3")
 
 def storage_plugin(name: str) -> Any:
     from rosbags.rosbag2 import StoragePlugin
+
     if name not in STORAGES:
         raise BagError(f"unknown storage {name!r}; choose one of {', '.join(STORAGES)}")
     return StoragePlugin.MCAP if name == "mcap" else StoragePlugin.SQLITE3
-
 
 
 #: What a rosbag2 bag directory may hold (metadata, data files and their sqlite side files).
@@ -34,7 +34,9 @@ def is_bag_directory(path: Path) -> bool:
     """A directory holding ``metadata.yaml`` and nothing but bag files."""
     if not path.is_dir() or path.is_symlink() or not (path / "metadata.yaml").is_file():
         return False
-    return all(entry.is_file() and entry.name.endswith(BAG_FILE_SUFFIXES) for entry in path.iterdir())
+    return all(
+        entry.is_file() and entry.name.endswith(BAG_FILE_SUFFIXES) for entry in path.iterdir()
+    )
 
 
 class BagOutput:
@@ -51,7 +53,9 @@ class BagOutput:
     included, the temporary goes and an old output is left as it was.
     """
 
-    def __init__(self, output: str | Path, *, overwrite: bool, inputs: tuple[Path, ...] = ()) -> None:
+    def __init__(
+        self, output: str | Path, *, overwrite: bool, inputs: tuple[Path, ...] = ()
+    ) -> None:
         output = Path(output).expanduser()
         if output.name in ("", ".", ".."):
             raise BagError(f"output {output} names no bag directory; give a new directory name")
@@ -61,9 +65,13 @@ class BagOutput:
             if resolved == source:
                 raise BagError(f"output {output} is the input bag; choose another output path")
             if source in resolved.parents:
-                raise BagError(f"output {output} lies inside the input bag {source}; choose a path outside it")
+                raise BagError(
+                    f"output {output} lies inside the input bag {source}; choose a path outside it"
+                )
             if resolved in source.parents:
-                raise BagError(f"output {output} contains the input bag {source}; choose another output path")
+                raise BagError(
+                    f"output {output} contains the input bag {source}; choose another output path"
+                )
         if output.exists() or output.is_symlink():
             if not overwrite:
                 raise BagError(f"output {output} exists; pass --overwrite to replace it")
@@ -160,7 +168,8 @@ class BagWriter:
     def add_topic(self, topic: str, msgtype: str, *, typestore: Any = None, qos: Any = ()) -> None:
         try:
             self._connections[topic] = self._writer.add_connection(
-                topic, msgtype, typestore=typestore or self.typestore, offered_qos_profiles=qos)
+                topic, msgtype, typestore=typestore or self.typestore, offered_qos_profiles=qos
+            )
         except self._writer_error as err:
             raise BagError(f"cannot add topic {topic}: {err}") from err
 
@@ -169,8 +178,9 @@ class BagWriter:
 
     def write(self, topic: str, timestamp_ns: int, msg: Any) -> None:
         msgtype = self._connections[topic].msgtype
-        self._writer.write(self._connections[topic], timestamp_ns,
-                           self.typestore.serialize_cdr(msg, msgtype))
+        self._writer.write(
+            self._connections[topic], timestamp_ns, self.typestore.serialize_cdr(msg, msgtype)
+        )
 
     def write_raw(self, topic: str, timestamp_ns: int, rawdata: bytes | memoryview) -> None:
         self._writer.write(self._connections[topic], timestamp_ns, rawdata)

@@ -50,14 +50,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RfseaError as err:
         print(f"rfsea {args.command}: error: {err}", file=sys.stderr)
         return 1
-    except OSError as err:       # a full disk, a file that vanished: the system's words, in one line
+    except OSError as err:  # a full disk, a file that vanished: the system's words, in one line
         where = f" ({err.filename})" if getattr(err, "filename", None) else ""
         print(f"rfsea {args.command}: error: {err.strerror or err}{where}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         name = received[0] if received else "SIGINT"
-        print(f"rfsea {args.command}: interrupted ({name}); nothing was written, an existing output is "
-              "as it was", file=sys.stderr)
+        print(
+            f"rfsea {args.command}: interrupted ({name}); nothing was written, an existing output is "
+            "as it was",
+            file=sys.stderr,
+        )
         return 143 if name == "SIGTERM" else 130
     finally:
         for sig, handler in previous.items():
@@ -66,37 +69,66 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rfsea", description="RFSEA external-force estimation, offline tools.")
+    parser = argparse.ArgumentParser(
+        prog="rfsea", description="RFSEA external-force estimation, offline tools."
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("replay", help="estimate the external force over a bag, write a new bag",
-                       description="Read /stage/<a>/joint_states of each axis in INPUT_BAG, estimate the "
-                                   "external force, write OUTPUT_BAG with every input message plus "
-                                   "/stage/<a>/external_force, /stage/<a>/spring_force and /stage/external_force.")
+    p = sub.add_parser(
+        "replay",
+        help="estimate the external force over a bag, write a new bag",
+        description="Read /stage/<a>/joint_states of each axis in INPUT_BAG, estimate the "
+        "external force, write OUTPUT_BAG with every input message plus "
+        "/stage/<a>/external_force, /stage/<a>/spring_force and /stage/external_force.",
+    )
     p.add_argument("input", type=Path, metavar="INPUT_BAG")
     p.add_argument("-o", "--output", type=Path, required=True, metavar="OUTPUT_BAG")
-    p.add_argument("--observer", choices=REPLAY_OBSERVERS, default="kalman",
-                   help="estimator (default: kalman); 'smoother' is offline-only and has no lag")
+    p.add_argument(
+        "--observer",
+        choices=REPLAY_OBSERVERS,
+        default="kalman",
+        help="estimator (default: kalman); 'smoother' is offline-only and has no lag",
+    )
     _add_params(p)
     _add_observer_settings(p)
-    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="output storage (default mcap)")
+    p.add_argument(
+        "--storage",
+        choices=("mcap", "sqlite3"),
+        default="mcap",
+        help="output storage (default mcap)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT_BAG if it exists")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     p.set_defaults(run=_replay, polls_stop=True)
 
-    p = sub.add_parser("simulate", help="simulate scenarios and write them as bags",
-                       description="Simulate the stage and write one bag per scenario with "
-                                   "/stage/<a>/joint_states, /stage/<a>/load_cell and the true force "
-                                   "on /stage/applied_force. Scenarios: " +
-                                   "; ".join(f"{k}: {v.description}" for k, v in SCENARIOS.items()))
-    p.add_argument("scenarios", nargs="*", metavar="SCENARIO", default=["thesis_no_drive", "thesis_drive"],
-                   help=f"one or more of {', '.join(SCENARIOS)} (default: the two thesis cases)")
+    p = sub.add_parser(
+        "simulate",
+        help="simulate scenarios and write them as bags",
+        description="Simulate the stage and write one bag per scenario with "
+        "/stage/<a>/joint_states, /stage/<a>/load_cell and the true force "
+        "on /stage/applied_force. Scenarios: "
+        + "; ".join(f"{k}: {v.description}" for k, v in SCENARIOS.items()),
+    )
+    p.add_argument(
+        "scenarios",
+        nargs="*",
+        metavar="SCENARIO",
+        default=["thesis_no_drive", "thesis_drive"],
+        help=f"one or more of {', '.join(SCENARIOS)} (default: the two thesis cases)",
+    )
     p.add_argument("-o", "--output-dir", type=Path, required=True, metavar="DIR")
     _add_params(p)
-    p.add_argument("--axes", nargs="+", choices=("x", "y"), default=["x", "y"], help="axes to simulate")
+    p.add_argument(
+        "--axes", nargs="+", choices=("x", "y"), default=["x", "y"], help="axes to simulate"
+    )
     p.add_argument("--exact", action="store_true", help="no encoder quantization")
-    p.add_argument("--load-cell-noise", type=float, default=0.0, metavar="N",
-                   help="load cell noise standard deviation, N (default 0)")
+    p.add_argument(
+        "--load-cell-noise",
+        type=float,
+        default=0.0,
+        metavar="N",
+        help="load cell noise standard deviation, N (default 0)",
+    )
     p.add_argument("--dt", type=float, default=1e-3, help="sample interval, s (default 0.001)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
@@ -109,7 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--axis", choices=("x", "y"), default="x")
     p.set_defaults(run=_analyze)
 
-    p = sub.add_parser("demo", help="simulate the thesis scenarios, replay them, print the comparison, plot")
+    p = sub.add_parser(
+        "demo", help="simulate the thesis scenarios, replay them, print the comparison, plot"
+    )
     p.add_argument("-o", "--output-dir", type=Path, default=Path("out/demo"), metavar="DIR")
     _add_params(p)
     p.add_argument("--overwrite", action="store_true", default=True, help=argparse.SUPPRESS)
@@ -118,14 +152,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_params(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--params", type=Path, metavar="FILE",
-                   help="ROS 2 parameter file with x:/y: axis blocks (default: Table 1 of the thesis)")
+    p.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE",
+        help="ROS 2 parameter file with x:/y: axis blocks (default: Table 1 of the thesis)",
+    )
 
 
 def _add_observer_settings(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cutoff-hz", type=float, help="Q-filter cut-off of lfo/lfo_thesis, Hz (default 50)")
-    p.add_argument("--force-bandwidth-hz", type=float,
-                   help="force bandwidth of kalman/smoother, Hz (default 20)")
+    p.add_argument(
+        "--cutoff-hz", type=float, help="Q-filter cut-off of lfo/lfo_thesis, Hz (default 50)"
+    )
+    p.add_argument(
+        "--force-bandwidth-hz",
+        type=float,
+        help="force bandwidth of kalman/smoother, Hz (default 20)",
+    )
 
 
 def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -136,68 +179,98 @@ def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
         settings["cutoff_hz"] = args.cutoff_hz
     if args.force_bandwidth_hz is not None:
         if args.observer not in ("kalman", "smoother"):
-            raise rfsea_core.ParameterError("--force-bandwidth-hz applies to kalman and smoother only")
+            raise rfsea_core.ParameterError(
+                "--force-bandwidth-hz applies to kalman and smoother only"
+            )
         settings["force_bandwidth_hz"] = args.force_bandwidth_hz
     return settings
 
 
 def _replay(args: argparse.Namespace) -> int:
     from ..bag.replay import replay
-    report = replay(args.input, args.output, observer=args.observer, params_file=args.params,
-                    settings=_observer_settings(args), overwrite=args.overwrite, storage=args.storage,
-                    progress=progress_bar(quiet=args.quiet))
+
+    report = replay(
+        args.input,
+        args.output,
+        observer=args.observer,
+        params_file=args.params,
+        settings=_observer_settings(args),
+        overwrite=args.overwrite,
+        storage=args.storage,
+        progress=progress_bar(quiet=args.quiet),
+    )
     print(report.table())
     return 0
 
 
 def _simulate(args: argparse.Namespace) -> int:
     from ..bag.simulated import write_simulation_bag
+
     chosen = [scenario(name) for name in args.scenarios]
     if not args.output_dir.is_dir():
         args.output_dir.mkdir(parents=True)
     params = {axis: rfsea_core.load_params(args.params, axis) for axis in args.axes}
-    sensors = rfsea_core.SensorModel(quantize=not args.exact, load_cell_noise_std=args.load_cell_noise)
+    sensors = rfsea_core.SensorModel(
+        quantize=not args.exact, load_cell_noise_std=args.load_cell_noise
+    )
     for number, sc in enumerate(chosen):
-        results = {axis: sc.run(params[axis], args.dt, sensors=sensors, seed=args.seed + 17 * i)
-                   for i, axis in enumerate(args.axes)}
+        results = {
+            axis: sc.run(params[axis], args.dt, sensors=sensors, seed=args.seed + 17 * i)
+            for i, axis in enumerate(args.axes)
+        }
         name = sc.name + ("_exact" if args.exact else "")
-        path = write_simulation_bag(args.output_dir / name, results, params, storage=args.storage,
-                                    overwrite=args.overwrite, progress=progress_bar(quiet=True))
-        print(f"[{number + 1}/{len(chosen)}] {path}: {sc.description}, "
-              f"{'exact encoders' if args.exact else 'quantized encoders'}, "
-              f"{results[args.axes[0]].stamps_ns.size} samples per axis")
+        path = write_simulation_bag(
+            args.output_dir / name,
+            results,
+            params,
+            storage=args.storage,
+            overwrite=args.overwrite,
+            progress=progress_bar(quiet=True),
+        )
+        print(
+            f"[{number + 1}/{len(chosen)}] {path}: {sc.description}, "
+            f"{'exact encoders' if args.exact else 'quantized encoders'}, "
+            f"{results[args.axes[0]].stamps_ns.size} samples per axis"
+        )
     return 0
 
 
 def _analyze(args: argparse.Namespace) -> int:
     from .plots import bode_figure, pole_zero_figure
+
     params = rfsea_core.load_params(args.params, args.axis)
     print(bode_figure(params, args.output_dir / "bode.png"))
     print(pole_zero_figure(params, args.output_dir / "pole_zero.png"))
     rfsea = rfsea_core.load_position_per_torque(params)
     fsea = rfsea_core.load_position_per_torque(params.as_fsea())
-    print(f"x_l/tau_m RFSEA: {rfsea.poles.size} poles, {rfsea.zeros.size} zeros; "
-          f"FSEA: {fsea.poles.size} poles, {fsea.zeros.size} zeros")
+    print(
+        f"x_l/tau_m RFSEA: {rfsea.poles.size} poles, {rfsea.zeros.size} zeros; "
+        f"FSEA: {fsea.poles.size} poles, {fsea.zeros.size} zeros"
+    )
     for label, pz in (("RFSEA", rfsea), ("FSEA", fsea)):
         for pole in pz.poles:
             if pole.imag > 0:
                 wn = abs(pole)
-                print(f"  {label} mode: {wn / (2 * 3.141592653589793):.2f} Hz, damping ratio {-pole.real / wn:.3f}")
+                print(
+                    f"  {label} mode: {wn / (2 * 3.141592653589793):.2f} Hz, damping ratio {-pole.real / wn:.3f}"
+                )
     return 0
 
 
 def _demo(args: argparse.Namespace) -> int:
     """The offline demo: the thesis's simulation table, a replay through a bag, the plots."""
-    from .plots import bode_figure, estimation_figure, pole_zero_figure
     from ..bag.replay import replay
     from ..bag.simulated import write_simulation_bag
+    from .plots import bode_figure, estimation_figure, pole_zero_figure
 
     out = args.output_dir
     out.mkdir(parents=True, exist_ok=True)
     params = rfsea_core.load_params(args.params, "x")
     dt = 1e-3
-    print("External force estimation on the thesis's Sec. 4.3 simulation (1 Hz, 50 N force; "
-          "motor drive 2 A at 8 Hz), 1 kHz, RMS error against the true force [N]:\n")
+    print(
+        "External force estimation on the thesis's Sec. 4.3 simulation (1 Hz, 50 N force; "
+        "motor drive 2 A at 8 Hz), 1 kHz, RMS error against the true force [N]:\n"
+    )
     header = f"{'case':<34}" + "".join(f"{k:>14}" for k in COMPARED)
     print(header)
     print("-" * len(header))
@@ -208,21 +281,37 @@ def _demo(args: argparse.Namespace) -> int:
             comparison = compare(result, params, dt)
             label = f"{name} ({'quantized' if quantized else 'exact'})"
             print(f"{label:<34}" + "".join(f"{comparison.rms[k]:>14.3f}" for k in COMPARED))
-            estimation_figure(result.times, result.external_force, comparison.estimates,
-                                       comparison.rms, f"{sc.description}, "
-                                       f"{'quantized encoders' if quantized else 'exact encoders'}",
-                                       out / "plots" / f"{name}_{'quantized' if quantized else 'exact'}.png")
+            estimation_figure(
+                result.times,
+                result.external_force,
+                comparison.estimates,
+                comparison.rms,
+                f"{sc.description}, {'quantized encoders' if quantized else 'exact encoders'}",
+                out / "plots" / f"{name}_{'quantized' if quantized else 'exact'}.png",
+            )
     print("\ncolumns: " + "; ".join(f"{k} = {LABELS[k]}" for k in COMPARED))
     print("\nReplay through a bag (simulated thesis_drive, quantized, both axes):")
-    results = {axis: scenario("thesis_drive").run(params, dt, seed=i) for i, axis in enumerate("xy")}
-    bag = write_simulation_bag(out / "thesis_drive", results, {"x": params, "y": params}, overwrite=True)
-    report = replay(bag, out / "thesis_drive_estimated", observer="kalman", params_file=args.params,
-                    overwrite=True, progress=progress_bar(quiet=True))
+    results = {
+        axis: scenario("thesis_drive").run(params, dt, seed=i) for i, axis in enumerate("xy")
+    }
+    bag = write_simulation_bag(
+        out / "thesis_drive", results, {"x": params, "y": params}, overwrite=True
+    )
+    report = replay(
+        bag,
+        out / "thesis_drive_estimated",
+        observer="kalman",
+        params_file=args.params,
+        overwrite=True,
+        progress=progress_bar(quiet=True),
+    )
     print(report.table())
     bode_figure(params, out / "plots" / "bode.png")
     pole_zero_figure(params, out / "plots" / "pole_zero.png")
-    print(f"\nplots: {out / 'plots'} (bode.png, pole_zero.png, one per simulated case); "
-          f"bags: {bag}, {report.output}")
+    print(
+        f"\nplots: {out / 'plots'} (bode.png, pole_zero.png, one per simulated case); "
+        f"bags: {bag}, {report.output}"
+    )
     return 0
 
 

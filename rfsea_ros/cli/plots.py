@@ -15,25 +15,35 @@ from rfsea_core.params import ActuatorParams
 
 def _pyplot():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
-def bode_figure(params: ActuatorParams, path: str | Path, *, f_min: float = 0.5, f_max: float = 500.0) -> Path:
+def bode_figure(
+    params: ActuatorParams, path: str | Path, *, f_min: float = 0.5, f_max: float = 500.0
+) -> Path:
     """Eq. (14) from the motor torque to motor velocity, spring deformation and load position
-    (the model curves of the thesis's Figs. 6-8), RFSEA and FSEA."""
+    (the model curves of the thesis's Figs. 6-8), RFSEA and FSEA.
+    """
     plt = _pyplot()
     f = np.logspace(np.log10(f_min), np.log10(f_max), 800)
     s = 2j * np.pi * f
     curves = {}
     for label, p in (("RFSEA", params), ("FSEA (Ms = Bs = 0)", params.as_fsea())):
         tf = transfer_functions(p, f)
-        curves[label] = (s * tf.motor_angle_per_torque, tf.spring_deformation_per_torque,
-                         tf.load_position_per_torque)
-    titles = ("motor velocity / torque [rad/s / N m]  (Fig. 6)",
-              "spring deformation / torque [m / N m]  (Fig. 7)",
-              "load position / torque [m / N m]  (Fig. 8)")
+        curves[label] = (
+            s * tf.motor_angle_per_torque,
+            tf.spring_deformation_per_torque,
+            tf.load_position_per_torque,
+        )
+    titles = (
+        "motor velocity / torque [rad/s / N m]  (Fig. 6)",
+        "spring deformation / torque [m / N m]  (Fig. 7)",
+        "load position / torque [m / N m]  (Fig. 8)",
+    )
     fig, axes = plt.subplots(3, 2, figsize=(11, 10), sharex=True)
     for row, title in enumerate(titles):
         for label, responses in curves.items():
@@ -59,11 +69,26 @@ def pole_zero_figure(params: ActuatorParams, path: str | Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 6))
     for label, p, color in (("RFSEA", params, "tab:blue"), ("FSEA", params.as_fsea(), "tab:red")):
         pz = load_position_per_torque(p)
-        ax.plot(pz.poles.real, pz.poles.imag, "x", color=color, markersize=10, mew=2,
-                label=f"{label} poles ({pz.poles.size})")
+        ax.plot(
+            pz.poles.real,
+            pz.poles.imag,
+            "x",
+            color=color,
+            markersize=10,
+            mew=2,
+            label=f"{label} poles ({pz.poles.size})",
+        )
         if pz.zeros.size:
-            ax.plot(pz.zeros.real, pz.zeros.imag, "o", mfc="none", color=color, markersize=10, mew=2,
-                    label=f"{label} zeros ({pz.zeros.size})")
+            ax.plot(
+                pz.zeros.real,
+                pz.zeros.imag,
+                "o",
+                mfc="none",
+                color=color,
+                markersize=10,
+                mew=2,
+                label=f"{label} zeros ({pz.zeros.size})",
+            )
         else:
             ax.plot([], [], "o", mfc="none", color=color, label=f"{label}: no finite zeros")
     ax.axvline(0, color="k", lw=0.5)
@@ -78,9 +103,14 @@ def pole_zero_figure(params: ActuatorParams, path: str | Path) -> Path:
     return _save(fig, path)
 
 
-def estimation_figure(times: NDArray[np.float64], truth: NDArray[np.float64],
-                      estimates: Mapping[str, NDArray[np.float64]], rms: Mapping[str, float],
-                      title: str, path: str | Path) -> Path:
+def estimation_figure(
+    times: NDArray[np.float64],
+    truth: NDArray[np.float64],
+    estimates: Mapping[str, NDArray[np.float64]],
+    rms: Mapping[str, float],
+    title: str,
+    path: str | Path,
+) -> Path:
     """True force against the estimates (as the thesis's Figs. 11-14), with the errors below.
 
     The estimates are split over two panels, the better half (lowest RMS) on
@@ -88,22 +118,30 @@ def estimation_figure(times: NDArray[np.float64], truth: NDArray[np.float64],
     scaled to the spring force's error.
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(11, 10), sharex=True,
-                             gridspec_kw={"height_ratios": [3, 3, 2]})
+    fig, axes = plt.subplots(
+        3, 1, figsize=(11, 10), sharex=True, gridspec_kw={"height_ratios": [3, 3, 2]}
+    )
     ranked = sorted(estimates, key=lambda kind: rms[kind])
     colors = {kind: f"C{i}" for i, kind in enumerate(estimates)}
-    halves = (ranked[: (len(ranked) + 1) // 2], ranked[(len(ranked) + 1) // 2:])
+    halves = (ranked[: (len(ranked) + 1) // 2], ranked[(len(ranked) + 1) // 2 :])
     for ax, kinds in zip(axes[:2], halves):
         for kind in reversed(kinds):  # best drawn last, on top
-            ax.plot(times, estimates[kind], lw=0.8, color=colors[kind],
-                    label=f"{LABELS.get(kind, kind)}  (RMS {rms[kind]:.2f} N)")
+            ax.plot(
+                times,
+                estimates[kind],
+                lw=0.8,
+                color=colors[kind],
+                label=f"{LABELS.get(kind, kind)}  (RMS {rms[kind]:.2f} N)",
+            )
         ax.plot(times, truth, "k--", lw=1.5, label="true external force")
         ax.set_ylabel("force [N]")
         ax.legend(fontsize=8, loc="upper right")
     axes[0].set_title(title)
     error_ax = axes[2]
     for kind in reversed(ranked):
-        error_ax.plot(times, estimates[kind] - truth, lw=0.8, color=colors[kind], label=LABELS.get(kind, kind))
+        error_ax.plot(
+            times, estimates[kind] - truth, lw=0.8, color=colors[kind], label=LABELS.get(kind, kind)
+        )
     error_ax.axvspan(times[0], times[0] + SETTLE_S, color="0.9")
     start = int(SETTLE_S / max(times[1] - times[0], 1e-12)) if times.size > 1 else 0
     reference = estimates.get("spring", next(iter(estimates.values())))
@@ -119,6 +157,7 @@ def estimation_figure(times: NDArray[np.float64], truth: NDArray[np.float64],
 
 def _save(fig, path: str | Path) -> Path:
     import matplotlib.pyplot as plt
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

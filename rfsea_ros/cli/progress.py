@@ -15,7 +15,8 @@ STOP = threading.Event()
 
 def progress_bar(quiet: bool = False) -> "Callable[[str, int], Progress]":
     """A reporter for the bag tools (:mod:`rfsea_ros.bag.progress`): this bar, or a silent one that
-    still stops an interrupted job."""
+    still stops an interrupted job.
+    """
     return lambda label, total: Progress(label, total, quiet=quiet)
 
 
@@ -26,7 +27,9 @@ class Progress:
     every 25 %.  ``quiet=True`` silences it.
     """
 
-    def __init__(self, label: str, total: int, *, stream: TextIO | None = None, quiet: bool = False) -> None:
+    def __init__(
+        self, label: str, total: int, *, stream: TextIO | None = None, quiet: bool = False
+    ) -> None:
         self.label, self.total = label, max(int(total), 1)
         self.stream = stream or sys.stderr
         self.quiet = quiet

@@ -30,20 +30,40 @@ from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
 
-from rfsea_core.errors import ParameterError, RfseaError
 from rfsea_core.command_guard import CommandGuard, GuardedCommand
+from rfsea_core.errors import ParameterError, RfseaError
 
-from .backends import ActuatorBackend, EncoderReading, make_backend
-from ..ros.dataloop import DataLoop
-from ..ros.cdr import decode_float64
-from ..contract import FRAME_ID, joint_names, joint_states_topic, torque_command_topic
+from ..contract import (
+    FRAME_ID,
+    force_bias_topic,
+    joint_names,
+    joint_states_topic,
+    torque_command_topic,
+)
 from ..messages import JointSample
-from ..ros.estimation import (ESTIMATOR_PARAMETERS, STREAMING_OBSERVERS, AxisEstimation, declare_estimator_parameters, estimator_settings)
-from ..contract import force_bias_topic
-from ..ros.diagnostics import ERROR, OK, WARN, diagnostic_status, DiagnosticsPublisher
-from ..ros.transport import command_qos, JointStatePublisher, latched_qos, sensor_qos
-from ..ros.parameters import (axis_name, axis_params, current_values, declare, declare_axis_parameters, drive_limits, encoder_geometry, number)
+from ..ros.cdr import decode_float64
+from ..ros.dataloop import DataLoop
+from ..ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, diagnostic_status
+from ..ros.estimation import (
+    ESTIMATOR_PARAMETERS,
+    STREAMING_OBSERVERS,
+    AxisEstimation,
+    declare_estimator_parameters,
+    estimator_settings,
+)
 from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.parameters import (
+    axis_name,
+    axis_params,
+    current_values,
+    declare,
+    declare_axis_parameters,
+    drive_limits,
+    encoder_geometry,
+    number,
+)
+from ..ros.transport import JointStatePublisher, command_qos, latched_qos, sensor_qos
+from .backends import ActuatorBackend, EncoderReading, make_backend
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 _NO_COMMAND = GuardedCommand(0.0, 0.0, False, False, False)
@@ -56,42 +76,83 @@ class ActuatorDriver(LifecycleNode):
     parameter: the one-process ``stage`` hands its drivers the plant itself.
     """
 
-    def __init__(self, *, axis: str | None = None, node_name: str | None = None,
-                 backend: ActuatorBackend | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *,
+        axis: str | None = None,
+        node_name: str | None = None,
+        backend: ActuatorBackend | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(node_name or "actuator_driver", **kwargs)
-        declare(self, "axis", axis or "x", "axis this driver runs: x or y", read_only=True, dynamic_typing=True)
+        declare(
+            self,
+            "axis",
+            axis or "x",
+            "axis this driver runs: x or y",
+            read_only=True,
+            dynamic_typing=True,
+        )
         self.axis = axis_name(self.get_parameter("axis").value)
-        declare(self, "backend", "sim", "hardware backend: 'sim' or 'package.module:ClassName'", read_only=True)
-        declare(self, "autostart", False, "configure and activate on start (simulation; not for hardware)",
-                read_only=True)
+        declare(
+            self,
+            "backend",
+            "sim",
+            "hardware backend: 'sim' or 'package.module:ClassName'",
+            read_only=True,
+        )
+        declare(
+            self,
+            "autostart",
+            False,
+            "configure and activate on start (simulation; not for hardware)",
+            read_only=True,
+        )
         declare(self, "diagnostics_period_s", 1.0, "diagnostics period, s", read_only=True)
-        declare(self, "estimator", "none", "estimate the external force in the sampling loop: none or "
-                                           f"{', '.join(STREAMING_OBSERVERS)}", read_only=True)
-        declare_estimator_parameters(self, observer_default="kalman",
-                                     observer_text="(the estimator parameter selects the observer)", read_only=True)
+        declare(
+            self,
+            "estimator",
+            "none",
+            "estimate the external force in the sampling loop: none or "
+            f"{', '.join(STREAMING_OBSERVERS)}",
+            read_only=True,
+        )
+        declare_estimator_parameters(
+            self,
+            observer_default="kalman",
+            observer_text="(the estimator parameter selects the observer)",
+            read_only=True,
+        )
         declare_axis_parameters(self, self.axis, encoder=True, limits=True)
         self._backend_object = backend
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._backend: ActuatorBackend | None = None
-        self._lock = threading.RLock()    # the data loop and the executor share the guard and the backend
+        self._lock = (
+            threading.RLock()
+        )  # the data loop and the executor share the guard and the backend
         self.estimation: AxisEstimation | None = None
         self._active = False
         self._reset_counters()
         if self.get_parameter("autostart").value:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise RfseaError(f"axis {self.axis}: autostart failed to configure (see the log above)")
+                raise RfseaError(
+                    f"axis {self.axis}: autostart failed to configure (see the log above)"
+                )
             self.trigger_activate()
 
     # -- lifecycle -----------------------------------------------------------
     def build_settings(self, values: dict[str, Any]) -> Any:
         """The estimator's settings, validated (None without an estimator).  They are read-only:
-        for run-time changes, use force_estimator (source joint_states)."""
+        for run-time changes, use force_estimator (source joint_states).
+        """
         estimator = values["estimator"]
         if estimator == "none":
             return None
         if estimator not in STREAMING_OBSERVERS:
-            raise ParameterError(f"parameter 'estimator' must be none or one of {', '.join(STREAMING_OBSERVERS)}, "
-                                 f"got {estimator!r}")
+            raise ParameterError(
+                f"parameter 'estimator' must be none or one of {', '.join(STREAMING_OBSERVERS)}, "
+                f"got {estimator!r}"
+            )
         return estimator_settings({**values, "observer": estimator}, axis_params(values, self.axis))
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:
@@ -110,20 +171,35 @@ class ActuatorDriver(LifecycleNode):
             self.get_logger().warning(
                 f"encoder geometry gives {self.geometry.motor_angle_per_count:.6g} rad and "
                 f"{self.geometry.spring_deformation_per_count:.6g} m per count, but the observers assume "
-                f"{self.params.motor_angle_quantum:.6g} rad and {self.params.spring_deformation_quantum:.6g} m")
+                f"{self.params.motor_angle_quantum:.6g} rad and {self.params.spring_deformation_quantum:.6g} m"
+            )
         from geometry_msgs.msg import WrenchStamped
         from std_msgs.msg import Float64
+
         loop = DataLoop(self)
-        self._joint_pub = JointStatePublisher(loop.node, self.resolve_topic_name(joint_states_topic(self.axis)),
-                                              joint_names(self.axis), sensor_qos(), frame_id=FRAME_ID)
+        self._joint_pub = JointStatePublisher(
+            loop.node,
+            self.resolve_topic_name(joint_states_topic(self.axis)),
+            joint_names(self.axis),
+            sensor_qos(),
+            frame_id=FRAME_ID,
+        )
         self._diagnostics = DiagnosticsPublisher(self)
-        loop.subscribe(Float64, torque_command_topic(self.axis), self._on_torque_command, command_qos(),
-                       with_info=True)
+        loop.subscribe(
+            Float64,
+            torque_command_topic(self.axis),
+            self._on_torque_command,
+            command_qos(),
+            with_info=True,
+        )
         self._bias_sub = None
         if estimator_settings_ is not None:
-            self.estimation = AxisEstimation(loop.node, self.axis, estimator_settings_, self.resolve_topic_name)
-            self._bias_sub = self.create_subscription(WrenchStamped, force_bias_topic(self.axis), self._on_bias,
-                                                      latched_qos())
+            self.estimation = AxisEstimation(
+                loop.node, self.axis, estimator_settings_, self.resolve_topic_name
+            )
+            self._bias_sub = self.create_subscription(
+                WrenchStamped, force_bias_topic(self.axis), self._on_bias, latched_qos()
+            )
         self._zero_position: float | None = None
         self._load_position = 0.0
         self._last_command = _NO_COMMAND
@@ -141,7 +217,7 @@ class ActuatorDriver(LifecycleNode):
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         with self._lock:
-            self.guard.reset(now_s=self._steady_s())   # no command within the timeout: zero torque
+            self.guard.reset(now_s=self._steady_s())  # no command within the timeout: zero torque
             self._commands_since_activation = 0
             self._active = True
         self.get_logger().info(f"axis {self.axis} active: torque commands are applied")
@@ -178,7 +254,7 @@ class ActuatorDriver(LifecycleNode):
     def _teardown(self) -> None:
         if self._backend is None:
             return
-        self._loop.stop()                 # no reading or command is handled after this
+        self._loop.stop()  # no reading or command is handled after this
         with self._lock:
             self._active = False
             self._backend.write_current(0.0)
@@ -218,18 +294,25 @@ class ActuatorDriver(LifecycleNode):
             self.estimation.bias = value if value == value else 0.0
 
     def _on_reading(self, reading: EncoderReading) -> None:
-        motor_angle, spring_deformation = self.geometry.to_si(reading.motor_counts, reading.spring_counts)
+        motor_angle, spring_deformation = self.geometry.to_si(
+            reading.motor_counts, reading.spring_counts
+        )
         load_position = spring_deformation + motor_angle / self.params.transmission_ratio
         if self._zero_position is None:
             self._zero_position = load_position
         self._load_position = load_position - self._zero_position
         self._readings += 1
         torque = self.params.torque_constant * reading.motor_current
-        self._joint_pub.publish(reading.stamp_ns, [motor_angle, spring_deformation],
-                                [torque, self.params.spring_stiffness * spring_deformation])
+        self._joint_pub.publish(
+            reading.stamp_ns,
+            [motor_angle, spring_deformation],
+            [torque, self.params.spring_stiffness * spring_deformation],
+        )
         estimation = self.estimation
         if estimation is not None:
-            estimation.on_sample(JointSample(reading.stamp_ns, motor_angle, spring_deformation, torque))
+            estimation.on_sample(
+                JointSample(reading.stamp_ns, motor_angle, spring_deformation, torque)
+            )
         self._enforce()
 
     def _enforce(self) -> None:
@@ -249,15 +332,21 @@ class ActuatorDriver(LifecycleNode):
         if command.watchdog_expired and not last.watchdog_expired:
             self._watchdog_trips += 1
             if self._commands_since_activation:
-                self.get_logger().error(f"axis {self.axis}: no torque command for "
-                                        f"{self.guard.limits.watchdog_timeout_s} s: torque set to zero")
+                self.get_logger().error(
+                    f"axis {self.axis}: no torque command for "
+                    f"{self.guard.limits.watchdog_timeout_s} s: torque set to zero"
+                )
             else:
-                self.get_logger().info(f"axis {self.axis}: waiting for the first torque command (zero torque)")
+                self.get_logger().info(
+                    f"axis {self.axis}: waiting for the first torque command (zero torque)"
+                )
         elif last.watchdog_expired and not command.watchdog_expired:
             self.get_logger().info(f"axis {self.axis}: torque commands arriving")
         if command.travel_blocked and not last.travel_blocked:
-            self.get_logger().warning(f"axis {self.axis}: load at {self._load_position:+.4f} m, past the "
-                                      f"travel limit; torque pushing further out is refused")
+            self.get_logger().warning(
+                f"axis {self.axis}: load at {self._load_position:+.4f} m, past the "
+                f"travel limit; torque pushing further out is refused"
+            )
 
     def _write(self, command: GuardedCommand) -> None:
         self._last_command = command
@@ -270,7 +359,9 @@ class ActuatorDriver(LifecycleNode):
     # -- diagnostics -----------------------------------------------------------
     def _reset_counters(self) -> None:
         self._readings = self._commands = self._commands_while_inactive = 0
-        self._saturations = self._watchdog_trips = self._stale_commands = self._malformed_commands = 0
+        self._saturations = self._watchdog_trips = self._stale_commands = (
+            self._malformed_commands
+        ) = 0
         self._commands_since_activation = 0
         self._diag_readings = 0
         self._diag_time = time.monotonic()
@@ -293,18 +384,36 @@ class ActuatorDriver(LifecycleNode):
         else:
             level, message = OK, "active" if self._active else "inactive (zero torque)"
         status = diagnostic_status(
-            f"rfsea actuator {self.axis}", f"rfsea_{self.axis}", level, message,
-            {"state": "active" if self._active else "inactive", "reading_rate_hz": f"{rate:.1f}",
-             "applied_torque_nm": f"{command.torque:.5f}", "current_a": f"{command.current:.4f}",
-             "load_position_m": f"{self._load_position:.5f}", "saturations": self._saturations,
-             "watchdog_trips": self._watchdog_trips, "commands": self._commands,
-             "stale_commands_dropped": self._stale_commands, "malformed_commands": self._malformed_commands,
-             "commands_ignored_inactive": self._commands_while_inactive})
+            f"rfsea actuator {self.axis}",
+            f"rfsea_{self.axis}",
+            level,
+            message,
+            {
+                "state": "active" if self._active else "inactive",
+                "reading_rate_hz": f"{rate:.1f}",
+                "applied_torque_nm": f"{command.torque:.5f}",
+                "current_a": f"{command.current:.4f}",
+                "load_position_m": f"{self._load_position:.5f}",
+                "saturations": self._saturations,
+                "watchdog_trips": self._watchdog_trips,
+                "commands": self._commands,
+                "stale_commands_dropped": self._stale_commands,
+                "malformed_commands": self._malformed_commands,
+                "commands_ignored_inactive": self._commands_while_inactive,
+            },
+        )
         statuses = [status]
         if self.estimation is not None:
             level, message, values = self.estimation.status()
-            statuses.append(diagnostic_status(f"rfsea force_estimator {self.axis}", f"rfsea_{self.axis}",
-                                              level, message, values))
+            statuses.append(
+                diagnostic_status(
+                    f"rfsea force_estimator {self.axis}",
+                    f"rfsea_{self.axis}",
+                    level,
+                    message,
+                    values,
+                )
+            )
         self._diagnostics.publish(statuses)
 
 
@@ -329,22 +438,33 @@ def command_age_s(info: dict[str, Any], now_ns: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        from rfsea_core.encoders import ENCODER_DOCS
         from rfsea_core.command_guard import LIMIT_DOCS
+        from rfsea_core.encoders import ENCODER_DOCS
         from rfsea_core.params import PARAMETER_DOCS
-        rows = [("axis", "x or y (default x); the node is named actuator_driver_<axis> from -p axis:=...; "
-                         "with the axis only in a params file, name it too: -r __node:=actuator_driver_y"),
-                ("backend", "sim, or package.module:ClassName"),
-                ("autostart", "configure + activate at start (default false)"),
-                ("estimator", "none (default), or an observer: " + ", ".join(STREAMING_OBSERVERS))]
-        rows += [(name, f"{text} (default {default})") for name, (default, text) in ESTIMATOR_PARAMETERS.items()]
+
+        rows = [
+            (
+                "axis",
+                "x or y (default x); the node is named actuator_driver_<axis> from -p axis:=...; "
+                "with the axis only in a params file, name it too: -r __node:=actuator_driver_y",
+            ),
+            ("backend", "sim, or package.module:ClassName"),
+            ("autostart", "configure + activate at start (default false)"),
+            ("estimator", "none (default), or an observer: " + ", ".join(STREAMING_OBSERVERS)),
+        ]
+        rows += [
+            (name, f"{text} (default {default})")
+            for name, (default, text) in ESTIMATOR_PARAMETERS.items()
+        ]
         rows += [(f"<axis>.{k}", v) for k, v in PARAMETER_DOCS.items()]
         rows += [(f"<axis>.encoder.{k}", v) for k, v in ENCODER_DOCS.items()]
         rows += [(f"<axis>.limits.{k}", v) for k, v in LIMIT_DOCS.items()]
         print_help("actuator_driver", SUMMARY, rows)
         return 0
     axis = axis_from_arguments(argv)
-    return spin_node(lambda: ActuatorDriver(axis=axis, node_name=f"actuator_driver_{axis or 'x'}"), argv)
+    return spin_node(
+        lambda: ActuatorDriver(axis=axis, node_name=f"actuator_driver_{axis or 'x'}"), argv
+    )
 
 
 def axis_from_arguments(argv: list[str]) -> str | None:

@@ -28,7 +28,8 @@ HW_NAMESPACE = "/stage/{axis}/hw"
 
 def encoders_topic(axis: str) -> str:
     """sensor_msgs/JointState: name [a_motor_encoder, a_spring_encoder], position = counts,
-    effort[0] = actual motor current [A] applied from this stamp on."""
+    effort[0] = actual motor current [A] applied from this stamp on.
+    """
     return HW_NAMESPACE.format(axis=axis) + "/encoders"
 
 
@@ -44,9 +45,9 @@ def encoder_names(axis: str) -> list[str]:
 class EncoderReading(NamedTuple):
     """One hardware sample of one axis."""
 
-    stamp_ns: int          # when the encoders were latched
-    motor_counts: float    # motor encoder, counts (whole numbers from a real encoder)
-    spring_counts: float   # spring encoder, counts
+    stamp_ns: int  # when the encoders were latched
+    motor_counts: float  # motor encoder, counts (whole numbers from a real encoder)
+    spring_counts: float  # spring encoder, counts
     motor_current: float  # actual motor current applied from this stamp on, A
 
 
@@ -91,9 +92,13 @@ class SimulatedBackend(ActuatorBackend):
         def receive(data: bytes) -> None:
             try:
                 stamp, _, position, effort = decode_joint_state(data)
-                reading = EncoderReading(stamp, position[0], position[1], effort[0] if effort else 0.0)
+                reading = EncoderReading(
+                    stamp, position[0], position[1], effort[0] if effort else 0.0
+                )
             except (SampleRejected, IndexError, ValueError, OverflowError):
-                logger.warning(f"axis {axis}: malformed encoder message dropped", throttle_duration_sec=1.0)
+                logger.warning(
+                    f"axis {axis}: malformed encoder message dropped", throttle_duration_sec=1.0
+                )
                 return
             on_reading(reading)
 
@@ -104,6 +109,7 @@ class SimulatedBackend(ActuatorBackend):
     def write_current(self, amperes: float) -> None:
         if self._open:
             from ..ros.cdr import encode_float64
+
             self._publisher.publish(encode_float64(float(amperes)))
 
     def close(self) -> None:
@@ -149,8 +155,10 @@ def make_backend(name: str) -> ActuatorBackend:
         return BACKENDS[name]()
     module_name, _, class_name = name.partition(":")
     if not class_name:
-        raise ParameterError(f"parameter 'backend': unknown backend {name!r}; use one of "
-                             f"{', '.join(BACKENDS)} or 'package.module:ClassName'")
+        raise ParameterError(
+            f"parameter 'backend': unknown backend {name!r}; use one of "
+            f"{', '.join(BACKENDS)} or 'package.module:ClassName'"
+        )
     try:
         cls = getattr(importlib.import_module(module_name), class_name)
     except (ImportError, AttributeError) as err:

@@ -16,13 +16,13 @@ from typing import Any
 
 from rclpy.node import Node
 
-from rfsea_ros.bag.errors import BagError
 from rfsea_core.errors import ParameterError
+from rfsea_ros.bag.errors import BagError
 
 from ..bag.reader import open_reader
-from ..ros.transport import data_publisher, latched_qos, sensor_qos
-from ..ros.parameters import declare, number
 from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.parameters import declare, number
+from ..ros.transport import data_publisher, latched_qos, sensor_qos
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 
@@ -43,19 +43,29 @@ class BagPlayer(Node):
         declare(self, "rate", 1.0, "playback speed factor", read_only=True)
         declare(self, "loop", False, "start again at the end", read_only=True)
         declare(self, "publish_clock", True, "publish /clock with the bag's time", read_only=True)
-        declare(self, "topics", [""], "topics to play (empty: all)", read_only=True, dynamic_typing=True)
-        declare(self, "wait_for_subscribers", 0, "before playing, wait until every joint_states topic played "
-                                                 "(every topic if none) has this many subscribers (0: start "
-                                                 "at once)", read_only=True)
+        declare(
+            self, "topics", [""], "topics to play (empty: all)", read_only=True, dynamic_typing=True
+        )
+        declare(
+            self,
+            "wait_for_subscribers",
+            0,
+            "before playing, wait until every joint_states topic played "
+            "(every topic if none) has this many subscribers (0: start "
+            "at once)",
+            read_only=True,
+        )
         declare(self, "wait_timeout_s", 10.0, "longest wait for subscribers, s", read_only=True)
         path = self.get_parameter("bag").value
         self.rate = number(self.get_parameter("rate").value, "rate", positive=True)
         if not path:
             raise ParameterError("parameter 'bag' is required: --ros-args -p bag:=PATH")
         self.loop = bool(self.get_parameter("loop").value)
-        topics = self.get_parameter("topics").value or []          # `topics:=[]` arrives untyped: None
+        topics = self.get_parameter("topics").value or []  # `topics:=[]` arrives untyped: None
         if not isinstance(topics, (list, tuple)) or not all(isinstance(t, str) for t in topics):
-            raise ParameterError(f"parameter 'topics' must be a list of topic names, got {topics!r}")
+            raise ParameterError(
+                f"parameter 'topics' must be a list of topic names, got {topics!r}"
+            )
         wanted = {t for t in topics if t}
         self._reader = open_reader(path)
         self._connections = [c for c in self._reader.connections if not wanted or c.topic in wanted]
@@ -66,19 +76,26 @@ class BagPlayer(Node):
         for connection in self._connections:
             cls = message_class(connection.msgtype)
             if cls is None:
-                self.get_logger().warning(f"skipping {connection.topic}: type {connection.msgtype} not installed")
+                self.get_logger().warning(
+                    f"skipping {connection.topic}: type {connection.msgtype} not installed"
+                )
                 continue
             if connection.topic not in self._topic_publishers:
                 # latched topics (transient local when recorded: biases, settings) stay latched
-                latched = any(getattr(getattr(q, "durability", None), "value", None) == 1
-                              for q in getattr(connection.ext, "offered_qos_profiles", ()) or ())
+                latched = any(
+                    getattr(getattr(q, "durability", None), "value", None) == 1
+                    for q in getattr(connection.ext, "offered_qos_profiles", ()) or ()
+                )
                 qos = latched_qos() if latched else sensor_qos()
-                self._topic_publishers[connection.topic] = data_publisher(self, cls, connection.topic, qos)
+                self._topic_publishers[connection.topic] = data_publisher(
+                    self, cls, connection.topic, qos
+                )
         if not self._topic_publishers:
             raise BagError(f"{path}: nothing to play")
         self._clock_pub = None
         if self.get_parameter("publish_clock").value:
             from rosgraph_msgs.msg import Clock
+
             self._clock_pub = data_publisher(self, Clock, "/clock", 10)
             self._clock_msg = Clock()
         self.played = 0
@@ -87,8 +104,10 @@ class BagPlayer(Node):
         self._wait_deadline = time.monotonic() + float(self.get_parameter("wait_timeout_s").value)
         self._playing = False
         self.create_timer(0.001, self._tick)
-        self.get_logger().info(f"playing {path} ({sum(c.msgcount for c in self._connections)} messages) "
-                               f"at rate {self.rate:g}")
+        self.get_logger().info(
+            f"playing {path} ({sum(c.msgcount for c in self._connections)} messages) "
+            f"at rate {self.rate:g}"
+        )
 
     def _start_playback(self) -> None:
         self._messages = self._reader.messages(connections=self._connections)
@@ -116,7 +135,9 @@ class BagPlayer(Node):
             self._start_playback()
         bag_now = self._bag_start + int((time.monotonic() - self._wall_start) * self.rate * 1e9)
         if self._clock_pub is not None:
-            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(bag_now, 1_000_000_000)
+            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(
+                bag_now, 1_000_000_000
+            )
             self._clock_pub.publish(self._clock_msg)
         while self._pending is not None and self._pending[1] <= bag_now:
             connection, _, rawdata = self._pending
@@ -140,8 +161,17 @@ class BagPlayer(Node):
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print_help("bag_player", SUMMARY, [("bag", "path (required)"), ("rate", "1.0"), ("loop", "false"),
-                                           ("publish_clock", "true"), ("topics", "[] (all)")])
+        print_help(
+            "bag_player",
+            SUMMARY,
+            [
+                ("bag", "path (required)"),
+                ("rate", "1.0"),
+                ("loop", "false"),
+                ("publish_clock", "true"),
+                ("topics", "[] (all)"),
+            ],
+        )
         return 0
     return spin_node(BagPlayer, argv, until=lambda node: node.finished)
 

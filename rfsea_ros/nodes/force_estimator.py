@@ -45,15 +45,30 @@ from rclpy.node import Node
 from rfsea_core.errors import ParameterError, RfseaError, SampleRejected
 from rfsea_core.tare import TareWindow
 
-from ..ros.cdr import decode_wrench_stamped, JointStateDecoder
-from ..contract import external_force_topic, joint_states_topic
-from ..ros.estimation import (ESTIMATOR_PARAMETERS, STREAMING_OBSERVERS, AxisEstimation, Combiner, declare_estimator_parameters, estimator_settings, EstimatorSettings)
-from ..contract import force_bias_topic
+from ..contract import external_force_topic, force_bias_topic, joint_states_topic
+from ..ros.cdr import JointStateDecoder, decode_wrench_stamped
 from ..ros.dataloop import DataLoop
-from ..ros.diagnostics import ERROR, OK, WARN, diagnostic_status, DiagnosticsPublisher
-from ..ros.parameters import (axis_list, axis_params, current_values, declare, declare_axis_parameters, number, ValidatedParameters)
-from ..ros.transport import latched_qos, sensor_qos, WrenchPublisher
+from ..ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, diagnostic_status
+from ..ros.estimation import (
+    ESTIMATOR_PARAMETERS,
+    STREAMING_OBSERVERS,
+    AxisEstimation,
+    Combiner,
+    EstimatorSettings,
+    declare_estimator_parameters,
+    estimator_settings,
+)
 from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.parameters import (
+    ValidatedParameters,
+    axis_list,
+    axis_params,
+    current_values,
+    declare,
+    declare_axis_parameters,
+    number,
+)
+from ..ros.transport import WrenchPublisher, latched_qos, sensor_qos
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 SOURCES = ("joint_states", "drivers")
@@ -61,65 +76,106 @@ SOURCES = ("joint_states", "drivers")
 
 class ForceEstimator(ValidatedParameters, Node):
     """See the module docstring.  ``subscribe=False`` leaves the inputs to in-process callers
-    (:meth:`on_joint_state` / :meth:`on_axis_estimate`), as the one-process ``stage`` does."""
+    (:meth:`on_joint_state` / :meth:`on_axis_estimate`), as the one-process ``stage`` does.
+    """
 
     def __init__(self, *, subscribe: bool = True, **kwargs: Any) -> None:
         super().__init__("force_estimator", **kwargs)
         declare(self, "axes", ["x", "y"], "axes to estimate", read_only=True, dynamic_typing=True)
-        declare(self, "source", "joint_states", "joint_states: estimate from /stage/<a>/joint_states; drivers: "
-                                                "the drivers estimate, this node combines and tares",
-                read_only=True)
-        declare_estimator_parameters(self, observer_default="kalman",
-                                     observer_text=f"observer: {', '.join(STREAMING_OBSERVERS)}")
+        declare(
+            self,
+            "source",
+            "joint_states",
+            "joint_states: estimate from /stage/<a>/joint_states; drivers: "
+            "the drivers estimate, this node combines and tares",
+            read_only=True,
+        )
+        declare_estimator_parameters(
+            self,
+            observer_default="kalman",
+            observer_text=f"observer: {', '.join(STREAMING_OBSERVERS)}",
+        )
         declare(self, "diagnostics_period_s", 1.0, "diagnostics period, s", read_only=True)
         self.axes = axis_list(self.get_parameter("axes").value)
         self.source = self.get_parameter("source").value
         if self.source not in SOURCES:
-            raise ParameterError(f"parameter 'source' must be one of {', '.join(SOURCES)}, got {self.source!r}")
+            raise ParameterError(
+                f"parameter 'source' must be one of {', '.join(SOURCES)}, got {self.source!r}"
+            )
         estimating = self.source == "joint_states"
         if estimating:
             for axis in self.axes:
-                declare_axis_parameters(self, axis, read_only=False)   # applied at run time, validated
+                declare_axis_parameters(
+                    self, axis, read_only=False
+                )  # applied at run time, validated
         self.settings = self.build_settings(current_values(self))
         self.enable_parameter_validation()
 
         self.loop = loop = DataLoop(self)
         self.data_node = loop.node
         data, resolve = loop.node, self.resolve_topic_name
-        self._combined_pub = WrenchPublisher(data, resolve(external_force_topic(None)), sensor_qos())
-        self.combiner = Combiner(self.axes, lambda stamp, x, y: self._combined_pub.publish(stamp, x, y, 0.0))
-        self._bias_pubs = {a: WrenchPublisher(self, force_bias_topic(a), latched_qos()) for a in self.axes}
+        self._combined_pub = WrenchPublisher(
+            data, resolve(external_force_topic(None)), sensor_qos()
+        )
+        self.combiner = Combiner(
+            self.axes, lambda stamp, x, y: self._combined_pub.publish(stamp, x, y, 0.0)
+        )
+        self._bias_pubs = {
+            a: WrenchPublisher(self, force_bias_topic(a), latched_qos()) for a in self.axes
+        }
         self.biases = {a: 0.0 for a in self.axes}
         self.estimations: dict[str, AxisEstimation] = {}
         self._driver_tares: dict[str, TareWindow] = {}
         if estimating:
             from sensor_msgs.msg import JointState
+
             for axis in self.axes:
                 estimation = AxisEstimation(data, axis, self.settings[axis], resolve)
-                estimation.listeners.append(lambda a, stamp, force, spring, std: self.combiner.add(a, stamp, force))
+                estimation.listeners.append(
+                    lambda a, stamp, force, spring, std: self.combiner.add(a, stamp, force)
+                )
                 self.estimations[axis] = estimation
                 if subscribe:
                     decode = JointStateDecoder(axis).decode
-                    loop.subscribe(JointState, joint_states_topic(axis),
-                                   lambda raw, a=axis, d=decode: self._on_raw_joint_state(a, d, raw), sensor_qos())
+                    loop.subscribe(
+                        JointState,
+                        joint_states_topic(axis),
+                        lambda raw, a=axis, d=decode: self._on_raw_joint_state(a, d, raw),
+                        sensor_qos(),
+                    )
         else:
             from geometry_msgs.msg import WrenchStamped
+
             for axis in self.axes:
                 self._driver_tares[axis] = self._tare_window()
                 if subscribe:
-                    loop.subscribe(WrenchStamped, external_force_topic(axis),
-                                   lambda raw, a=axis: self._on_raw_estimate(a, raw), sensor_qos())
+                    loop.subscribe(
+                        WrenchStamped,
+                        external_force_topic(axis),
+                        lambda raw, a=axis: self._on_raw_estimate(a, raw),
+                        sensor_qos(),
+                    )
         loop.start()
         from std_srvs.srv import Trigger
+
         self.create_service(Trigger, "/stage/tare", self._on_tare)
         self.create_service(Trigger, "/stage/clear_tare", self._on_clear_tare)
         self._diagnostics = DiagnosticsPublisher(self)
         self._received_estimates = {a: 0 for a in self.axes}
-        self.create_timer(number(self.get_parameter("diagnostics_period_s").value, "diagnostics_period_s",
-                                 positive=True), self._publish_diagnostics)
+        self.create_timer(
+            number(
+                self.get_parameter("diagnostics_period_s").value,
+                "diagnostics_period_s",
+                positive=True,
+            ),
+            self._publish_diagnostics,
+        )
         self._publish_biases(0)
-        mode = (f"observer {self.settings[self.axes[0]].observer}" if estimating
-                else "combining the drivers' estimates")
+        mode = (
+            f"observer {self.settings[self.axes[0]].observer}"
+            if estimating
+            else "combining the drivers' estimates"
+        )
         self.get_logger().info(f"{mode} on axes {', '.join(self.axes)}")
 
     def _tare_window(self) -> TareWindow:
@@ -130,17 +186,22 @@ class ForceEstimator(ValidatedParameters, Node):
     def build_settings(self, values: Mapping[str, Any]) -> dict[str, EstimatorSettings]:
         """Per-axis settings from parameter values (ParameterError naming the parameter otherwise)."""
         if self.source == "joint_states":
-            return {axis: estimator_settings(values, axis_params(values, axis)) for axis in self.axes}
+            return {
+                axis: estimator_settings(values, axis_params(values, axis)) for axis in self.axes
+            }
         from rfsea_core.params import ActuatorParams
-        settings = estimator_settings(values, ActuatorParams())   # only the tare settings matter
+
+        settings = estimator_settings(values, ActuatorParams())  # only the tare settings matter
         return {axis: settings for axis in self.axes}
 
     def apply_settings(self, settings: dict[str, EstimatorSettings]) -> None:
         previous, self.settings = self.settings, settings
         for axis, estimation in self.estimations.items():
             estimation.apply(settings[axis])
-        if self._driver_tares and (settings[self.axes[0]].tare_samples, settings[self.axes[0]].tare_max_std) != (
-                previous[self.axes[0]].tare_samples, previous[self.axes[0]].tare_max_std):
+        if self._driver_tares and (
+            settings[self.axes[0]].tare_samples,
+            settings[self.axes[0]].tare_max_std,
+        ) != (previous[self.axes[0]].tare_samples, previous[self.axes[0]].tare_max_std):
             self._driver_tares = {axis: self._tare_window() for axis in self.axes}
         first = settings[self.axes[0]]
         if self.estimations:
@@ -184,8 +245,10 @@ class ForceEstimator(ValidatedParameters, Node):
         try:
             if self.estimations:
                 biases = {axis: e.tare_bias() for axis, e in self.estimations.items()}
-            else:   # the drivers' estimates have their current bias subtracted already
-                biases = {axis: self.biases[axis] + self._driver_tares[axis].bias() for axis in self.axes}
+            else:  # the drivers' estimates have their current bias subtracted already
+                biases = {
+                    axis: self.biases[axis] + self._driver_tares[axis].bias() for axis in self.axes
+                }
         except RfseaError as err:
             response.success, response.message = False, f"tare refused: {err}"
             return response
@@ -216,10 +279,15 @@ class ForceEstimator(ValidatedParameters, Node):
     # -- diagnostics ---------------------------------------------------------------
     def _best_effort_publishers(self, topic: str) -> list[str]:
         """Publishers of a topic whose best-effort QoS this reliable subscription cannot take
-        (the QoS-event callbacks that would report it are off on the data path, see node_support)."""
+        (the QoS-event callbacks that would report it are off on the data path, see node_support).
+        """
         from rclpy.qos import ReliabilityPolicy
-        return [info.node_name or "?" for info in self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
-                if info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT]
+
+        return [
+            info.node_name or "?"
+            for info in self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+            if info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+        ]
 
     def _publish_diagnostics(self) -> None:
         statuses = []
@@ -227,27 +295,51 @@ class ForceEstimator(ValidatedParameters, Node):
             level, message, values = estimation.status()
             best_effort = self._best_effort_publishers(joint_states_topic(axis))
             if values["input_rate_hz"] == "0.0" and best_effort:
-                level, message = ERROR, (f"no joint states: {', '.join(best_effort)} publish best-effort, this "
-                                         "node subscribes reliable (QoS mismatch)")
-            statuses.append(diagnostic_status(f"rfsea force_estimator {axis}", f"rfsea_{axis}", level, message,
-                                              values))
+                level, message = (
+                    ERROR,
+                    (
+                        f"no joint states: {', '.join(best_effort)} publish best-effort, this "
+                        "node subscribes reliable (QoS mismatch)"
+                    ),
+                )
+            statuses.append(
+                diagnostic_status(
+                    f"rfsea force_estimator {axis}", f"rfsea_{axis}", level, message, values
+                )
+            )
         if not self.estimations:
             counts = dict(self._received_estimates)
             self._received_estimates = {a: 0 for a in self.axes}
             silent = [a for a, n in counts.items() if n == 0]
-            level, message = (WARN, f"no estimates from the driver of {', '.join(silent)}") if silent else (
-                OK, "combining")
-            statuses.append(diagnostic_status("rfsea force_estimator", "rfsea_stage", level, message,
-                                              {f"{a}_estimates": n for a, n in counts.items()}))
+            level, message = (
+                (WARN, f"no estimates from the driver of {', '.join(silent)}")
+                if silent
+                else (OK, "combining")
+            )
+            statuses.append(
+                diagnostic_status(
+                    "rfsea force_estimator",
+                    "rfsea_stage",
+                    level,
+                    message,
+                    {f"{a}_estimates": n for a, n in counts.items()},
+                )
+            )
         self._diagnostics.publish(statuses)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        rows = [("axes", "['x', 'y']"), ("source", "joint_states (default) or drivers"),
-                ("observer", ", ".join(STREAMING_OBSERVERS) + " (default kalman)")]
-        rows += [(name, f"{text} (default {default})") for name, (default, text) in ESTIMATOR_PARAMETERS.items()]
+        rows = [
+            ("axes", "['x', 'y']"),
+            ("source", "joint_states (default) or drivers"),
+            ("observer", ", ".join(STREAMING_OBSERVERS) + " (default kalman)"),
+        ]
+        rows += [
+            (name, f"{text} (default {default})")
+            for name, (default, text) in ESTIMATOR_PARAMETERS.items()
+        ]
         rows += [("<axis>.<actuator parameter>", "Table 1, see config/rfsea.yaml")]
         print_help("force_estimator", SUMMARY, rows)
         return 0

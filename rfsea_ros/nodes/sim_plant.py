@@ -37,22 +37,45 @@ from rfsea_core.errors import ParameterError, RfseaError
 from rfsea_core.plant import AxisPlant, EndStops, SensorModel
 from rfsea_core.scenarios import SCENARIOS
 
-from .backends import EncoderReading
-from ..contract import current_command_topic, encoder_names, encoders_topic
+from ..contract import (
+    APPLIED_FORCE_TOPIC,
+    current_command_topic,
+    encoder_names,
+    encoders_topic,
+    load_cell_topic,
+)
 from ..ros.cdr import decode_float64
 from ..ros.dataloop import DataLoop
-from ..contract import APPLIED_FORCE_TOPIC, load_cell_topic
-from ..ros.diagnostics import OK, WARN, diagnostic_status, DiagnosticsPublisher
-from ..ros.transport import (command_qos, data_publisher, data_subscription, JointStatePublisher, sensor_qos, WrenchPublisher)
-from ..ros.parameters import (axis_list, axis_params, current_values, declare, declare_axis_parameters, encoder_geometry, number)
+from ..ros.diagnostics import OK, WARN, DiagnosticsPublisher, diagnostic_status
 from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.parameters import (
+    axis_list,
+    axis_params,
+    current_values,
+    declare,
+    declare_axis_parameters,
+    encoder_geometry,
+    number,
+)
+from ..ros.transport import (
+    JointStatePublisher,
+    WrenchPublisher,
+    command_qos,
+    data_subscription,
+    sensor_qos,
+)
+from .backends import EncoderReading
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 
 #: Scripted external-force profiles: the force profiles of the core scenarios.
-PROFILES = {"none": None, "thesis": SCENARIOS["thesis_drive"].external_force,
-            "slow_push": SCENARIOS["slow_push"].external_force,
-            "fast_push": SCENARIOS["fast_push"].external_force, "chirp": SCENARIOS["chirp"].external_force}
+PROFILES = {
+    "none": None,
+    "thesis": SCENARIOS["thesis_drive"].external_force,
+    "slow_push": SCENARIOS["slow_push"].external_force,
+    "fast_push": SCENARIOS["fast_push"].external_force,
+    "chirp": SCENARIOS["chirp"].external_force,
+}
 
 
 class SimPlant(Node):
@@ -66,20 +89,57 @@ class SimPlant(Node):
         super().__init__("sim_plant", **kwargs)
         declare(self, "axes", ["x", "y"], "axes to simulate", read_only=True, dynamic_typing=True)
         declare(self, "rate_hz", 1000.0, "sample rate, Hz", read_only=True)
-        declare(self, "real_time_factor", 1.0, "simulated seconds per wall second (needs publish_clock if != 1)",
-                read_only=True)
-        declare(self, "publish_clock", False, "publish /clock with the simulation time", read_only=True)
-        declare(self, "profile", "none", f"scripted external force: {', '.join(PROFILES)}", read_only=True)
-        declare(self, "profile_period_s", 0.0, "repeat the profile with this period, s (0: once)", read_only=True)
+        declare(
+            self,
+            "real_time_factor",
+            1.0,
+            "simulated seconds per wall second (needs publish_clock if != 1)",
+            read_only=True,
+        )
+        declare(
+            self, "publish_clock", False, "publish /clock with the simulation time", read_only=True
+        )
+        declare(
+            self,
+            "profile",
+            "none",
+            f"scripted external force: {', '.join(PROFILES)}",
+            read_only=True,
+        )
+        declare(
+            self,
+            "profile_period_s",
+            0.0,
+            "repeat the profile with this period, s (0: once)",
+            read_only=True,
+        )
         declare(self, "quantize", True, "round encoders to whole counts", read_only=True)
-        declare(self, "motor_angle_noise_std", 0.0, "motor angle noise before quantization, rad", read_only=True)
-        declare(self, "spring_deformation_noise_std", 0.0, "spring deformation noise, m", read_only=True)
+        declare(
+            self,
+            "motor_angle_noise_std",
+            0.0,
+            "motor angle noise before quantization, rad",
+            read_only=True,
+        )
+        declare(
+            self, "spring_deformation_noise_std", 0.0, "spring deformation noise, m", read_only=True
+        )
         declare(self, "load_cell_noise_std", 0.0, "load cell noise, N", read_only=True)
         declare(self, "seed", 0, "noise seed", read_only=True)
-        declare(self, "current_watchdog_s", 0.1, "a current command older than this is replaced by zero, s",
-                read_only=True)
-        declare(self, "end_stop_m", 0.1, "hard end stops this far either side of the start position, m "
-                                         "(0: none)", read_only=True)
+        declare(
+            self,
+            "current_watchdog_s",
+            0.1,
+            "a current command older than this is replaced by zero, s",
+            read_only=True,
+        )
+        declare(
+            self,
+            "end_stop_m",
+            0.1,
+            "hard end stops this far either side of the start position, m (0: none)",
+            read_only=True,
+        )
         axes = axis_list(self.get_parameter("axes").value)
         for axis in axes:
             declare_axis_parameters(self, axis, encoder=True)
@@ -91,28 +151,46 @@ class SimPlant(Node):
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ParameterError(f"parameter 'seed' must be an integer >= 0, got {seed!r}")
         if factor != 1.0 and not values["publish_clock"]:
-            raise ParameterError("parameter 'real_time_factor' other than 1 needs publish_clock:=true "
-                                 "(and use_sim_time:=true on the other nodes)")
+            raise ParameterError(
+                "parameter 'real_time_factor' other than 1 needs publish_clock:=true "
+                "(and use_sim_time:=true on the other nodes)"
+            )
         if values["profile"] not in PROFILES:
-            raise ParameterError(f"parameter 'profile' must be one of {', '.join(PROFILES)}, "
-                                 f"got {values['profile']!r}")
+            raise ParameterError(
+                f"parameter 'profile' must be one of {', '.join(PROFILES)}, "
+                f"got {values['profile']!r}"
+            )
         self.dt = 1.0 / rate
         self._profile = PROFILES[values["profile"]]
         self._profile_period = float(values["profile_period_s"])
-        sensors = SensorModel(quantize=False, motor_angle_noise_std=values["motor_angle_noise_std"],
-                              spring_deformation_noise_std=values["spring_deformation_noise_std"],
-                              load_cell_noise_std=values["load_cell_noise_std"])
+        sensors = SensorModel(
+            quantize=False,
+            motor_angle_noise_std=values["motor_angle_noise_std"],
+            spring_deformation_noise_std=values["spring_deformation_noise_std"],
+            load_cell_noise_std=values["load_cell_noise_std"],
+        )
         seeds = np.random.SeedSequence(seed).spawn(len(axes))
         self.params = {a: axis_params(values, a) for a in axes}
         self.geometry = {a: encoder_geometry(values, a) for a in axes}
-        self.current_watchdog_s = number(values["current_watchdog_s"], "current_watchdog_s", positive=True)
+        self.current_watchdog_s = number(
+            values["current_watchdog_s"], "current_watchdog_s", positive=True
+        )
         end_stop = number(values["end_stop_m"], "end_stop_m", minimum=0.0)
         stops = EndStops(travel_m=end_stop) if end_stop > 0 else None
-        self.plants = {a: AxisPlant(self.params[a], self.dt, substeps=1, sensors=sensors,
-                                    seed=np.random.default_rng(s), end_stops=stops) for a, s in zip(axes, seeds)}
+        self.plants = {
+            a: AxisPlant(
+                self.params[a],
+                self.dt,
+                substeps=1,
+                sensors=sensors,
+                seed=np.random.default_rng(s),
+                end_stops=stops,
+            )
+            for a, s in zip(axes, seeds)
+        }
         self._quantize = bool(values["quantize"])
         self._current = {a: 0.0 for a in axes}
-        self._current_at = {a: -math.inf for a in axes}         # steady-clock time of the last command
+        self._current_at = {a: -math.inf for a in axes}  # steady-clock time of the last command
         self._watchdog_zeroed = {a: 0 for a in axes}
         self._zeroed_at_window: dict[str, int] = {}
         self._applied = {a: 0.0 for a in axes}
@@ -121,19 +199,29 @@ class SimPlant(Node):
         self.listeners: list[Callable[[str, int, float], None]] = []
         from geometry_msgs.msg import WrenchStamped
         from std_msgs.msg import Float64
+
         qos = sensor_qos()
         self.loop = loop = DataLoop(self)
         resolve = self.resolve_topic_name
-        self._encoder_pubs = {a: JointStatePublisher(loop.node, resolve(encoders_topic(a)), encoder_names(a), qos)
-                              for a in axes}
-        self._load_cell_pubs = {a: WrenchPublisher(loop.node, resolve(load_cell_topic(a)), qos) for a in axes}
+        self._encoder_pubs = {
+            a: JointStatePublisher(loop.node, resolve(encoders_topic(a)), encoder_names(a), qos)
+            for a in axes
+        }
+        self._load_cell_pubs = {
+            a: WrenchPublisher(loop.node, resolve(load_cell_topic(a)), qos) for a in axes
+        }
         for a in axes:
-            loop.subscribe(Float64, current_command_topic(a), lambda raw, a=a: self._on_current(a, raw),
-                           command_qos())
+            loop.subscribe(
+                Float64,
+                current_command_topic(a),
+                lambda raw, a=a: self._on_current(a, raw),
+                command_qos(),
+            )
         data_subscription(self, WrenchStamped, APPLIED_FORCE_TOPIC, self._on_applied_force, qos)
         self._publish_clock = bool(values["publish_clock"])
         if self._publish_clock:
             from rosgraph_msgs.msg import Clock as ClockMessage
+
             self._clock_msg = ClockMessage()
             self._clock_pub = loop.publisher(ClockMessage, "/clock", 10)
         self._diagnostics = DiagnosticsPublisher(self)
@@ -148,11 +236,15 @@ class SimPlant(Node):
         self._samples = 0
         self._window = (self._wall_start, 0)
         loop.every(max(self.dt / factor, 1e-3), self._tick)
-        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(
+            1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         if start:
             self.start()
-        self.get_logger().info(f"simulating axes {', '.join(axes)} at {rate:g} Hz, "
-                               f"real-time factor {factor:g}, profile {values['profile']}")
+        self.get_logger().info(
+            f"simulating axes {', '.join(axes)} at {rate:g} Hz, "
+            f"real-time factor {factor:g}, profile {values['profile']}"
+        )
 
     def start(self) -> None:
         """Start simulating (time zero is now)."""
@@ -236,7 +328,7 @@ class SimPlant(Node):
         stale_before = time.monotonic() - self.current_watchdog_s
         for axis in self.axes:
             if self._current_at[axis] < stale_before and self._current[axis] != 0.0:
-                self._current[axis] = 0.0          # the drive's own watchdog: its master went quiet
+                self._current[axis] = 0.0  # the drive's own watchdog: its master went quiet
                 self._watchdog_zeroed[axis] += 1
             current = self._current[axis]
             torque = self.params[axis].torque_constant * current
@@ -247,10 +339,15 @@ class SimPlant(Node):
             if self._quantize:
                 counts = geometry.to_counts(angle, deformation)
             else:  # fractional counts: the exact positions, for tests of the estimator alone
-                counts = (angle / geometry.motor_angle_per_count, deformation / geometry.spring_deformation_per_count)
+                counts = (
+                    angle / geometry.motor_angle_per_count,
+                    deformation / geometry.spring_deformation_per_count,
+                )
             reader = self._readers.get(axis)
             if reader is None:
-                self._encoder_pubs[axis].publish(stamp, [float(counts[0]), float(counts[1])], [current, 0.0])
+                self._encoder_pubs[axis].publish(
+                    stamp, [float(counts[0]), float(counts[1])], [current, 0.0]
+                )
             else:
                 reader(EncoderReading(stamp, float(counts[0]), float(counts[1]), current))
             self._load_cell_pubs[axis].publish_axis(stamp, axis, sample.load_cell)
@@ -266,38 +363,69 @@ class SimPlant(Node):
         lag = (now - self._wall_start) * self._factor - self._samples * self.dt
         zeroed = {a: n - self._zeroed_at_window.get(a, 0) for a, n in self._watchdog_zeroed.items()}
         self._zeroed_at_window = dict(self._watchdog_zeroed)
-        stopped = [a for a, plant in self.plants.items()
-                   if plant.end_stops is not None and abs(plant.load_position) > plant.end_stops.travel_m]
+        stopped = [
+            a
+            for a, plant in self.plants.items()
+            if plant.end_stops is not None and abs(plant.load_position) > plant.end_stops.travel_m
+        ]
         level, message = OK, "simulating"
         if any(zeroed.values()):
-            level, message = WARN, ("current commands stopped on axis " + ", ".join(a for a, n in zeroed.items() if n)
-                                    + ": the drive's watchdog zeroed the current")
+            level, message = (
+                WARN,
+                (
+                    "current commands stopped on axis "
+                    + ", ".join(a for a, n in zeroed.items() if n)
+                    + ": the drive's watchdog zeroed the current"
+                ),
+            )
         elif stopped:
             level, message = WARN, f"load against its end stop on axis {', '.join(stopped)}"
         elif achieved < 0.95 * self._factor:
-            level, message = WARN, (f"falling behind: {achieved:.2f} simulated s per wall s "
-                                    f"(asked {self._factor:g}), {lag:.2f} s behind")
-        status = diagnostic_status("rfsea sim_plant", "rfsea_sim", level, message,
-                                   {"samples": self._samples, "sim_time_s": f"{self._samples * self.dt:.3f}",
-                                    "real_time_factor": f"{achieved:.3f}", "lag_s": f"{lag:.3f}",
-                                    **{f"{a}_current_a": f"{self._current[a]:.4f}" for a in self.axes},
-                                    **{f"{a}_watchdog_zeroed": self._watchdog_zeroed[a] for a in self.axes},
-                                    **{f"{a}_load_position_m": f"{self.plants[a].load_position:.5f}"
-                                       for a in self.axes},
-                                    **{f"{a}_applied_force_n": f"{self._applied[a]:.3f}" for a in self.axes}})
+            level, message = (
+                WARN,
+                (
+                    f"falling behind: {achieved:.2f} simulated s per wall s "
+                    f"(asked {self._factor:g}), {lag:.2f} s behind"
+                ),
+            )
+        status = diagnostic_status(
+            "rfsea sim_plant",
+            "rfsea_sim",
+            level,
+            message,
+            {
+                "samples": self._samples,
+                "sim_time_s": f"{self._samples * self.dt:.3f}",
+                "real_time_factor": f"{achieved:.3f}",
+                "lag_s": f"{lag:.3f}",
+                **{f"{a}_current_a": f"{self._current[a]:.4f}" for a in self.axes},
+                **{f"{a}_watchdog_zeroed": self._watchdog_zeroed[a] for a in self.axes},
+                **{
+                    f"{a}_load_position_m": f"{self.plants[a].load_position:.5f}" for a in self.axes
+                },
+                **{f"{a}_applied_force_n": f"{self._applied[a]:.3f}" for a in self.axes},
+            },
+        )
         self._diagnostics.publish([status])
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        rows = [("axes", "['x', 'y']"), ("rate_hz", "1000"), ("real_time_factor", "1.0"),
-                ("publish_clock", "false"), ("profile", ", ".join(PROFILES)), ("profile_period_s", "0"),
-                ("quantize", "true"), ("*_noise_std", "sensor noise"),
-                ("current_watchdog_s", "0.1: a current command older than this is replaced by zero"),
-                ("end_stop_m", "0.1: hard end stops either side of the start (0: none)"),
-                ("<axis>.<actuator parameter>", "Table 1, see config/rfsea.yaml"),
-                ("<axis>.encoder.<name>", "encoder geometry")]
+        rows = [
+            ("axes", "['x', 'y']"),
+            ("rate_hz", "1000"),
+            ("real_time_factor", "1.0"),
+            ("publish_clock", "false"),
+            ("profile", ", ".join(PROFILES)),
+            ("profile_period_s", "0"),
+            ("quantize", "true"),
+            ("*_noise_std", "sensor noise"),
+            ("current_watchdog_s", "0.1: a current command older than this is replaced by zero"),
+            ("end_stop_m", "0.1: hard end stops either side of the start (0: none)"),
+            ("<axis>.<actuator parameter>", "Table 1, see config/rfsea.yaml"),
+            ("<axis>.encoder.<name>", "encoder geometry"),
+        ]
         print_help("sim_plant", SUMMARY, rows)
         return 0
     return spin_node(SimPlant, argv)

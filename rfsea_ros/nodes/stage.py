@@ -28,11 +28,11 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..ros.executable import StopSignals, print_help, user_errors, wants_help
+from ..ros.parameters import axis_list, declare, number
 from .actuator_driver import ActuatorDriver
 from .backends import InProcessPlantBackend
 from .force_estimator import ForceEstimator
-from ..ros.executable import print_help, StopSignals, user_errors, wants_help
-from ..ros.parameters import axis_list, declare, number
 from .sim_plant import PROFILES, SimPlant
 from .torque_profile import TorqueProfile
 
@@ -48,16 +48,20 @@ class LiveView(Node):
     (final table).
     """
 
-    SETTLE_S = 0.5          # left out of the final RMS: start-up
-    WINDOW_S = 1.0          # live RMS window
-    MAX_PENDING = 5000      # incomplete stamps kept per axis
+    SETTLE_S = 0.5  # left out of the final RMS: start-up
+    WINDOW_S = 1.0  # live RMS window
+    MAX_PENDING = 5000  # incomplete stamps kept per axis
 
     def __init__(self, axes: list[str], print_period_s: float, **kwargs: Any) -> None:
         super().__init__("stage_live_view", **kwargs)
         self.axes = axes
         self._pending: dict[str, dict[int, dict[str, float]]] = {a: {} for a in axes}
-        self._recent: dict[str, deque[tuple[int, float, float, float]]] = {a: deque(maxlen=20000) for a in axes}
-        self._totals = {a: [0, 0.0, 0.0] for a in axes}        # samples, sum spring err^2, sum estimate err^2
+        self._recent: dict[str, deque[tuple[int, float, float, float]]] = {
+            a: deque(maxlen=20000) for a in axes
+        }
+        self._totals = {
+            a: [0, 0.0, 0.0] for a in axes
+        }  # samples, sum spring err^2, sum estimate err^2
         self._first: dict[str, int | None] = {a: None for a in axes}
         self._start = time.monotonic()
         self.create_timer(print_period_s, self._print_line)
@@ -65,7 +69,9 @@ class LiveView(Node):
     def on_truth(self, axis: str, stamp_ns: int, force: float) -> None:
         self._store(axis, stamp_ns, {"true": force})
 
-    def on_estimate(self, axis: str, stamp_ns: int, force: float, spring: float, std: float) -> None:
+    def on_estimate(
+        self, axis: str, stamp_ns: int, force: float, spring: float, std: float
+    ) -> None:
         self._store(axis, stamp_ns, {"estimate": force, "spring": spring})
 
     def _store(self, axis: str, stamp: int, values: dict[str, float]) -> None:
@@ -98,22 +104,30 @@ class LiveView(Node):
             window = [r for r in recent if r[0] >= last - int(self.WINDOW_S * 1e9)]
             spring_rms = math.sqrt(sum((r[2] - r[1]) ** 2 for r in window) / len(window))
             estimate_rms = math.sqrt(sum((r[3] - r[1]) ** 2 for r in window) / len(window))
-            parts.append(f"{axis} true {true:+6.1f} spring {spring:+6.1f} est {estimate:+6.1f} N "
-                         f"(1 s RMS err {spring_rms:4.1f}/{estimate_rms:4.2f})")
+            parts.append(
+                f"{axis} true {true:+6.1f} spring {spring:+6.1f} est {estimate:+6.1f} N "
+                f"(1 s RMS err {spring_rms:4.1f}/{estimate_rms:4.2f})"
+            )
         print(" | ".join(parts), flush=True)
 
     def summary(self, estimated: dict[str, int], simulated: int) -> str:
         """RMS errors against the true force (leaving out the first ``SETTLE_S`` of stamps), and
-        how many of the plant's samples each axis estimated."""
-        lines = ["", f"{'axis':<5}{'estimated samples':>22}{'spring RMS error':>19}{'estimate RMS error':>21}"]
+        how many of the plant's samples each axis estimated.
+        """
+        lines = [
+            "",
+            f"{'axis':<5}{'estimated samples':>22}{'spring RMS error':>19}{'estimate RMS error':>21}",
+        ]
         for axis in self.axes:
             count, spring, estimate = self._totals[axis]
             share = f"{estimated.get(axis, 0)} of {simulated} ({100 * estimated.get(axis, 0) / max(simulated, 1):.0f} %)"
             if not count:
                 lines.append(f"{axis:<5}{share:>22}   (no complete samples)")
                 continue
-            lines.append(f"{axis:<5}{share:>22}{math.sqrt(spring / count):>17.3f} N"
-                         f"{math.sqrt(estimate / count):>19.3f} N")
+            lines.append(
+                f"{axis:<5}{share:>22}{math.sqrt(spring / count):>17.3f} N"
+                f"{math.sqrt(estimate / count):>19.3f} N"
+            )
         return "\n".join(lines)
 
 
@@ -132,27 +146,52 @@ class Stage(NamedTuple):
 
 def build_stage(values: dict[str, Any]) -> Stage:
     """The stage's nodes, with ``values`` as parameter overrides (a ``--params-file`` given to the
-    process applies to all of them as usual)."""
+    process applies to all of them as usual).
+    """
     axes = list(values["axes"])
     rate = float(values["rate_hz"])
-    plant = SimPlant(start=False, parameter_overrides=[Parameter("axes", value=axes), Parameter("rate_hz", value=rate),
-                                          Parameter("profile", value=values["profile"]),
-                                          Parameter("profile_period_s", value=float(values["profile_period_s"]))])
-    drivers = [ActuatorDriver(axis=a, node_name=f"actuator_driver_{a}", backend=InProcessPlantBackend(plant),
-                              parameter_overrides=[Parameter("autostart", value=True),
-                                                   Parameter("estimator", value=values["observer"]),
-                                                   Parameter("sample_interval_s", value=1.0 / rate)])
-               for a in axes]
-    estimator = ForceEstimator(subscribe=False, parameter_overrides=[
-        Parameter("axes", value=axes), Parameter("source", value="drivers"),
-        Parameter("sample_interval_s", value=1.0 / rate)])
+    plant = SimPlant(
+        start=False,
+        parameter_overrides=[
+            Parameter("axes", value=axes),
+            Parameter("rate_hz", value=rate),
+            Parameter("profile", value=values["profile"]),
+            Parameter("profile_period_s", value=float(values["profile_period_s"])),
+        ],
+    )
+    drivers = [
+        ActuatorDriver(
+            axis=a,
+            node_name=f"actuator_driver_{a}",
+            backend=InProcessPlantBackend(plant),
+            parameter_overrides=[
+                Parameter("autostart", value=True),
+                Parameter("estimator", value=values["observer"]),
+                Parameter("sample_interval_s", value=1.0 / rate),
+            ],
+        )
+        for a in axes
+    ]
+    estimator = ForceEstimator(
+        subscribe=False,
+        parameter_overrides=[
+            Parameter("axes", value=axes),
+            Parameter("source", value="drivers"),
+            Parameter("sample_interval_s", value=1.0 / rate),
+        ],
+    )
     for driver in drivers:
         if driver.estimation is not None:
             driver.estimation.listeners.append(
-                lambda axis, stamp, force, spring, std: estimator.on_axis_estimate(axis, stamp, force))
+                lambda axis, stamp, force, spring, std: estimator.on_axis_estimate(
+                    axis, stamp, force
+                )
+            )
     torque = None
     if values["drive"]:
-        torque = TorqueProfile(parameter_overrides=[Parameter("axes", value=axes), Parameter("rate_hz", value=rate)])
+        torque = TorqueProfile(
+            parameter_overrides=[Parameter("axes", value=axes), Parameter("rate_hz", value=rate)]
+        )
     plant.start()
     return Stage(plant, drivers, estimator, torque)
 
@@ -177,20 +216,32 @@ class StageSettings(Node):
         for name in ("rate_hz", "print_period_s"):
             values[name] = number(values[name], name, positive=True)
         values["duration_s"] = number(values["duration_s"], "duration_s", minimum=0.0)
-        values["profile_period_s"] = number(values["profile_period_s"], "profile_period_s", minimum=0.0)
+        values["profile_period_s"] = number(
+            values["profile_period_s"], "profile_period_s", minimum=0.0
+        )
         return values
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print_help("stage", SUMMARY, [("axes", "['x', 'y']"), ("rate_hz", "1000"),
-                                      ("duration_s", "10 (0: forever)"),
-                                      ("profile", ", ".join(PROFILES) + " (default thesis)"),
-                                      ("profile_period_s", "0"), ("observer", "kalman"),
-                                      ("drive", "true"), ("print_period_s", "0.75")])
+        print_help(
+            "stage",
+            SUMMARY,
+            [
+                ("axes", "['x', 'y']"),
+                ("rate_hz", "1000"),
+                ("duration_s", "10 (0: forever)"),
+                ("profile", ", ".join(PROFILES) + " (default thesis)"),
+                ("profile_period_s", "0"),
+                ("observer", "kalman"),
+                ("drive", "true"),
+                ("print_period_s", "0.75"),
+            ],
+        )
         return 0
     from rclpy.signals import SignalHandlerOptions
+
     with StopSignals() as stop:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         executor = SingleThreadedExecutor()
@@ -212,9 +263,12 @@ def main(argv: list[str] | None = None) -> int:
             for node in nodes:
                 executor.add_node(node)
             duration = float(values["duration_s"])
-            print(f"stage: axes {', '.join(values['axes'])} at {values['rate_hz']:g} Hz, external force "
-                  f"'{values['profile']}', motor drive {'on' if values['drive'] else 'off'}, observer "
-                  f"{values['observer']}; {'Ctrl-C to stop' if duration <= 0 else f'{duration:g} s'}", flush=True)
+            print(
+                f"stage: axes {', '.join(values['axes'])} at {values['rate_hz']:g} Hz, external force "
+                f"'{values['profile']}', motor drive {'on' if values['drive'] else 'off'}, observer "
+                f"{values['observer']}; {'Ctrl-C to stop' if duration <= 0 else f'{duration:g} s'}",
+                flush=True,
+            )
             end = time.monotonic() + duration if duration > 0 else math.inf
             while rclpy.ok() and not stop.requested and time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
@@ -225,11 +279,16 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         finally:
             if view is not None and stage is not None:
-                estimated = {d.axis: d.estimation.stats.accepted for d in stage.drivers if d.estimation}
+                estimated = {
+                    d.axis: d.estimation.stats.accepted for d in stage.drivers if d.estimation
+                }
                 print(view.summary(estimated, stage.plant.samples), flush=True)
                 simulated, wall = stage.plant.simulated_s, stage.plant.wall_s
-                print(f"simulated {simulated:.2f} s in {wall:.2f} s of wall time "
-                      f"({100 * simulated / max(wall, 1e-9):.0f} % of real time)", flush=True)
+                print(
+                    f"simulated {simulated:.2f} s in {wall:.2f} s of wall time "
+                    f"({100 * simulated / max(wall, 1e-9):.0f} % of real time)",
+                    flush=True,
+                )
             for node in nodes:
                 executor.remove_node(node)
                 node.destroy_node()

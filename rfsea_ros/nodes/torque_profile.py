@@ -15,12 +15,19 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from ..ros.cdr import encode_float64
 from ..contract import torque_command_topic
+from ..ros.cdr import encode_float64
 from ..ros.dataloop import DataLoop
-from ..ros.parameters import axis_list, axis_params, current_values, declare, declare_axis_parameters, number
-from ..ros.transport import command_qos
 from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.parameters import (
+    axis_list,
+    axis_params,
+    current_values,
+    declare,
+    declare_axis_parameters,
+    number,
+)
+from ..ros.transport import command_qos
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 
@@ -37,11 +44,16 @@ class TorqueProfile(Node):
             declare_axis_parameters(self, axis)
         values = current_values(self)
         rate = number(values["rate_hz"], "rate_hz", positive=True)
-        self._amplitude = {a: float(values["current_amplitude_a"]) * axis_params(values, a).torque_constant
-                           for a in self.axes}
+        self._amplitude = {
+            a: float(values["current_amplitude_a"]) * axis_params(values, a).torque_constant
+            for a in self.axes
+        }
         self._omega = 2.0 * math.pi * float(values["frequency_hz"])
         self.loop = DataLoop(self)
-        self._pubs = {a: self.loop.publisher(Float64, torque_command_topic(a), command_qos()) for a in self.axes}
+        self._pubs = {
+            a: self.loop.publisher(Float64, torque_command_topic(a), command_qos())
+            for a in self.axes
+        }
         self._start = self.get_clock().now().nanoseconds
         self.loop.every(1.0 / rate, self._tick)
         self.loop.start()
@@ -60,8 +72,16 @@ class TorqueProfile(Node):
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print_help("torque_profile", SUMMARY, [("axes", "['x', 'y']"), ("rate_hz", "1000"),
-                                               ("current_amplitude_a", "2.0"), ("frequency_hz", "8.0")])
+        print_help(
+            "torque_profile",
+            SUMMARY,
+            [
+                ("axes", "['x', 'y']"),
+                ("rate_hz", "1000"),
+                ("current_amplitude_a", "2.0"),
+                ("frequency_hz", "8.0"),
+            ],
+        )
         return 0
     return spin_node(TorqueProfile, argv)
 

@@ -17,7 +17,7 @@ import struct
 from rfsea_core.errors import SampleRejected
 
 from ..contract import FRAME_ID
-from ..messages import joint_sample, JointSample
+from ..messages import JointSample, joint_sample
 
 _LITTLE_ENDIAN_CDR = b"\x00\x01\x00\x00"
 _UINT32 = struct.Struct("<I")
@@ -63,15 +63,16 @@ class WrenchStampedEncoder:
 
     def __init__(self, frame_id: str = FRAME_ID) -> None:
         frame = frame_id.encode() + b"\x00"
-        head = 8 + 4 + len(frame)                       # stamp, string length, string
+        head = 8 + 4 + len(frame)  # stamp, string length, string
         padding = _align(head, 8) - head
         self._struct = struct.Struct(f"<iII{len(frame)}s{padding}x6d")
         self._frame = frame
 
     def encode(self, stamp_ns: int, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> bytes:
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        return _LITTLE_ENDIAN_CDR + self._struct.pack(sec, nanosec, len(self._frame), self._frame,
-                                                      x, y, z, 0.0, 0.0, 0.0)
+        return _LITTLE_ENDIAN_CDR + self._struct.pack(
+            sec, nanosec, len(self._frame), self._frame, x, y, z, 0.0, 0.0, 0.0
+        )
 
 
 class JointStateEncoder:
@@ -79,7 +80,7 @@ class JointStateEncoder:
 
     def __init__(self, names: list[str], frame_id: str = FRAME_ID) -> None:
         body = bytearray()
-        offset = 8                                 # payload offset after the stamp
+        offset = 8  # payload offset after the stamp
 
         def put(raw: bytes, alignment: int) -> None:
             nonlocal offset
@@ -93,7 +94,7 @@ class JointStateEncoder:
         for name in names:
             raw = name.encode() + b"\x00"
             put(_UINT32.pack(len(raw)) + raw, 4)
-        put(_UINT32.pack(2), 4)                    # position count
+        put(_UINT32.pack(2), 4)  # position count
         self._prefix = bytes(body)
         position_pad = _align(offset, 8) - offset
         offset += position_pad + 16
@@ -102,13 +103,21 @@ class JointStateEncoder:
         effort_pad = _align(offset, 8) - offset
         self._tail = struct.Struct(f"<{position_pad}x2d{velocity_pad}xII{effort_pad}x2d")
 
-    def encode(self, stamp_ns: int, position: tuple[float, float], effort: tuple[float, float]) -> bytes:
+    def encode(
+        self, stamp_ns: int, position: tuple[float, float], effort: tuple[float, float]
+    ) -> bytes:
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        return (_LITTLE_ENDIAN_CDR + _TIME.pack(sec, nanosec) + self._prefix
-                + self._tail.pack(position[0], position[1], 0, 2, effort[0], effort[1]))
+        return (
+            _LITTLE_ENDIAN_CDR
+            + _TIME.pack(sec, nanosec)
+            + self._prefix
+            + self._tail.pack(position[0], position[1], 0, 2, effort[0], effort[1])
+        )
 
 
-def decode_joint_state(data: bytes) -> tuple[int, list[bytes], tuple[float, ...], tuple[float, ...]]:
+def decode_joint_state(
+    data: bytes,
+) -> tuple[int, list[bytes], tuple[float, ...], tuple[float, ...]]:
     """(stamp_ns, names, position, effort) of a CDR JointState; SampleRejected("malformed") if it is not one."""
     if data[:2] != b"\x00\x01":
         raise SampleRejected("malformed", "not little-endian CDR")
@@ -118,7 +127,9 @@ def decode_joint_state(data: bytes) -> tuple[int, list[bytes], tuple[float, ...]
         raise SampleRejected("malformed", f"cannot decode JointState: {err}") from None
 
 
-def _decode_joint_state(payload: memoryview) -> tuple[int, list[bytes], tuple[float, ...], tuple[float, ...]]:
+def _decode_joint_state(
+    payload: memoryview,
+) -> tuple[int, list[bytes], tuple[float, ...], tuple[float, ...]]:
     sec, nanosec = _TIME.unpack_from(payload, 0)
     (frame_length,) = _UINT32.unpack_from(payload, 8)
     offset = _align(12 + frame_length, 4)
@@ -128,10 +139,10 @@ def _decode_joint_state(payload: memoryview) -> tuple[int, list[bytes], tuple[fl
     for _ in range(count):
         offset = _align(offset, 4)
         (length,) = _UINT32.unpack_from(payload, offset)
-        names.append(bytes(payload[offset + 4:offset + 3 + length]))
+        names.append(bytes(payload[offset + 4 : offset + 3 + length]))
         offset += 4 + length
     position, offset = _float64_sequence(payload, offset)
-    _, offset = _float64_sequence(payload, offset)           # velocity, unused
+    _, offset = _float64_sequence(payload, offset)  # velocity, unused
     effort, offset = _float64_sequence(payload, offset)
     return sec * 1_000_000_000 + nanosec, names, position, effort
 
@@ -149,7 +160,9 @@ class JointStateDecoder:
 
     def decode(self, data: bytes) -> JointSample:
         stamp, names, position, effort = decode_joint_state(data)
-        return joint_sample(self.axis, stamp, [n.decode(errors="replace") for n in names], position, effort)
+        return joint_sample(
+            self.axis, stamp, [n.decode(errors="replace") for n in names], position, effort
+        )
 
 
 def _float64_sequence(payload: memoryview, offset: int) -> tuple[tuple[float, ...], int]:

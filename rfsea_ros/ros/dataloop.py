@@ -64,34 +64,58 @@ class DataLoop:
     def __init__(self, owner: Node, *, suffix: str = "_data") -> None:
         self.owner = owner
         # The companion ignores the command line (a __node remap would give it the owner's name).
-        self.node = _CompanionNode(f"{owner.get_name()}{suffix}", namespace=owner.get_namespace(),
-                                   context=owner.context, start_parameter_services=False,
-                                   use_global_arguments=False, enable_rosout=False)
+        self.node = _CompanionNode(
+            f"{owner.get_name()}{suffix}",
+            namespace=owner.get_namespace(),
+            context=owner.context,
+            start_parameter_services=False,
+            use_global_arguments=False,
+            enable_rosout=False,
+        )
         self._subscriptions: list[tuple[Any, Callable[..., None], bool]] = []
-        self._periodic: list[list[Any]] = []           # [period_s, next_due, callback]
+        self._periodic: list[list[Any]] = []  # [period_s, next_due, callback]
         self._wake = self.node.create_guard_condition(lambda: None)
         self._stopping = False
         self._thread: threading.Thread | None = None
         self.errors = 0
 
     # -- building ------------------------------------------------------------------
-    def subscribe(self, msg_type: Any, topic: str, handler: Callable[..., None], qos: Any, *,
-                  with_info: bool = False) -> Any:
+    def subscribe(
+        self,
+        msg_type: Any,
+        topic: str,
+        handler: Callable[..., None],
+        qos: Any,
+        *,
+        with_info: bool = False,
+    ) -> Any:
         """A raw subscription: ``handler(cdr_bytes)``, or ``handler(cdr_bytes, info)`` with the
-        message info (``received_timestamp``, ...) when ``with_info``."""
+        message info (``received_timestamp``, ...) when ``with_info``.
+        """
         from rclpy.event_handler import SubscriptionEventCallbacks
+
         self._check_not_running()
         subscription = self.node.create_subscription(
-            msg_type, self.owner.resolve_topic_name(topic), lambda _: None, qos, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            msg_type,
+            self.owner.resolve_topic_name(topic),
+            lambda _: None,
+            qos,
+            raw=True,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
+        )
         self._subscriptions.append((subscription, handler, with_info))
         return subscription
 
     def publisher(self, msg_type: Any, topic: str, qos: Any) -> Any:
         """A publisher on the companion, without QoS-event handlers (publish raw bytes or messages)."""
         from rclpy.event_handler import PublisherEventCallbacks
-        return self.node.create_publisher(msg_type, self.owner.resolve_topic_name(topic), qos,
-                                          event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+        return self.node.create_publisher(
+            msg_type,
+            self.owner.resolve_topic_name(topic),
+            qos,
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False),
+        )
 
     def every(self, period_s: float, callback: Callable[[], None]) -> None:
         """Call ``callback()`` every ``period_s`` on the steady clock (late calls are not repeated)."""
@@ -108,7 +132,9 @@ class DataLoop:
             now = time.monotonic()
             for entry in self._periodic:
                 entry[1] = now + entry[0]
-            self._thread = threading.Thread(target=self._run, name=f"{self.node.get_name()}-loop", daemon=True)
+            self._thread = threading.Thread(
+                target=self._run, name=f"{self.node.get_name()}-loop", daemon=True
+            )
             self._thread.start()
 
     def stop(self) -> None:
@@ -117,7 +143,7 @@ class DataLoop:
         if self._thread is not None and self._thread is not threading.current_thread():
             try:
                 self._wake.trigger()
-            except Exception:   # the context may be gone already; the wait times out then
+            except Exception:  # the context may be gone already; the wait times out then
                 pass
             self._thread.join(timeout=5.0)
 
@@ -131,6 +157,7 @@ class DataLoop:
 
     def _run(self) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
         subscriptions = self._subscriptions
         wait_set = _rclpy.WaitSet(len(subscriptions), 1, 0, 0, 0, 0, self.node.context.handle)
         while not self._stopping:
@@ -145,7 +172,7 @@ class DataLoop:
                     wait_set.add_guard_condition(self._wake.handle)
                 wait_set.wait(max(0, int(min(timeout_s, 0.1) * 1e9)))
                 ready = wait_set.get_ready_entities("subscription")
-            except Exception:   # the context was shut down under us
+            except Exception:  # the context was shut down under us
                 break
             if ready and not self._stopping:
                 self._take_ready(set(ready))
@@ -153,7 +180,8 @@ class DataLoop:
 
     def _take_ready(self, ready: set[Any]) -> None:
         """A burst of each ready subscription's queue, in turn; what is left waits for the next
-        round, after the periodic callbacks (a flooded topic must not starve them)."""
+        round, after the periodic callbacks (a flooded topic must not starve them).
+        """
         for subscription, handler, with_info in self._subscriptions:
             if subscription.handle.pointer not in ready:
                 continue
@@ -163,7 +191,7 @@ class DataLoop:
                 try:
                     with subscription.handle:
                         taken = subscription.handle.take_message(subscription.msg_type, True)
-                except Exception:   # destroyed while stopping
+                except Exception:  # destroyed while stopping
                     return
                 if taken is None:
                     break
@@ -179,7 +207,9 @@ class DataLoop:
     def _call(self, callback: Callable[..., None], *args: Any) -> None:
         try:
             callback(*args)
-        except Exception as err:   # a bug in a handler must not silently end the data path
+        except Exception as err:  # a bug in a handler must not silently end the data path
             self.errors += 1
             if self.errors <= 10 or self.errors % 1000 == 0:
-                self.owner.get_logger().error(f"data path: {type(err).__name__}: {err} ({self.errors} errors)")
+                self.owner.get_logger().error(
+                    f"data path: {type(err).__name__}: {err} ({self.errors} errors)"
+                )

@@ -6,11 +6,19 @@ from typing import Any, Mapping
 
 from .transport import data_publisher
 
-def diagnostic_status(name: str, hardware_id: str, level: int, message: str,
-                      values: Mapping[str, Any]) -> Any:
+
+def diagnostic_status(
+    name: str, hardware_id: str, level: int, message: str, values: Mapping[str, Any]
+) -> Any:
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-    return DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id=hardware_id,
-                            values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+
+    return DiagnosticStatus(
+        level=bytes([level]),
+        name=name,
+        message=message,
+        hardware_id=hardware_id,
+        values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()],
+    )
 
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -21,6 +29,7 @@ class DiagnosticsPublisher:
 
     def __init__(self, node: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
+
         self._node = node
         self._array = DiagnosticArray
         self.publisher = data_publisher(node, DiagnosticArray, "/diagnostics", 10)

@@ -32,11 +32,11 @@ from rfsea_core.observers import RecentSamples
 from rfsea_core.params import ActuatorParams
 from rfsea_core.tare import TareWindow
 
-from ..messages import JointSample
 from ..contract import external_force_topic, spring_force_topic
+from ..messages import JointSample
 from .diagnostics import ERROR, OK, WARN
-from .transport import sensor_qos, WrenchPublisher
 from .parameters import declare, number
+from .transport import WrenchPublisher, sensor_qos
 
 #: Observers that stream (the smoother needs a whole record: rfsea replay).
 STREAMING_OBSERVERS = ("kalman", "kalman_thesis", "lfo", "lfo_thesis")
@@ -46,7 +46,10 @@ WARM_START_S = 0.5
 
 #: The estimation parameters every estimating node declares: name -> (default, description).
 ESTIMATOR_PARAMETERS: dict[str, tuple[Any, str]] = {
-    "sample_interval_s": (1e-3, "nominal sample interval, s (other intervals are handled exactly, per sample)"),
+    "sample_interval_s": (
+        1e-3,
+        "nominal sample interval, s (other intervals are handled exactly, per sample)",
+    ),
     "force_bandwidth_hz": (20.0, "kalman: force bandwidth, Hz"),
     "cutoff_hz": (50.0, "lfo: Q-filter cut-off, Hz"),
     "tare_window_s": (0.5, "tare: averaging window, s"),
@@ -79,16 +82,22 @@ class EstimatorSettings:
 
     def build_observer(self) -> Any:
         """A fresh observer: cheap (its interval grid fills lazily, as intervals occur)."""
-        return make_observer(self.observer, self.params, self.sample_interval_s, **self.observer_options)
+        return make_observer(
+            self.observer, self.params, self.sample_interval_s, **self.observer_options
+        )
 
     def same_observer(self, other: "EstimatorSettings | None") -> bool:
-        return other is not None and (self.observer, self.sample_interval_s, dict(self.observer_options),
-                                      self.params) == (other.observer, other.sample_interval_s,
-                                                       dict(other.observer_options), other.params)
+        return other is not None and (
+            self.observer,
+            self.sample_interval_s,
+            dict(self.observer_options),
+            self.params,
+        ) == (other.observer, other.sample_interval_s, dict(other.observer_options), other.params)
 
 
-def declare_estimator_parameters(node: Any, *, observer_default: str, observer_text: str,
-                                 read_only: bool = False) -> None:
+def declare_estimator_parameters(
+    node: Any, *, observer_default: str, observer_text: str, read_only: bool = False
+) -> None:
     """Declare ``observer`` and :data:`ESTIMATOR_PARAMETERS` on a node."""
     declare(node, "observer", observer_default, observer_text, read_only=read_only)
     for name, (default, text) in ESTIMATOR_PARAMETERS.items():
@@ -103,16 +112,20 @@ def estimator_settings(values: Mapping[str, Any], params: ActuatorParams) -> Est
     """
     observer = values["observer"]
     if observer not in STREAMING_OBSERVERS:
-        raise ParameterError(f"parameter 'observer' must be one of {', '.join(STREAMING_OBSERVERS)} "
-                             f"(the smoother is offline only: rfsea replay), got {observer!r}")
+        raise ParameterError(
+            f"parameter 'observer' must be one of {', '.join(STREAMING_OBSERVERS)} "
+            f"(the smoother is offline only: rfsea replay), got {observer!r}"
+        )
     dt = number(values["sample_interval_s"], "sample_interval_s", minimum=1e-5)
     nyquist = 0.5 / dt
     bandwidth = number(values["force_bandwidth_hz"], "force_bandwidth_hz", positive=True)
     cutoff = number(values["cutoff_hz"], "cutoff_hz", positive=True)
     for name, value in (("force_bandwidth_hz", bandwidth), ("cutoff_hz", cutoff)):
         if value >= nyquist:
-            raise ParameterError(f"parameter '{name}' ({value:g} Hz) must be below the Nyquist frequency "
-                                 f"{nyquist:g} Hz of sample_interval_s = {dt:g} s")
+            raise ParameterError(
+                f"parameter '{name}' ({value:g} Hz) must be below the Nyquist frequency "
+                f"{nyquist:g} Hz of sample_interval_s = {dt:g} s"
+            )
     options: dict[str, Any] = {}
     if observer == "kalman":
         options["force_bandwidth_hz"] = bandwidth
@@ -122,10 +135,20 @@ def estimator_settings(values: Mapping[str, Any], params: ActuatorParams) -> Est
     warn = number(values["std_warn_n"], "std_warn_n", positive=True)
     error = number(values["std_error_n"], "std_error_n", positive=True)
     if error <= warn:
-        raise ParameterError(f"parameter 'std_error_n' ({error:g} N) must exceed std_warn_n ({warn:g} N)")
-    settings = EstimatorSettings(observer, dt, options, params, max(2, int(round(window / dt))),
-                                 number(values["tare_max_std"], "tare_max_std", positive=True), warn, error)
-    TareWindow(settings.tare_samples, settings.tare_max_std)   # validates the tare settings
+        raise ParameterError(
+            f"parameter 'std_error_n' ({error:g} N) must exceed std_warn_n ({warn:g} N)"
+        )
+    settings = EstimatorSettings(
+        observer,
+        dt,
+        options,
+        params,
+        max(2, int(round(window / dt))),
+        number(values["tare_max_std"], "tare_max_std", positive=True),
+        warn,
+        error,
+    )
+    TareWindow(settings.tare_samples, settings.tare_max_std)  # validates the tare settings
     settings.build_observer()
     return settings
 
@@ -145,7 +168,7 @@ class WindowStatistics:
     def start(self) -> None:
         self.window_start = time.monotonic()
         self.window_received = self.window_accepted = self.window_rejected = 0
-        self.window_uncertain = 0                # samples whose std exceeded the warning level
+        self.window_uncertain = 0  # samples whose std exceeded the warning level
         self.max_gap_ns = 0
         self.max_std = 0.0
 
@@ -163,8 +186,13 @@ class AxisEstimation:
     handled on another.
     """
 
-    def __init__(self, node: Any, axis: str, settings: EstimatorSettings,
-                 resolve: Callable[[str], str] = lambda topic: topic) -> None:
+    def __init__(
+        self,
+        node: Any,
+        axis: str,
+        settings: EstimatorSettings,
+        resolve: Callable[[str], str] = lambda topic: topic,
+    ) -> None:
         self.axis = axis
         self.settings = settings
         self.observer = settings.build_observer()
@@ -193,13 +221,19 @@ class AxisEstimation:
             stats.received += 1
             stats.window_received += 1
             try:
-                estimate = self.observer.update(sample.motor_angle, sample.spring_deformation,
-                                                sample.motor_torque, stamp_ns=sample.stamp_ns)
+                estimate = self.observer.update(
+                    sample.motor_angle,
+                    sample.spring_deformation,
+                    sample.motor_torque,
+                    stamp_ns=sample.stamp_ns,
+                )
             except SampleRejected as err:
                 stats.reject(err.reason)
                 return None
             stamp = sample.stamp_ns
-            self.recent.add(sample.motor_angle, sample.spring_deformation, sample.motor_torque, stamp)
+            self.recent.add(
+                sample.motor_angle, sample.spring_deformation, sample.motor_torque, stamp
+            )
             self.tare.add(estimate)
             std = self.observer.estimate_std
             stats.accepted += 1
@@ -234,8 +268,10 @@ class AxisEstimation:
                 self.recent = _resized(self.recent, settings.sample_interval_s)
                 self._published_std = None
                 self._health_at_window = self._health_counts()
-            if (settings.tare_samples, settings.tare_max_std) != (self.settings.tare_samples,
-                                                                  self.settings.tare_max_std):
+            if (settings.tare_samples, settings.tare_max_std) != (
+                self.settings.tare_samples,
+                self.settings.tare_max_std,
+            ):
                 self.tare = TareWindow(settings.tare_samples, settings.tare_max_std)
             self.settings = settings
 
@@ -263,13 +299,15 @@ class AxisEstimation:
             period = max(now - s.window_start, 1e-9)
             received, accepted, rejected = s.window_received, s.window_accepted, s.window_rejected
             gap_ms, max_std, uncertain = s.max_gap_ns * 1e-6, s.max_std, s.window_uncertain
-            outliers, restarts, gaps = (a - b for a, b in zip(self._health_counts(), self._health_at_window))
+            outliers, restarts, gaps = (
+                a - b for a, b in zip(self._health_counts(), self._health_at_window)
+            )
             self._health_at_window = self._health_counts()
             health = getattr(self.observer, "health", None)
             std = self.observer.estimate_std
             rejected_total = dict(s.rejected)
             s.start()
-            self._published_std = None          # republished with the next sample
+            self._published_std = None  # republished with the next sample
         nominal_ms = self.settings.sample_interval_s * 1e3
         warn, error = self.settings.std_warn_n, self.settings.std_error_n
         level, message = OK, "estimating"
@@ -277,31 +315,59 @@ class AxisEstimation:
             level, message = WARN, "no joint states"
         elif rejected > 0.5 * received:
             reasons = ", ".join(f"{k} {v}" for k, v in sorted(rejected_total.items()))
-            level, message = ERROR, f"{rejected} of the last {received} samples rejected ({reasons})"
+            level, message = (
+                ERROR,
+                f"{rejected} of the last {received} samples rejected ({reasons})",
+            )
         elif std > error:
             level, message = ERROR, f"estimate not to be trusted: std {std:.1f} N (> {error:g} N)"
         elif restarts and outliers:
-            level, message = ERROR, (f"readings the model cannot explain: {outliers} outliers, {restarts} "
-                                     "restarts (encoder fault or wrong parameters?)")
+            level, message = (
+                ERROR,
+                (
+                    f"readings the model cannot explain: {outliers} outliers, {restarts} "
+                    "restarts (encoder fault or wrong parameters?)"
+                ),
+            )
         elif uncertain:
-            level, message = WARN, (f"estimate uncertain for {uncertain} samples (std up to {max_std:.1f} N) "
-                                    f"after gaps up to {gap_ms:.0f} ms")
+            level, message = (
+                WARN,
+                (
+                    f"estimate uncertain for {uncertain} samples (std up to {max_std:.1f} N) "
+                    f"after gaps up to {gap_ms:.0f} ms"
+                ),
+            )
         elif outliers:
             level, message = WARN, f"{outliers} outlier readings rejected"
         elif restarts:
-            level, message = WARN, f"observer restarted {restarts} times (long gaps or the clock went back)"
+            level, message = (
+                WARN,
+                f"observer restarted {restarts} times (long gaps or the clock went back)",
+            )
         elif gap_ms > 5 * nominal_ms:
             level, message = WARN, f"stamp gaps up to {gap_ms:.1f} ms ({gaps} bridged)"
         if level == OK and health is not None and health.innovation_ratio > 4.0:
             level = WARN
-            message = (f"innovations {health.innovation_ratio:.1f} x their expected variance: model or "
-                       "noise mismatch")
-        values = {"observer": self.settings.observer, "input_rate_hz": f"{received / period:.1f}",
-                  "estimate_rate_hz": f"{accepted / period:.1f}", "max_stamp_gap_ms": f"{gap_ms:.3f}",
-                  "received": s.received, "accepted": s.accepted, "rejected": sum(rejected_total.values()),
-                  **{f"rejected_{k}": v for k, v in sorted(rejected_total.items())},
-                  "force_std_n": f"{std:.4f}", "max_force_std_n": f"{max_std:.4f}",
-                  "bias_n": f"{self.bias:.4f}", "bridged_gaps": gaps, "outliers": outliers, "restarts": restarts}
+            message = (
+                f"innovations {health.innovation_ratio:.1f} x their expected variance: model or "
+                "noise mismatch"
+            )
+        values = {
+            "observer": self.settings.observer,
+            "input_rate_hz": f"{received / period:.1f}",
+            "estimate_rate_hz": f"{accepted / period:.1f}",
+            "max_stamp_gap_ms": f"{gap_ms:.3f}",
+            "received": s.received,
+            "accepted": s.accepted,
+            "rejected": sum(rejected_total.values()),
+            **{f"rejected_{k}": v for k, v in sorted(rejected_total.items())},
+            "force_std_n": f"{std:.4f}",
+            "max_force_std_n": f"{max_std:.4f}",
+            "bias_n": f"{self.bias:.4f}",
+            "bridged_gaps": gaps,
+            "outliers": outliers,
+            "restarts": restarts,
+        }
         if health is not None:
             values["innovation_ratio"] = f"{health.innovation_ratio:.3f}"
         return level, message, values
@@ -335,8 +401,12 @@ class Combiner:
     (a bag played again) the combiner starts over.
     """
 
-    def __init__(self, axes: list[str], publish: Callable[[int, float, float], None],
-                 reset_after_ns: int = 250_000_000) -> None:
+    def __init__(
+        self,
+        axes: list[str],
+        publish: Callable[[int, float, float], None],
+        reset_after_ns: int = 250_000_000,
+    ) -> None:
         self.axes = axes
         self._publish = publish
         self._reset_after_ns = reset_after_ns
@@ -344,7 +414,9 @@ class Combiner:
         self.reset()
 
     def reset(self) -> None:
-        self._history: dict[str, deque[tuple[int, float]]] = {a: deque(maxlen=1024) for a in self.axes}
+        self._history: dict[str, deque[tuple[int, float]]] = {
+            a: deque(maxlen=1024) for a in self.axes
+        }
         self._latest = {a: -1 for a in self.axes}
         self._combined = -1
 
@@ -360,7 +432,7 @@ class Combiner:
                 return
             at = {a: _value_at(self._history[a], stamp_ns) for a in self.axes}
             if any(math.isnan(v) for v in at.values()):
-                return            # an axis that started later has no estimate this early
+                return  # an axis that started later has no estimate this early
             self._combined = stamp_ns
         self._publish(stamp_ns, at.get("x", 0.0), at.get("y", 0.0))
 

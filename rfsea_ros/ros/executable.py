@@ -11,12 +11,14 @@ from rfsea_core.errors import RfseaError
 
 def wants_help(argv: Sequence[str]) -> bool:
     """``--help``/``-h`` given before any ``--ros-args``."""
-    before_ros = list(argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:])
+    before_ros = list(argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:])
     return "--help" in before_ros or "-h" in before_ros
 
 
 def print_help(executable: str, summary: str, parameters: Iterable[tuple[str, str]]) -> None:
-    print(f"usage: ros2 run rfsea_ros {executable} [--ros-args -p NAME:=VALUE | --params-file FILE]\n")
+    print(
+        f"usage: ros2 run rfsea_ros {executable} [--ros-args -p NAME:=VALUE | --params-file FILE]\n"
+    )
     print(summary.strip() + "\n")
     print("parameters:")
     for name, text in parameters:
@@ -25,9 +27,20 @@ def print_help(executable: str, summary: str, parameters: Iterable[tuple[str, st
 
 def user_errors() -> tuple[type, ...]:
     """Exceptions that mean a user's mistake (a bad parameter), to report in one line."""
-    from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException, ParameterException, ParameterUninitializedException)
-    return (RfseaError, InvalidParameterTypeException, InvalidParameterValueException,
-            ParameterUninitializedException, ParameterException)
+    from rclpy.exceptions import (
+        InvalidParameterTypeException,
+        InvalidParameterValueException,
+        ParameterException,
+        ParameterUninitializedException,
+    )
+
+    return (
+        RfseaError,
+        InvalidParameterTypeException,
+        InvalidParameterValueException,
+        ParameterUninitializedException,
+        ParameterException,
+    )
 
 
 class StopSignals:
@@ -45,22 +58,29 @@ class StopSignals:
 
     def __enter__(self) -> "StopSignals":
         import signal
+
         for sig in (signal.SIGINT, signal.SIGTERM):
             self._previous[sig] = signal.signal(sig, self._request)
         return self
 
     def _request(self, signum: int, frame: Any) -> None:
         import signal
+
         self.requested = signal.Signals(signum).name
 
     def __exit__(self, *exc: object) -> None:
         import signal
+
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
 
 
-def spin_node(make_node: Callable[[], Any], argv: Sequence[str] | None = None, *,
-              until: Callable[[Any], bool] | None = None) -> int:
+def spin_node(
+    make_node: Callable[[], Any],
+    argv: Sequence[str] | None = None,
+    *,
+    until: Callable[[Any], bool] | None = None,
+) -> int:
     """rclpy.init, build the node, spin until Ctrl-C, SIGTERM or ``until(node)``; clean up; exit status.
 
     Ctrl-C and SIGTERM are handled here (:class:`StopSignals`), not by rclpy,
@@ -74,16 +94,19 @@ def spin_node(make_node: Callable[[], Any], argv: Sequence[str] | None = None, *
     from rclpy.signals import SignalHandlerOptions
 
     with StopSignals() as stop:
-        rclpy.init(args=list(sys.argv if argv is None else argv), signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            args=list(sys.argv if argv is None else argv),
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
         node = None
         executor = SingleThreadedExecutor()
         try:
             node = make_node()
             executor.add_node(node)
             while rclpy.ok() and not stop.requested and not (until is not None and until(node)):
-                executor.spin_once(timeout_sec=0.05)   # returns often enough for a stop to be seen
+                executor.spin_once(timeout_sec=0.05)  # returns often enough for a stop to be seen
             if until is not None and not stop.requested:
-                time.sleep(0.2)                         # let the last messages leave
+                time.sleep(0.2)  # let the last messages leave
         except KeyboardInterrupt:
             pass
         except user_errors() as err:

@@ -21,11 +21,19 @@ from rfsea_core.validation import finite_number
 
 def _descriptor(text: str, *, read_only: bool = False, dynamic_typing: bool = False) -> Any:
     from rcl_interfaces.msg import ParameterDescriptor
+
     return ParameterDescriptor(description=text, read_only=read_only, dynamic_typing=dynamic_typing)
 
 
-def declare(node: Any, name: str, default: Any, text: str, *, read_only: bool = False,
-            dynamic_typing: bool = False) -> None:
+def declare(
+    node: Any,
+    name: str,
+    default: Any,
+    text: str,
+    *,
+    read_only: bool = False,
+    dynamic_typing: bool = False,
+) -> None:
     """Declare a parameter with its description.
 
     Numbers are declared with dynamic typing, so that ``-p rate_hz:=1000``
@@ -33,7 +41,9 @@ def declare(node: Any, name: str, default: Any, text: str, *, read_only: bool = 
     then checks the value (:func:`number`).
     """
     dynamic = dynamic_typing or isinstance(default, float)
-    node.declare_parameter(name, default, _descriptor(text, read_only=read_only, dynamic_typing=dynamic))
+    node.declare_parameter(
+        name, default, _descriptor(text, read_only=read_only, dynamic_typing=dynamic)
+    )
 
 
 def number(value: Any, name: str, *, minimum: float | None = None, positive: bool = False) -> float:
@@ -64,25 +74,42 @@ def axis_name(value: Any, parameter: str = "axis") -> str:
     raise ParameterError(f"parameter '{parameter}' must be 'x' or 'y', got {value!r}")
 
 
-def declare_axis_parameters(node: Any, axis: str, *, encoder: bool = False, limits: bool = False,
-                            read_only: bool = True) -> None:
+def declare_axis_parameters(
+    node: Any, axis: str, *, encoder: bool = False, limits: bool = False, read_only: bool = True
+) -> None:
     """Declare ``<axis>.<name>`` for every actuator parameter (and optional sub-blocks).
 
     Read-only unless the node applies changes at run time (the estimator does).
     """
     defaults = ActuatorParams()
     for name, text in PARAMETER_DOCS.items():
-        declare(node, f"{axis}.{name}", getattr(defaults, name), f"axis {axis}: {text}", read_only=read_only)
+        declare(
+            node,
+            f"{axis}.{name}",
+            getattr(defaults, name),
+            f"axis {axis}: {text}",
+            read_only=read_only,
+        )
     if encoder:
         geometry = EncoderGeometry()
         for name, text in ENCODER_DOCS.items():
-            declare(node, f"{axis}.encoder.{name}", getattr(geometry, name), f"axis {axis}: {text}",
-                    read_only=True)
+            declare(
+                node,
+                f"{axis}.encoder.{name}",
+                getattr(geometry, name),
+                f"axis {axis}: {text}",
+                read_only=True,
+            )
     if limits:
         drive = DriveLimits()
         for name, text in LIMIT_DOCS.items():
-            declare(node, f"{axis}.limits.{name}", getattr(drive, name), f"axis {axis}: {text}",
-                    read_only=True)
+            declare(
+                node,
+                f"{axis}.limits.{name}",
+                getattr(drive, name),
+                f"axis {axis}: {text}",
+                read_only=True,
+            )
 
 
 def current_values(node: Any) -> dict[str, Any]:
@@ -93,15 +120,23 @@ def current_values(node: Any) -> dict[str, Any]:
 def axis_params(values: Mapping[str, Any], axis: str) -> ActuatorParams:
     """ActuatorParams of one axis from flat parameter values (``x.load_mass`` ...)."""
     prefix = f"{axis}."
-    block = {k[len(prefix):]: v for k, v in values.items()
-             if k.startswith(prefix) and k[len(prefix):] in PARAMETER_DOCS}
+    block = {
+        k[len(prefix) :]: v
+        for k, v in values.items()
+        if k.startswith(prefix) and k[len(prefix) :] in PARAMETER_DOCS
+    }
     return params_from_mapping(block, where=f"axis '{axis}'")
 
 
 def _block(values: Mapping[str, Any], prefix: str, cls: type) -> Any:
     fields = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k[len(prefix):]: v for k, v in values.items()
-                  if k.startswith(prefix) and k[len(prefix):] in fields})
+    return cls(
+        **{
+            k[len(prefix) :]: v
+            for k, v in values.items()
+            if k.startswith(prefix) and k[len(prefix) :] in fields
+        }
+    )
 
 
 def encoder_geometry(values: Mapping[str, Any], axis: str) -> EncoderGeometry:
@@ -127,6 +162,7 @@ class ValidatedParameters:
 
     def _validate_parameters(self, parameters: Sequence[Any]) -> Any:
         from rcl_interfaces.msg import SetParametersResult
+
         values = current_values(self)
         values.update({p.name: p.value for p in parameters})
         try:

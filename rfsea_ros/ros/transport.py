@@ -10,11 +10,21 @@ from ..contract import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, QosSpec
 def qos(spec: QosSpec) -> Any:
     """The rclpy QoSProfile of a contract QoS (keep-last history)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(depth=spec.depth, history=HistoryPolicy.KEEP_LAST,
-                      reliability=(ReliabilityPolicy.RELIABLE if spec.reliability == "reliable"
-                                   else ReliabilityPolicy.BEST_EFFORT),
-                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == "transient_local"
-                                  else DurabilityPolicy.VOLATILE))
+
+    return QoSProfile(
+        depth=spec.depth,
+        history=HistoryPolicy.KEEP_LAST,
+        reliability=(
+            ReliabilityPolicy.RELIABLE
+            if spec.reliability == "reliable"
+            else ReliabilityPolicy.BEST_EFFORT
+        ),
+        durability=(
+            DurabilityPolicy.TRANSIENT_LOCAL
+            if spec.durability == "transient_local"
+            else DurabilityPolicy.VOLATILE
+        ),
+    )
 
 
 def sensor_qos(depth: int = SENSOR_QOS.depth) -> Any:
@@ -41,16 +51,29 @@ def data_publisher(node: Any, msg_type: Any, topic: str, qos_profile: Any) -> An
     whether it keeps up.
     """
     from rclpy.event_handler import PublisherEventCallbacks
-    return node.create_publisher(msg_type, topic, qos_profile,
-                                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+    return node.create_publisher(
+        msg_type,
+        topic,
+        qos_profile,
+        event_callbacks=PublisherEventCallbacks(use_default_callbacks=False),
+    )
 
 
-def data_subscription(node: Any, msg_type: Any, topic: str, callback: Any, qos_profile: Any, *,
-                      raw: bool = False) -> Any:
+def data_subscription(
+    node: Any, msg_type: Any, topic: str, callback: Any, qos_profile: Any, *, raw: bool = False
+) -> Any:
     """A subscription without QoS-event handlers (see :func:`data_publisher`); ``raw``: callback gets CDR bytes."""
     from rclpy.event_handler import SubscriptionEventCallbacks
-    return node.create_subscription(msg_type, topic, callback, qos_profile, raw=raw,
-                                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+
+    return node.create_subscription(
+        msg_type,
+        topic,
+        callback,
+        qos_profile,
+        raw=raw,
+        event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
+    )
 
 
 class WrenchPublisher:
@@ -58,7 +81,9 @@ class WrenchPublisher:
 
     def __init__(self, node: Any, topic: str, qos: Any) -> None:
         from geometry_msgs.msg import WrenchStamped
+
         from .cdr import WrenchStampedEncoder
+
         self.publisher = data_publisher(node, WrenchStamped, topic, qos)
         self._encode = WrenchStampedEncoder().encode
 
@@ -78,11 +103,17 @@ class WrenchPublisher:
 class JointStatePublisher:
     """Publishes JointState with fixed joint names (two positions, two efforts), serialized directly."""
 
-    def __init__(self, node: Any, topic: str, names: list[str], qos: Any, frame_id: str = "") -> None:
+    def __init__(
+        self, node: Any, topic: str, names: list[str], qos: Any, frame_id: str = ""
+    ) -> None:
         from sensor_msgs.msg import JointState
+
         from .cdr import JointStateEncoder
+
         self.publisher = data_publisher(node, JointState, topic, qos)
         self._encode = JointStateEncoder(names, frame_id).encode
 
-    def publish(self, stamp_ns: int, position: tuple[float, float], effort: tuple[float, float]) -> None:
+    def publish(
+        self, stamp_ns: int, position: tuple[float, float], effort: tuple[float, float]
+    ) -> None:
         self.publisher.publish(self._encode(stamp_ns, position, effort))

@@ -41,10 +41,14 @@ def equations_of_motion(p: ActuatorParams) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 def first_order_form(p: ActuatorParams) -> tuple[np.ndarray, np.ndarray]:
-    """x' = A x + B u with x = [theta_m, x_s, theta_m', x_s'], u = [tau_m, d_l]."""
+    """X' = A x + B u with x = [theta_m, x_s, theta_m', x_s'], u = [tau_m, d_l]."""
     mass, damping, stiffness, inputs = equations_of_motion(p)
-    a = np.block([[np.zeros((2, 2)), np.eye(2)],
-                  [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, damping)]])
+    a = np.block(
+        [
+            [np.zeros((2, 2)), np.eye(2)],
+            [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, damping)],
+        ]
+    )
     b = np.vstack([np.zeros((2, 2)), np.linalg.solve(mass, inputs)])
     return a, b
 
@@ -54,8 +58,12 @@ def energy(p: ActuatorParams, states: np.ndarray) -> np.ndarray:
     states = np.asarray(states)
     theta_dot, xs_dot = states[..., 2], states[..., 3]
     xl_dot = xs_dot + theta_dot / p.transmission_ratio
-    return (0.5 * p.spring_mass * xs_dot**2 + 0.5 * p.load_mass * xl_dot**2
-            + 0.5 * p.motor_inertia * theta_dot**2 + 0.5 * p.spring_stiffness * states[..., 1] ** 2)
+    return (
+        0.5 * p.spring_mass * xs_dot**2
+        + 0.5 * p.load_mass * xl_dot**2
+        + 0.5 * p.motor_inertia * theta_dot**2
+        + 0.5 * p.spring_stiffness * states[..., 1] ** 2
+    )
 
 
 class ExactSampler:
@@ -73,10 +81,10 @@ class ExactSampler:
         w = 2.0 * np.pi * force_hz
         aug = np.zeros((7, 7))
         aug[:4, :4] = a
-        aug[:4, 4] = b[:, 1]            # the force state S drives the mechanics
-        aug[4, 5] = w                    # S' = w C
-        aug[5, 4] = -w                   # C' = -w S
-        aug[:4, 6] = b[:, 0]             # column of the held torque
+        aug[:4, 4] = b[:, 1]  # the force state S drives the mechanics
+        aug[4, 5] = w  # S' = w C
+        aug[5, 4] = -w  # C' = -w S
+        aug[:4, 6] = b[:, 0]  # column of the held torque
         self._aug = aug
         self._amplitude = force_amplitude
         self._cache: dict[int, np.ndarray] = {}
@@ -91,7 +99,7 @@ class ExactSampler:
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
         assert stamps_ns[0] == 0
         z = np.zeros(7)
-        z[5] = self._amplitude          # S = A sin(wt), C = A cos(wt) at t = 0
+        z[5] = self._amplitude  # S = A sin(wt), C = A cos(wt) at t = 0
         states = np.empty((stamps_ns.size, 4))
         forces = np.empty(stamps_ns.size)
         for k, stamp in enumerate(stamps_ns):
@@ -112,9 +120,14 @@ def tustin(poly_num: np.ndarray, poly_den: np.ndarray, k: float) -> tuple[np.nda
 
     Returns (b, a) in powers of z^-1 for scipy.signal.lfilter.
     """
+
     def image(poly: np.ndarray) -> np.ndarray:
         p2, p1, p0 = np.concatenate([np.zeros(3 - len(poly)), poly])
-        return (p2 * k**2 * np.array([1.0, -2.0, 1.0]) + p1 * k * np.array([1.0, 0.0, -1.0])
-                + p0 * np.array([1.0, 2.0, 1.0]))
+        return (
+            p2 * k**2 * np.array([1.0, -2.0, 1.0])
+            + p1 * k * np.array([1.0, 0.0, -1.0])
+            + p0 * np.array([1.0, 2.0, 1.0])
+        )
+
     b, a = image(np.asarray(poly_num, float)), image(np.asarray(poly_den, float))
     return b / a[0], a / a[0]

@@ -24,8 +24,15 @@ print(json.dumps(sorted(sys.modules)))
 
 def loaded_modules(cwd: Path) -> list[str]:
     env = {**os.environ, "PYTHONPATH": str(PACKAGE_ROOT)}
-    result = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, env=env,
-                            cwd=cwd, check=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-c", PROBE],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
+        check=True,
+        timeout=60,
+    )
     return json.loads(result.stdout.splitlines()[-1])
 
 
@@ -34,7 +41,9 @@ def test_import_loads_no_ros_and_no_plotting(tmp_path):
     assert "rfsea_core" in modules
     # yaml: params.py imports it lazily, "only file-reading users pay for it"
     for forbidden in ("rclpy", "matplotlib", "rfsea_ros", "yaml"):
-        assert not [m for m in modules if m == forbidden or m.startswith(forbidden + ".")], forbidden
+        assert not [m for m in modules if m == forbidden or m.startswith(forbidden + ".")], (
+            forbidden
+        )
 
 
 def test_public_api_is_exported():

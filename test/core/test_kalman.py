@@ -9,11 +9,25 @@ import pytest
 from filterpy.kalman import KalmanFilter
 from scipy import integrate, linalg
 
-from rfsea_core import (ActuatorParams, kalman_observer, KalmanDesign, make_observer, ParameterError, RfseaError, RtsSmoother, thesis_kalman_observer)
-from rfsea_core.kalman import (FORCE_MODEL_ORDER, THESIS_MEASUREMENT_NOISE, THESIS_PROCESS_NOISE, bandwidth_process_noise, encoder_measurement_variance)
+from rfsea_core import (
+    ActuatorParams,
+    KalmanDesign,
+    ParameterError,
+    RfseaError,
+    RtsSmoother,
+    kalman_observer,
+    make_observer,
+    thesis_kalman_observer,
+)
+from rfsea_core.kalman import (
+    FORCE_MODEL_ORDER,
+    THESIS_MEASUREMENT_NOISE,
+    THESIS_PROCESS_NOISE,
+    bandwidth_process_noise,
+    encoder_measurement_variance,
+)
 from rfsea_core.plant import quantize
 from rfsea_core.scenarios import scenario
-
 from test.core.core_support import first_order_form
 
 DT = 1e-3
@@ -66,14 +80,19 @@ def riccati_by_iteration(ad, c, qd, r, steps=20000):
 
 # -- the design ---------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("name", DESIGN_NAMES)
 def test_gain_solves_the_discrete_riccati_equation(observers, name):
     obs = observers[name]
     ad, _, qd = obs.design.discrete_scaled(DT)
     _, _, c, _, r = obs.design.continuous_scaled()
     prior, gain = obs.steady.prior, obs.steady.gain
-    np.testing.assert_allclose(gain, prior @ c.T @ np.linalg.inv(c @ prior @ c.T + r),
-                               rtol=1e-9, atol=1e-12 * np.abs(gain).max())
+    np.testing.assert_allclose(
+        gain,
+        prior @ c.T @ np.linalg.inv(c @ prior @ c.T + r),
+        rtol=1e-9,
+        atol=1e-12 * np.abs(gain).max(),
+    )
     residual = ad @ (prior - gain @ c @ prior) @ ad.T + qd - prior
     assert np.abs(residual).max() <= 1e-9 * np.abs(prior).max()
     # the fixed point of the plain recursion is the same (stabilizing) solution
@@ -106,14 +125,15 @@ def test_closed_loop_is_stable(observers, name):
 def test_force_std_is_the_posterior_force_entry(observers, name):
     obs = observers[name]
     assert obs.force_std == pytest.approx(math.sqrt(obs.steady.posterior[4, 4]), rel=1e-15)
-    assert obs.design.scales[4] == 1.0           # the force state is in newtons
+    assert obs.design.scales[4] == 1.0  # the force state is in newtons
 
 
 @pytest.mark.parametrize("name", DESIGN_NAMES)
 def test_scaled_model_is_the_physical_model_in_force_units(table1, observers, name):
     """A_scaled = S A S^-1 with A the mechanics of eqs. (12)-(13) driven by the
     force state and the force chain d_l' = d1, d1' = d2 ..., and S the scales
-    (theta_m Ks/Nm, x_s Ks, velocities / (2 pi 10 Hz), force derivatives likewise)."""
+    (theta_m Ks/Nm, x_s Ks, velocities / (2 pi 10 Hz), force derivatives likewise).
+    """
     design = observers[name].design
     n = design.n_states
     mech_a, mech_b = first_order_form(table1)
@@ -124,17 +144,26 @@ def test_scaled_model_is_the_physical_model_in_force_units(table1, observers, na
         a[i, i + 1] = 1.0
     w = 2 * np.pi * 10.0
     ks, nm = table1.spring_stiffness, table1.transmission_ratio
-    scales = np.array([ks / nm, ks, ks / nm / w, ks / w] + [w ** -i for i in range(n - 4)])
+    scales = np.array([ks / nm, ks, ks / nm / w, ks / w] + [w**-i for i in range(n - 4)])
     np.testing.assert_allclose(design.scales, scales, rtol=1e-15)
     a_scaled, b_scaled, c, q, r = design.continuous_scaled()
     expected = np.diag(scales) @ a @ np.diag(1 / scales)
     np.testing.assert_allclose(a_scaled, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
-    np.testing.assert_allclose(b_scaled[:, 0], scales * np.concatenate([mech_b[:, 0], np.zeros(n - 4)]),
-                               rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        b_scaled[:, 0],
+        scales * np.concatenate([mech_b[:, 0], np.zeros(n - 4)]),
+        rtol=1e-10,
+        atol=1e-12,
+    )
     np.testing.assert_array_equal(c, np.eye(2, n))
-    np.testing.assert_allclose(np.diag(q), np.array(design.process_noise_density) * scales**2, rtol=1e-15)
-    np.testing.assert_allclose(np.diag(r), np.maximum(np.array(design.measurement_variance) * scales[:2]**2,
-                                                      1e-6), rtol=1e-15)
+    np.testing.assert_allclose(
+        np.diag(q), np.array(design.process_noise_density) * scales**2, rtol=1e-15
+    )
+    np.testing.assert_allclose(
+        np.diag(r),
+        np.maximum(np.array(design.measurement_variance) * scales[:2] ** 2, 1e-6),
+        rtol=1e-15,
+    )
 
 
 @pytest.mark.parametrize("name", ["kalman", "kalman_thesis"])
@@ -142,8 +171,9 @@ def test_discrete_transition_is_the_matrix_exponential(observers, name):
     design = observers[name].design
     a = design.continuous_scaled()[0]
     for interval in (DT, 0.1):
-        np.testing.assert_allclose(design.discrete_scaled(interval)[0], linalg.expm(a * interval),
-                                   rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(
+            design.discrete_scaled(interval)[0], linalg.expm(a * interval), rtol=1e-10, atol=1e-12
+        )
 
 
 @pytest.mark.parametrize("name", ["kalman", "kalman_thesis"])
@@ -151,7 +181,9 @@ def test_discrete_input_is_the_zoh_integral(observers, name):
     design = observers[name].design
     a, b, _, _, _ = design.continuous_scaled()
     bd = design.discrete_scaled(DT)[1]
-    bd_quad, _ = integrate.quad_vec(lambda t: linalg.expm(a * t) @ b, 0.0, DT, epsabs=0, epsrel=1e-12)
+    bd_quad, _ = integrate.quad_vec(
+        lambda t: linalg.expm(a * t) @ b, 0.0, DT, epsabs=0, epsrel=1e-12
+    )
     np.testing.assert_allclose(bd, bd_quad, rtol=1e-9, atol=1e-12 * np.abs(bd).max())
 
 
@@ -161,16 +193,19 @@ def test_discrete_process_noise_is_the_van_loan_integral(observers, name):
     design = observers[name].design
     a, _, _, q, _ = design.continuous_scaled()
     qd = design.discrete_scaled(DT)[2]
-    qd_quad, _ = integrate.quad_vec(lambda t: linalg.expm(a * t) @ q @ linalg.expm(a * t).T, 0.0, DT,
-                                    epsabs=0, epsrel=1e-12)
+    qd_quad, _ = integrate.quad_vec(
+        lambda t: linalg.expm(a * t) @ q @ linalg.expm(a * t).T, 0.0, DT, epsabs=0, epsrel=1e-12
+    )
     np.testing.assert_allclose(qd, qd_quad, rtol=1e-8, atol=1e-10 * np.abs(qd).max())
 
 
 # -- the filter against filterpy --------------------------------------------------------
 
+
 def start_prior(obs, angle, deformation):
     """What the observer starts from (its documented prior): measured positions, at rest,
-    the force equal to the spring force; the design's initial covariance."""
+    the force equal to the spring force; the design's initial covariance.
+    """
     design = obs.design
     x = np.zeros(design.n_states)
     x[0], x[1] = angle * design.scales[0], deformation * design.scales[1]
@@ -179,7 +214,7 @@ def start_prior(obs, angle, deformation):
 
 
 def filterpy_estimates(obs, sim, settle=False):
-    """filterpy's KalmanFilter on the same scaled model, started from the observer's prior."""
+    """Filterpy's KalmanFilter on the same scaled model, started from the observer's prior."""
     design = obs.design
     n = design.n_states
     ad, bd, qd = design.discrete_scaled(DT)
@@ -199,10 +234,13 @@ def filterpy_estimates(obs, sim, settle=False):
 
 
 @pytest.mark.parametrize("name", ["kalman", "kalman_thesis"])
-def test_observer_with_its_full_covariance_is_filterpys_kalman_filter(table1, drive_quantized, name):
+def test_observer_with_its_full_covariance_is_filterpys_kalman_filter(
+    table1, drive_quantized, name
+):
     """Never settling (the full covariance at every step), the observer is the textbook
     Kalman filter: filterpy's, on the same scaled model, from the same prior, agrees to
-    rounding on the quantized case-B record, and its gain converges to the steady one."""
+    rounding on the quantized case-B record, and its gain converges to the steady one.
+    """
     build = kalman_observer if name == "kalman" else thesis_kalman_observer
     obs = build(table1, DT, settled_tolerance=0.0)
     sim = drive_quantized
@@ -217,7 +255,8 @@ def test_observer_with_its_full_covariance_is_filterpys_kalman_filter(table1, dr
 def test_the_fast_path_takes_over_once_the_covariance_has_settled(table1, drive_quantized):
     """With the default tolerance the observer switches to the steady-state filter when every
     variance is within 1 % of its steady value; the estimates then differ from the full
-    filter's by far less than the estimate's own spread (force_std ~ 0.6 N)."""
+    filter's by far less than the estimate's own spread (force_std ~ 0.6 N).
+    """
     sim = drive_quantized
     args = (sim.motor_angle, sim.spring_deformation, sim.motor_torque)
     exact = kalman_observer(table1, DT, settled_tolerance=0.0).run(*args)
@@ -225,7 +264,7 @@ def test_the_fast_path_takes_over_once_the_covariance_has_settled(table1, drive_
     estimate = fast.run(*args)
     assert fast.health.settled
     assert np.abs(estimate - exact).max() < 0.05 * fast.force_std
-    assert not np.array_equal(estimate, exact)        # it did switch
+    assert not np.array_equal(estimate, exact)  # it did switch
 
 
 def test_state_is_the_posterior_in_si_units(observers, drive_quantized):
@@ -255,7 +294,8 @@ def test_force_std_is_the_error_of_the_filter_on_its_own_model(observers):
     spread with force_std.  Ten records of 3 s (the model's quadruple
     integral of white noise drifts to impossible positions over longer
     records), the first second of each left out: 20000 errors with a
-    ~10-sample correlation, the sample std good to ~1.5 %, 8 % allowed."""
+    ~10-sample correlation, the sample std good to ~1.5 %, 8 % allowed.
+    """
     obs = observers["kalman"]
     design = obs.design
     ad, bd, qd = design.discrete_scaled(DT)
@@ -273,13 +313,16 @@ def test_force_std_is_the_error_of_the_filter_on_its_own_model(observers):
         for k in range(n_samples):
             truth[k], readings[k] = x[4], model.C @ x + measurement[k]
             x = ad @ x + bd[:, 0] * torque[k] + process[k]
-        record = obs.run_detailed(readings[:, 0] / design.scales[0], readings[:, 1] / design.scales[1], torque)
+        record = obs.run_detailed(
+            readings[:, 0] / design.scales[0], readings[:, 1] / design.scales[1], torque
+        )
         assert record.accepted.all()
         errors.append((record.force - truth)[1000:])
     assert np.std(np.concatenate(errors)) == pytest.approx(obs.force_std, rel=0.08)
 
 
 # -- behaviour on the thesis's simulation -------------------------------------------------
+
 
 def rms(values):
     return float(np.sqrt(np.mean(np.square(values))))
@@ -288,10 +331,13 @@ def rms(values):
 def test_thesis_observer_recovers_the_force_without_quantization(table1, drive_exact):
     sim = drive_exact
     late = sim.times > 0.5
-    spring_error = rms((table1.spring_stiffness * sim.spring_deformation - sim.external_force)[late])
-    estimate = make_observer("kalman_thesis", table1, DT).run(sim.motor_angle, sim.spring_deformation,
-                                                             sim.motor_torque)
-    assert spring_error > 10.0                               # the drive makes the spring force wrong
+    spring_error = rms(
+        (table1.spring_stiffness * sim.spring_deformation - sim.external_force)[late]
+    )
+    estimate = make_observer("kalman_thesis", table1, DT).run(
+        sim.motor_angle, sim.spring_deformation, sim.motor_torque
+    )
+    assert spring_error > 10.0  # the drive makes the spring force wrong
     assert rms((estimate - sim.external_force)[late]) < 0.05 * spring_error
 
 
@@ -299,10 +345,20 @@ def test_default_observer_beats_the_lfo_under_quantization(table1, drive_quantiz
     # Sec. 4.3's claim, for the physically tuned observer.
     sim = drive_quantized
     late = sim.times > 0.5
-    errors = {kind: rms((make_observer(kind, table1, DT).run(sim.motor_angle, sim.spring_deformation,
-                                                             sim.motor_torque)
-                         - sim.external_force)[late]) for kind in ("kalman", "lfo")}
-    spring_error = rms((table1.spring_stiffness * sim.spring_deformation - sim.external_force)[late])
+    errors = {
+        kind: rms(
+            (
+                make_observer(kind, table1, DT).run(
+                    sim.motor_angle, sim.spring_deformation, sim.motor_torque
+                )
+                - sim.external_force
+            )[late]
+        )
+        for kind in ("kalman", "lfo")
+    }
+    spring_error = rms(
+        (table1.spring_stiffness * sim.spring_deformation - sim.external_force)[late]
+    )
     assert errors["kalman"] < 0.5 * errors["lfo"]
     assert errors["kalman"] < 0.05 * spring_error
 
@@ -318,7 +374,8 @@ def test_design_survives_the_thesis_range_of_covariances(table1, drive_quantized
     exception to strict stability is a force that is modelled as (almost)
     exactly constant: then nothing pulls its estimate and its pole sits at 1.
     The posterior then spans up to ~17 decades, so definiteness is checked to
-    rounding."""
+    rounding.
+    """
     process, measurement = list(THESIS_PROCESS_NOISE), list(THESIS_MEASUREMENT_NOISE)
     (process if entry[0] == "process" else measurement)[entry[1]] = value
     obs = thesis_kalman_observer(table1, DT, process_noise=process, measurement_noise=measurement)
@@ -341,7 +398,9 @@ def test_design_survives_the_thesis_range_of_covariances(table1, drive_quantized
 def test_an_extreme_design_still_gives_a_stable_filter(table1):
     # all process noise tiny and the readings all but ignored: the filter barely corrects, and
     # the model's own modes at s = 0 stay (to rounding) on the unit circle; nothing grows.
-    obs = thesis_kalman_observer(table1, DT, process_noise=(1e-12,) * 5, measurement_noise=(1e20, 1e20))
+    obs = thesis_kalman_observer(
+        table1, DT, process_noise=(1e-12,) * 5, measurement_noise=(1e20, 1e20)
+    )
     ad = obs.design.discrete_scaled(DT)[0]
     closed_loop = (np.eye(5) - obs.steady.gain @ obs.design.continuous_scaled().C) @ ad
     assert np.all(np.isfinite(closed_loop))
@@ -353,13 +412,16 @@ def test_a_design_the_riccati_solver_cannot_meet_is_a_parameter_error(table1, mo
 
     def refuse(*args, **kwargs):
         raise np.linalg.LinAlgError("Failed to find a finite solution.")
+
     monkeypatch.setattr(scipy.linalg, "solve_discrete_are", refuse)
-    with pytest.raises(ParameterError, match="Kalman design failed .*check 'process_noise' and "
-                                             "'measurement_noise'"):
+    with pytest.raises(
+        ParameterError, match="Kalman design failed .*check 'process_noise' and 'measurement_noise'"
+    ):
         thesis_kalman_observer(table1, DT)
 
 
 # -- tuning helpers ----------------------------------------------------------------
+
 
 def test_encoder_variance_is_the_rounding_error_variance(table1, rng):
     values = rng.uniform(-1.0, 1.0, 200_000)
@@ -377,7 +439,8 @@ def test_encoder_variance_is_the_rounding_error_variance(table1, rng):
 def test_bandwidth_knob_places_butterworth_poles(table1, order, bandwidth_hz):
     """d_l^(order) = white noise of intensity q, observed directly with white
     noise of intensity r: the Kalman-Bucy filter's poles are the Butterworth
-    poles of radius (q/r)^(1/(2 order)).  The knob must put that radius at 2 pi f."""
+    poles of radius (q/r)^(1/(2 order)).  The knob must put that radius at 2 pi f.
+    """
     variance = encoder_measurement_variance(table1)
     noise = bandwidth_process_noise(table1, DT, bandwidth_hz, variance, order)
     assert len(noise) == 4 + order and all(v == 0.0 for v in noise[:-1])
@@ -390,20 +453,32 @@ def test_bandwidth_knob_places_butterworth_poles(table1, order, bandwidth_hz):
     poles = np.linalg.eigvals(a - p @ c.T @ c / r)
     radius = 2 * np.pi * bandwidth_hz
     np.testing.assert_allclose(np.abs(poles), radius, rtol=1e-6)
-    butterworth = radius * np.exp(1j * np.pi * (2 * np.arange(1, order + 1) + order - 1) / (2 * order))
+    butterworth = radius * np.exp(
+        1j * np.pi * (2 * np.arange(1, order + 1) + order - 1) / (2 * order)
+    )
     np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(butterworth), rtol=1e-6)
 
 
 # -- errors ------------------------------------------------------------------------
 
-@pytest.mark.parametrize("process_noise, message", [
-    ((1.0,) * 4, "parameter 'process_noise' needs 5 values, got 4"),
-    ((1.0,) * 6, "parameter 'process_noise' needs 5 values, got 6"),
-    ((1.0, -1.0, 1.0, 1.0, 1.0), "parameter 'process_noise' values must be finite and >= 0"),
-    ((1.0, math.nan, 1.0, 1.0, 1.0), "parameter 'process_noise' values must be finite and >= 0"),
-    ((1.0, 1.0, math.inf, 1.0, 1.0), "parameter 'process_noise' values must be finite and >= 0"),
-    ((1.0, 1.0, 1.0, 1.0, 0.0), "parameter 'process_noise' must let the external force vary"),
-])
+
+@pytest.mark.parametrize(
+    "process_noise, message",
+    [
+        ((1.0,) * 4, "parameter 'process_noise' needs 5 values, got 4"),
+        ((1.0,) * 6, "parameter 'process_noise' needs 5 values, got 6"),
+        ((1.0, -1.0, 1.0, 1.0, 1.0), "parameter 'process_noise' values must be finite and >= 0"),
+        (
+            (1.0, math.nan, 1.0, 1.0, 1.0),
+            "parameter 'process_noise' values must be finite and >= 0",
+        ),
+        (
+            (1.0, 1.0, math.inf, 1.0, 1.0),
+            "parameter 'process_noise' values must be finite and >= 0",
+        ),
+        ((1.0, 1.0, 1.0, 1.0, 0.0), "parameter 'process_noise' must let the external force vary"),
+    ],
+)
 def test_bad_process_noise_is_refused(table1, process_noise, message):
     with pytest.raises(ParameterError, match=message):
         thesis_kalman_observer(table1, DT, process_noise=process_noise)
@@ -414,13 +489,16 @@ def test_non_numeric_process_noise_is_refused(table1):
         thesis_kalman_observer(table1, DT, process_noise=(1.0, 1.0, "x", 1.0, 1.0))
 
 
-@pytest.mark.parametrize("measurement_noise, message", [
-    ((1.0,), "parameter 'measurement_noise' needs 2 values, got 1"),
-    ((1.0, 1.0, 1.0), "parameter 'measurement_noise' needs 2 values, got 3"),
-    ((-1.0, 1.0), "parameter 'measurement_noise' values must be finite and >= 0"),
-    ((1.0, math.nan), "parameter 'measurement_noise' values must be finite and >= 0"),
-    ((math.inf, 1.0), "parameter 'measurement_noise' values must be finite and >= 0"),
-])
+@pytest.mark.parametrize(
+    "measurement_noise, message",
+    [
+        ((1.0,), "parameter 'measurement_noise' needs 2 values, got 1"),
+        ((1.0, 1.0, 1.0), "parameter 'measurement_noise' needs 2 values, got 3"),
+        ((-1.0, 1.0), "parameter 'measurement_noise' values must be finite and >= 0"),
+        ((1.0, math.nan), "parameter 'measurement_noise' values must be finite and >= 0"),
+        ((math.inf, 1.0), "parameter 'measurement_noise' values must be finite and >= 0"),
+    ],
+)
 def test_bad_measurement_noise_is_refused(table1, measurement_noise, message):
     with pytest.raises(ParameterError, match=message):
         thesis_kalman_observer(table1, DT, measurement_noise=measurement_noise)
@@ -435,8 +513,10 @@ def test_unknown_force_model_is_refused(table1):
 
 @pytest.mark.parametrize("bandwidth", [0.0, -1.0, 500.0, 1000.0, math.nan, math.inf, "20"])
 def test_bad_force_bandwidth_is_refused(table1, bandwidth):
-    with pytest.raises(ParameterError, match="parameter 'force_bandwidth_hz' must be between 0 and "
-                                             "the Nyquist frequency 500 Hz"):
+    with pytest.raises(
+        ParameterError,
+        match="parameter 'force_bandwidth_hz' must be between 0 and the Nyquist frequency 500 Hz",
+    ):
         kalman_observer(table1, DT, force_bandwidth_hz=bandwidth)
 
 
@@ -449,19 +529,23 @@ def test_design_lengths_follow_the_force_model(table1):
 
 # -- the smoother ----------------------------------------------------------------------
 
+
 def test_smoother_beats_the_filter_on_quantized_data(table1, drive_quantized):
     sim = drive_quantized
     late = sim.times > 0.5
     args = (sim.motor_angle, sim.spring_deformation, sim.motor_torque)
     filtered = make_observer("kalman", table1, DT).run(*args)
     smoothed = make_observer("smoother", table1, DT).run(*args)
-    assert rms((smoothed - sim.external_force)[late]) < 0.5 * rms((filtered - sim.external_force)[late])
+    assert rms((smoothed - sim.external_force)[late]) < 0.5 * rms(
+        (filtered - sim.external_force)[late]
+    )
 
 
 def test_smoother_is_the_rts_recursion(table1, drive_quantized):
     """An independent Rauch-Tung-Striebel pass (with the torque input) over filterpy's
     forward pass (its posterior and prior means and covariances) from the observer's prior;
-    the smoother run with its full covariance (settled_tolerance 0) must agree to rounding."""
+    the smoother run with its full covariance (settled_tolerance 0) must agree to rounding.
+    """
     sim = drive_quantized
     smoother = make_observer("smoother", table1, DT, settled_tolerance=0.0)
     design = smoother.forward.design
@@ -487,7 +571,9 @@ def test_smoother_is_the_rts_recursion(table1, drive_quantized):
         gain = covariances[k] @ ad.T @ np.linalg.inv(predicted_covariances[k + 1])
         smoothed[k] = means[k] + gain @ (smoothed[k + 1] - predicted_means[k + 1])
     result = smoother.run(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
-    np.testing.assert_allclose(result, smoothed[:, 4], rtol=0, atol=1e-6 * np.abs(smoothed[:, 4]).max())
+    np.testing.assert_allclose(
+        result, smoothed[:, 4], rtol=0, atol=1e-6 * np.abs(smoothed[:, 4]).max()
+    )
 
 
 def test_the_smoother_with_the_fast_path_is_close_to_the_full_one(table1, drive_quantized):
@@ -524,14 +610,15 @@ def test_smoother_with_regular_stamps_equals_no_stamps(table1, drive_quantized):
     sim = drive_quantized
     smoother = make_observer("smoother", table1, DT)
     args = (sim.motor_angle, sim.spring_deformation, sim.motor_torque)
-    np.testing.assert_allclose(smoother.run(*args, stamps_ns=sim.stamps_ns), smoother.run(*args),
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        smoother.run(*args, stamps_ns=sim.stamps_ns), smoother.run(*args), rtol=0, atol=1e-12
+    )
 
 
 def test_smoother_smooths_segments_apart_across_a_long_gap(table1, drive_quantized):
     sim = drive_quantized
     stamps = sim.stamps_ns.copy()
-    stamps[1500:] += 400_000_000                                 # 0.4 s > reset_after_s
+    stamps[1500:] += 400_000_000  # 0.4 s > reset_after_s
     args = (sim.motor_angle, sim.spring_deformation, sim.motor_torque)
     smoother = make_observer("smoother", table1, DT)
     whole = smoother.run(*args, stamps_ns=stamps)
@@ -546,6 +633,10 @@ def test_smoother_bridges_a_dropped_sample(table1, drive_quantized):
     keep[1700] = False
     smoother = make_observer("smoother", table1, DT)
     complete = smoother.run(sim.motor_angle, sim.spring_deformation, sim.motor_torque)
-    gapped = smoother.run(sim.motor_angle[keep], sim.spring_deformation[keep], sim.motor_torque[keep],
-                          stamps_ns=sim.stamps_ns[keep])
+    gapped = smoother.run(
+        sim.motor_angle[keep],
+        sim.spring_deformation[keep],
+        sim.motor_torque[keep],
+        stamps_ns=sim.stamps_ns[keep],
+    )
     assert np.abs(gapped - complete[keep]).max() < 2.5

@@ -8,37 +8,51 @@ import numpy as np
 import pytest
 from scipy import integrate, signal
 
-from rfsea_core import (ActuatorParams, continuous_state_space, discretize_zoh, InputError, load_position_per_torque, transfer_functions)
-from rfsea_core import model
-
+from rfsea_core import (
+    ActuatorParams,
+    InputError,
+    continuous_state_space,
+    discretize_zoh,
+    load_position_per_torque,
+    model,
+    transfer_functions,
+)
 from test.core.core_support import TABLE_1, energy, equations_of_motion, first_order_form
 
-FREQUENCIES = np.logspace(-1, 3, 81)          # 0.1 ... 1000 Hz
+FREQUENCIES = np.logspace(-1, 3, 81)  # 0.1 ... 1000 Hz
 
 
 def random_params(rng: np.random.Generator) -> ActuatorParams:
     """Table 1 with every value scaled by a factor in [0.5, 2]."""
-    return ActuatorParams(**{name: value * rng.uniform(0.5, 2.0) for name, value in TABLE_1.items()})
+    return ActuatorParams(
+        **{name: value * rng.uniform(0.5, 2.0) for name, value in TABLE_1.items()}
+    )
 
 
 def parameter_sets():
     rng = np.random.default_rng(7)
-    return [pytest.param(ActuatorParams(), id="table1"),
-            pytest.param(ActuatorParams().as_fsea(), id="fsea"),
-            *[pytest.param(random_params(rng), id=f"random{i}") for i in range(3)]]
+    return [
+        pytest.param(ActuatorParams(), id="table1"),
+        pytest.param(ActuatorParams().as_fsea(), id="fsea"),
+        *[pytest.param(random_params(rng), id=f"random{i}") for i in range(3)],
+    ]
 
 
 def tf_channels(p: ActuatorParams, f) -> np.ndarray:
     """Eq. (14) as an array (len(f), 3 outputs [theta_m, x_s, x_l], 2 inputs [tau_m, d_l])."""
     tf = transfer_functions(p, f)
-    return np.stack([
-        np.stack([tf.motor_angle_per_torque, tf.motor_angle_per_force], axis=-1),
-        np.stack([tf.spring_deformation_per_torque, tf.spring_deformation_per_force], axis=-1),
-        np.stack([tf.load_position_per_torque, tf.load_position_per_force], axis=-1),
-    ], axis=1)
+    return np.stack(
+        [
+            np.stack([tf.motor_angle_per_torque, tf.motor_angle_per_force], axis=-1),
+            np.stack([tf.spring_deformation_per_torque, tf.spring_deformation_per_force], axis=-1),
+            np.stack([tf.load_position_per_torque, tf.load_position_per_force], axis=-1),
+        ],
+        axis=1,
+    )
 
 
 # -- matrices and state space --------------------------------------------------
+
 
 @pytest.mark.parametrize("p", parameter_sets())
 def test_matrices_are_the_equations_of_motion(p):
@@ -70,13 +84,15 @@ def test_state_space_is_the_first_order_form(p):
     np.testing.assert_allclose(ss.A, a, rtol=1e-12, atol=1e-12 * np.abs(a).max())
     np.testing.assert_allclose(ss.B, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
     n = p.transmission_ratio
-    expected_c = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [1 / n, 1, 0, 0],
-                           [0, p.spring_stiffness, 0, 0]])
+    expected_c = np.array(
+        [[1, 0, 0, 0], [0, 1, 0, 0], [1 / n, 1, 0, 0], [0, p.spring_stiffness, 0, 0]]
+    )
     np.testing.assert_allclose(ss.C, expected_c, rtol=1e-15)
     np.testing.assert_array_equal(ss.D, np.zeros((4, 2)))
 
 
 # -- transfer functions ----------------------------------------------------------
+
 
 @pytest.mark.parametrize("p", parameter_sets())
 def test_state_space_frequency_response_is_eq_14(p):
@@ -108,12 +124,16 @@ def test_eqs_19_to_23_are_the_load_position_per_torque_channel(p):
     ratio = load_position_per_torque(p)
     s = 2j * np.pi * FREQUENCIES
     polynomial = np.polyval(ratio.numerator, s) / np.polyval(ratio.denominator, s)
-    np.testing.assert_allclose(polynomial, transfer_functions(p, FREQUENCIES).load_position_per_torque,
-                               rtol=1e-9)
+    np.testing.assert_allclose(
+        polynomial, transfer_functions(p, FREQUENCIES).load_position_per_torque, rtol=1e-9
+    )
     # its poles are the eigenvalues of the state space
-    np.testing.assert_allclose(np.sort_complex(ratio.poles),
-                               np.sort_complex(np.linalg.eigvals(continuous_state_space(p).A)),
-                               rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(
+        np.sort_complex(ratio.poles),
+        np.sort_complex(np.linalg.eigvals(continuous_state_space(p).A)),
+        rtol=1e-7,
+        atol=1e-9,
+    )
 
 
 def test_rfsea_has_four_poles_one_at_zero_and_the_spring_part_zeros(params):
@@ -124,8 +144,11 @@ def test_rfsea_has_four_poles_one_at_zero_and_the_spring_part_zeros(params):
     # zeros: roots of Ms s^2 + Bs s + Ks (the spring part's impedance)
     ms, bs, ks = params.spring_mass, params.spring_damping, params.spring_stiffness
     sigma, omega = -bs / (2 * ms), math.sqrt(ks / ms - (bs / (2 * ms)) ** 2)
-    np.testing.assert_allclose(np.sort_complex(ratio.zeros),
-                               np.sort_complex([sigma - 1j * omega, sigma + 1j * omega]), rtol=1e-12)
+    np.testing.assert_allclose(
+        np.sort_complex(ratio.zeros),
+        np.sort_complex([sigma - 1j * omega, sigma + 1j * omega]),
+        rtol=1e-12,
+    )
 
 
 def test_fsea_has_no_finite_zeros(params):
@@ -137,6 +160,7 @@ def test_fsea_has_no_finite_zeros(params):
 
 
 # -- static gains, derived by hand --------------------------------------------------
+
 
 def low_and_high(p):
     low, high = 1e-5, 1e5
@@ -152,22 +176,28 @@ def test_low_frequency_gains_are_the_damper_balance(params):
     """
     p = params
     n, bm, bl, ks = p.transmission_ratio, p.motor_damping, p.load_damping, p.spring_stiffness
-    total_damping = bl + n**2 * bm                        # N s/m seen by the load
+    total_damping = bl + n**2 * bm  # N s/m seen by the load
     tf, s, _ = low_and_high(p)
     rel = 1e-3
-    assert ks * tf.spring_deformation_per_force[0] == pytest.approx(n**2 * bm / total_damping, rel=rel)
+    assert ks * tf.spring_deformation_per_force[0] == pytest.approx(
+        n**2 * bm / total_damping, rel=rel
+    )
     assert s * tf.load_position_per_force[0] == pytest.approx(1.0 / total_damping, rel=rel)
     assert s * tf.motor_angle_per_torque[0] == pytest.approx(n**2 / total_damping, rel=rel)
     assert s * tf.load_position_per_torque[0] == pytest.approx(n / total_damping, rel=rel)
-    assert tf.spring_deformation_per_torque[0] == pytest.approx(-n * bl / (ks * total_damping), rel=rel)
+    assert tf.spring_deformation_per_torque[0] == pytest.approx(
+        -n * bl / (ks * total_damping), rel=rel
+    )
 
 
 def test_spring_force_equals_external_force_when_the_motor_holds(params):
     # At rest, eq. (13) gives tau_m = -d_l / Nm and eq. (12) Ks x_s = d_l.
     p = params
     tf, _, _ = low_and_high(p)
-    spring_force = p.spring_stiffness * (tf.spring_deformation_per_force[0]
-                                         - tf.spring_deformation_per_torque[0] / p.transmission_ratio)
+    spring_force = p.spring_stiffness * (
+        tf.spring_deformation_per_force[0]
+        - tf.spring_deformation_per_torque[0] / p.transmission_ratio
+    )
     assert spring_force == pytest.approx(1.0, rel=1e-4)
     # and the load does not drift: x_l stays bounded as s -> 0
     load = tf.load_position_per_force[0] - tf.load_position_per_torque[0] / p.transmission_ratio
@@ -178,12 +208,20 @@ def test_high_frequency_gains_are_the_inverse_mass_matrix(params):
     # s^2 M q = Bu u when inertia dominates.
     tf, _, s = low_and_high(params)
     expected = np.linalg.solve(model.mass_matrix(params), model.input_matrix(params))
-    got = np.array([[tf.motor_angle_per_torque[1], tf.motor_angle_per_force[1]],
-                    [tf.spring_deformation_per_torque[1], tf.spring_deformation_per_force[1]]]) * s**2
+    got = (
+        np.array(
+            [
+                [tf.motor_angle_per_torque[1], tf.motor_angle_per_force[1]],
+                [tf.spring_deformation_per_torque[1], tf.spring_deformation_per_force[1]],
+            ]
+        )
+        * s**2
+    )
     np.testing.assert_allclose(got.real, expected, rtol=1e-3)
 
 
 # -- the lightly damped mode -----------------------------------------------------------
+
 
 def test_lightly_damped_mode_near_10_hz(params):
     """Only the spring stores energy, so the undamped problem has one nonzero
@@ -222,6 +260,7 @@ def test_lightly_damped_mode_near_10_hz(params):
 
 # -- discretization -------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("dt", [1e-4, 1e-3, 5e-3])
 def test_discretize_zoh_matches_scipy(params, dt):
     ss = continuous_state_space(params)
@@ -249,8 +288,14 @@ def test_discretize_zoh_is_exact_for_held_inputs(params, rng):
     reference = state.copy()
     for _ in range(20):
         u = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-50.0, 50.0)])
-        solution = integrate.solve_ivp(lambda t, x: a @ x + b @ u, (0.0, dt), reference,
-                                       method="DOP853", rtol=1e-12, atol=1e-14 * scale)
+        solution = integrate.solve_ivp(
+            lambda t, x: a @ x + b @ u,
+            (0.0, dt),
+            reference,
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-14 * scale,
+        )
         reference = solution.y[:, -1]
         state = discrete.A @ state + discrete.B @ u
     np.testing.assert_allclose(state / scale, reference / scale, rtol=1e-8, atol=1e-10)
@@ -270,10 +315,12 @@ def test_transfer_functions_refuse_bad_frequencies(params, f):
 
 # -- energy ---------------------------------------------------------------------------
 
+
 def test_mechanical_energy_is_kinetic_plus_spring(params, rng):
     states = rng.normal(size=(50, 4)) * np.array([1.0, 1e-4, 100.0, 1e-2])
-    np.testing.assert_allclose(model.mechanical_energy(params, states), energy(params, states),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        model.mechanical_energy(params, states), energy(params, states), rtol=1e-12
+    )
     assert model.mechanical_energy(params, states[0]).shape == ()
 
 
@@ -297,7 +344,7 @@ def test_free_motion_never_gains_energy(params, rng):
     discrete = discretize_zoh(continuous_state_space(params), 1e-4)
     state = rng.normal(size=4) * np.array([1.0, 1e-3, 300.0, 0.1])
     energies = []
-    for _ in range(20000):                                   # 2 s, ~20 periods of the mode
+    for _ in range(20000):  # 2 s, ~20 periods of the mode
         energies.append(energy(params, state))
         state = discrete.A @ state
     energies = np.array(energies)
@@ -314,7 +361,7 @@ def test_power_balance_integrates_along_a_driven_trajectory(params):
     motion here (the 10 Hz mode and the 8 Hz drive).
     """
     p = params
-    h, n = 1e-5, 50_000                                      # 0.5 s
+    h, n = 1e-5, 50_000  # 0.5 s
     discrete = discretize_zoh(continuous_state_space(p), h)
     t = np.arange(n) * h
     torque = 0.02 * np.sin(2 * np.pi * 8 * t)
@@ -331,5 +378,5 @@ def test_power_balance_integrates_along_a_driven_trajectory(params):
     dissipated_rate = np.einsum("ki,ij,kj->k", velocities, damping, velocities)
     dissipated = integrate.trapezoid(dissipated_rate, dx=h)
     change = energy(p, states[-1]) - energy(p, states[0])
-    assert abs(work) > 0.05 and dissipated > 0.05            # a non-trivial balance
+    assert abs(work) > 0.05 and dissipated > 0.05  # a non-trivial balance
     assert change == pytest.approx(work - dissipated, abs=1e-6 * (abs(work) + dissipated))

@@ -9,15 +9,19 @@ from pathlib import Path
 
 import pytest
 
-from rfsea_core import ActuatorParams, load_params, ParameterError, RfseaError
+from rfsea_core import ActuatorParams, ParameterError, RfseaError, load_params
 from rfsea_core.params import DEFAULT_TORQUE_CONSTANT, PARAMETER_DOCS
-
 from test.core.core_support import ENCODER_QUANTA, TABLE_1
 
 REPO = Path(__file__).resolve().parents[2]
 FIELDS = [f.name for f in dataclasses.fields(ActuatorParams)]
-STRICTLY_POSITIVE = ["motor_inertia", "load_mass", "spring_stiffness", "transmission_ratio",
-                     "torque_constant"]
+STRICTLY_POSITIVE = [
+    "motor_inertia",
+    "load_mass",
+    "spring_stiffness",
+    "transmission_ratio",
+    "torque_constant",
+]
 NON_NEGATIVE = [name for name in FIELDS if name not in STRICTLY_POSITIVE]
 
 
@@ -28,6 +32,7 @@ def write_parameter_file(tmp_path: Path, text: str, name: str = "rfsea.yaml") ->
 
 
 # -- defaults ------------------------------------------------------------------
+
 
 def test_defaults_are_table_1_and_the_sec_4_3_quanta():
     p = ActuatorParams()
@@ -59,6 +64,7 @@ def test_integers_are_stored_as_floats():
 
 
 # -- validation ----------------------------------------------------------------
+
 
 @pytest.mark.parametrize("name", FIELDS)
 @pytest.mark.parametrize("value", ["27", None, [1.0], True, False])
@@ -119,6 +125,7 @@ def test_as_fsea_zeroes_only_the_spring_part():
 
 # -- parameter files -----------------------------------------------------------
 
+
 def test_none_gives_table_1_for_both_axes():
     assert load_params(None) == ActuatorParams()
     assert load_params(None, axis="y") == ActuatorParams()
@@ -130,12 +137,15 @@ def test_shipped_config_is_table_1(axis):
 
 
 def test_wildcard_section_gives_the_axis_block(tmp_path):
-    path = write_parameter_file(tmp_path, """\
+    path = write_parameter_file(
+        tmp_path,
+        """\
         /**:
           ros__parameters:
             x: {load_mass: 30.0, spring_stiffness: 100000}
             y: {load_damping: 150.0}
-        """)
+        """,
+    )
     x = load_params(path, axis="x")
     assert x == ActuatorParams(load_mass=30.0, spring_stiffness=100000.0)
     assert load_params(str(path), axis="y") == ActuatorParams(load_damping=150.0)
@@ -155,33 +165,42 @@ def test_node_section_overrides_the_wildcard_whatever_the_order(tmp_path, node_f
             observer: kalman
             x: {load_mass: 25.0}
         """
-    text = (textwrap.dedent(node) + textwrap.dedent(wildcard) if node_first
-            else textwrap.dedent(wildcard) + textwrap.dedent(node))
+    text = (
+        textwrap.dedent(node) + textwrap.dedent(wildcard)
+        if node_first
+        else textwrap.dedent(wildcard) + textwrap.dedent(node)
+    )
     p = load_params(write_parameter_file(tmp_path, text), axis="x")
-    assert p.load_mass == 25.0            # the node's value wins
-    assert p.load_damping == 150.0        # the wildcard's other keys are kept (nested merge)
+    assert p.load_mass == 25.0  # the node's value wins
+    assert p.load_damping == 150.0  # the wildcard's other keys are kept (nested merge)
     assert p.spring_mass == TABLE_1["spring_mass"]
 
 
 def test_nested_namespace_layout_is_read(tmp_path):
     # A layout rcl_yaml_param_parser accepts: "<namespace>: <node>: ros__parameters:".
-    path = write_parameter_file(tmp_path, """\
+    path = write_parameter_file(
+        tmp_path,
+        """\
         /stage:
           force_estimator:
             ros__parameters:
               x: {load_mass: 25.0}
-        """)
+        """,
+    )
     assert load_params(path, axis="x").load_mass == 25.0
 
 
 def test_exponent_without_decimal_point_is_a_number(tmp_path):
     # rcl reads values with strtod, so "64e-7" is a double for --params-file; the
     # offline reader must agree (CONTRACT: one file serves both).
-    path = write_parameter_file(tmp_path, """\
+    path = write_parameter_file(
+        tmp_path,
+        """\
         /**:
           ros__parameters:
             x: {motor_inertia: 64e-7, motor_angle_quantum: 3e-4}
-        """)
+        """,
+    )
     p = load_params(path, axis="x")
     assert p.motor_inertia == pytest.approx(6.4e-6, rel=1e-15)
     assert p.motor_angle_quantum == pytest.approx(3e-4, rel=1e-15)
@@ -234,7 +253,9 @@ def test_empty_ros_parameters_has_no_axis(tmp_path):
 
 def test_unknown_key_is_refused_not_defaulted(tmp_path):
     path = write_parameter_file(tmp_path, "/**:\n  ros__parameters:\n    x: {load_mas: 30.0}\n")
-    with pytest.raises(ParameterError, match=r"rfsea.yaml, axis 'x': unknown parameter\(s\) load_mas"):
+    with pytest.raises(
+        ParameterError, match=r"rfsea.yaml, axis 'x': unknown parameter\(s\) load_mas"
+    ):
         load_params(path)
 
 
@@ -244,15 +265,20 @@ def test_axis_block_must_be_a_mapping(tmp_path):
         load_params(path)
 
 
-@pytest.mark.parametrize("value, message", [
-    ("-27.0", "parameter 'load_mass' must be > 0"),
-    ("true", "parameter 'load_mass' must be a number"),
-    ("'27.0'", "parameter 'load_mass' must be a number"),
-    (".nan", "parameter 'load_mass' must be finite"),
-    (".inf", "parameter 'load_mass' must be finite"),
-])
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("-27.0", "parameter 'load_mass' must be > 0"),
+        ("true", "parameter 'load_mass' must be a number"),
+        ("'27.0'", "parameter 'load_mass' must be a number"),
+        (".nan", "parameter 'load_mass' must be finite"),
+        (".inf", "parameter 'load_mass' must be finite"),
+    ],
+)
 def test_bad_values_in_a_file_name_the_parameter(tmp_path, value, message):
-    path = write_parameter_file(tmp_path, f"/**:\n  ros__parameters:\n    x: {{load_mass: {value}}}\n")
+    path = write_parameter_file(
+        tmp_path, f"/**:\n  ros__parameters:\n    x: {{load_mass: {value}}}\n"
+    )
     with pytest.raises(ParameterError, match=message):
         load_params(path)
 

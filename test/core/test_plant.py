@@ -8,15 +8,23 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from rfsea_core import AxisPlant, EndStops, InputError, ParameterError, SensorModel, simulate, StagePlant
+from rfsea_core import (
+    AxisPlant,
+    EndStops,
+    InputError,
+    ParameterError,
+    SensorModel,
+    StagePlant,
+    simulate,
+)
 from rfsea_core.plant import quantize
-
 from test.core.core_support import ExactSampler, first_order_form
 
 EXACT = SensorModel(quantize=False)
 
 
 # -- quantization ------------------------------------------------------------------
+
 
 def test_quantize_rounds_to_the_nearest_multiple(rng):
     quantum = 3.141592654e-4
@@ -36,15 +44,20 @@ def test_quantum_zero_is_a_no_op(rng):
 
 
 def test_quantized_readings_are_multiples_of_the_quanta(params):
-    sim = simulate(params, 1500, external_force=lambda t: 50 * np.sin(2 * np.pi * t),
-                   motor_torque=lambda t: 0.02 * np.sin(2 * np.pi * 8 * t))
+    sim = simulate(
+        params,
+        1500,
+        external_force=lambda t: 50 * np.sin(2 * np.pi * t),
+        motor_torque=lambda t: 0.02 * np.sin(2 * np.pi * 8 * t),
+    )
     for measured, true, quantum in [
-            (sim.motor_angle, sim.states[:, 0], params.motor_angle_quantum),
-            (sim.spring_deformation, sim.states[:, 1], params.spring_deformation_quantum)]:
+        (sim.motor_angle, sim.states[:, 0], params.motor_angle_quantum),
+        (sim.spring_deformation, sim.states[:, 1], params.spring_deformation_quantum),
+    ]:
         counts = measured / quantum
         np.testing.assert_allclose(counts, np.round(counts), rtol=0, atol=1e-6)
         assert np.all(np.abs(measured - true) <= 0.5 * quantum * (1 + 1e-9))
-        assert np.unique(np.round(counts)).size > 20          # the signal does move
+        assert np.unique(np.round(counts)).size > 20  # the signal does move
 
 
 def test_unquantized_readings_are_the_true_state(params):
@@ -56,6 +69,7 @@ def test_unquantized_readings_are_the_true_state(params):
 
 # -- physics ---------------------------------------------------------------------
 
+
 def test_motor_holding_an_external_force_settles_at_ks_xs_equal_force(params):
     """Eq. (13) at rest: -d_l/Nm = tau_m; eq. (12) at rest: Ks x_s = d_l.
 
@@ -63,8 +77,13 @@ def test_motor_holding_an_external_force_settles_at_ks_xs_equal_force(params):
     initial transient.
     """
     force = 20.0
-    sim = simulate(params, 5000, motor_torque=-force / params.transmission_ratio,
-                   external_force=force, sensors=EXACT)
+    sim = simulate(
+        params,
+        5000,
+        motor_torque=-force / params.transmission_ratio,
+        external_force=force,
+        sensors=EXACT,
+    )
     final = sim.states[-1]
     assert params.spring_stiffness * final[1] == pytest.approx(force, rel=1e-6)
     assert abs(final[3]) < 1e-9 and abs(final[2]) < 1e-6
@@ -83,7 +102,8 @@ def test_free_motor_drifts_at_the_damper_speed(params):
     load_velocity = final[3] + final[2] / p.transmission_ratio
     assert load_velocity == pytest.approx(force / total, rel=1e-6)
     assert p.spring_stiffness * final[1] == pytest.approx(
-        force * p.transmission_ratio**2 * p.motor_damping / total, rel=1e-6)
+        force * p.transmission_ratio**2 * p.motor_damping / total, rel=1e-6
+    )
 
 
 def test_timing_torque_applies_from_its_sample_on(params):
@@ -98,8 +118,14 @@ def test_timing_torque_applies_from_its_sample_on(params):
 
 
 def test_callable_signals_are_sampled_at_the_stamps(params):
-    sim = simulate(params, 50, dt=2e-3, motor_torque=lambda t: 0.01 * t,
-                   external_force=lambda t: 3.0 + 100.0 * t, sensors=EXACT)
+    sim = simulate(
+        params,
+        50,
+        dt=2e-3,
+        motor_torque=lambda t: 0.01 * t,
+        external_force=lambda t: 3.0 + 100.0 * t,
+        sensors=EXACT,
+    )
     t = np.arange(50) * 2e-3
     np.testing.assert_allclose(sim.motor_torque, 0.01 * t, rtol=1e-12, atol=1e-18)
     np.testing.assert_allclose(sim.external_force, 3.0 + 100.0 * t, rtol=1e-12)
@@ -107,22 +133,38 @@ def test_callable_signals_are_sampled_at_the_stamps(params):
 
 # -- streaming and batch; exactness of the integration -------------------------------
 
+
 def test_step_equals_simulate_sample_for_sample(params, rng):
     n, substeps = 300, 5
-    sensors = SensorModel(motor_angle_noise_std=1e-4, spring_deformation_noise_std=2e-6,
-                          load_cell_noise_std=0.3)
+    sensors = SensorModel(
+        motor_angle_noise_std=1e-4, spring_deformation_noise_std=2e-6, load_cell_noise_std=0.3
+    )
     torques = rng.uniform(-0.02, 0.02, n)
-    force = lambda t: 40.0 * np.sin(2 * np.pi * 3.0 * np.asarray(t)) + 5.0   # noqa: E731
-    batch = simulate(params, n, motor_torque=torques, external_force=force, substeps=substeps,
-                     sensors=sensors, seed=11)
+    force = lambda t: 40.0 * np.sin(2 * np.pi * 3.0 * np.asarray(t)) + 5.0  # noqa: E731
+    batch = simulate(
+        params,
+        n,
+        motor_torque=torques,
+        external_force=force,
+        substeps=substeps,
+        sensors=sensors,
+        seed=11,
+    )
     plant = AxisPlant(params, substeps=substeps, sensors=sensors, seed=11)
     samples = [plant.step(torques[k], force) for k in range(n)]
     assert plant.stamp_ns == n * 1_000_000
-    for field in ("stamp_ns", "motor_angle", "spring_deformation", "motor_torque", "load_cell",
-                  "external_force"):
+    for field in (
+        "stamp_ns",
+        "motor_angle",
+        "spring_deformation",
+        "motor_torque",
+        "load_cell",
+        "external_force",
+    ):
         column = "stamps_ns" if field == "stamp_ns" else field
-        np.testing.assert_array_equal([getattr(s, field) for s in samples], getattr(batch, column),
-                                      err_msg=field)
+        np.testing.assert_array_equal(
+            [getattr(s, field) for s in samples], getattr(batch, column), err_msg=field
+        )
     np.testing.assert_array_equal(np.array([s.state for s in samples]), batch.states)
 
 
@@ -130,22 +172,28 @@ def test_held_force_substeps_do_not_change_the_result(params, rng):
     n = 400
     torques = rng.uniform(-0.02, 0.02, n)
     forces = rng.uniform(-50.0, 50.0, n)
-    one = simulate(params, n, motor_torque=torques, external_force=forces, substeps=1, sensors=EXACT)
-    ten = simulate(params, n, motor_torque=torques, external_force=forces, substeps=10, sensors=EXACT)
+    one = simulate(
+        params, n, motor_torque=torques, external_force=forces, substeps=1, sensors=EXACT
+    )
+    ten = simulate(
+        params, n, motor_torque=torques, external_force=forces, substeps=10, sensors=EXACT
+    )
     scale = np.abs(one.states).max(axis=0)
     np.testing.assert_allclose(ten.states / scale, one.states / scale, rtol=0, atol=1e-12)
 
 
 def test_substeps_are_exact_for_a_force_held_over_each_substep(params, rng):
     """A force constant on each sub-step is integrated exactly: compare with an
-    independent exponential of the equations of motion over h = dt/substeps."""
+    independent exponential of the equations of motion over h = dt/substeps.
+    """
     n, substeps, dt = 100, 4, 1e-3
     h = dt / substeps
     table = rng.uniform(-50.0, 50.0, n * substeps)
-    force = lambda t: table[np.rint(np.asarray(t) / h).astype(int)]          # noqa: E731
+    force = lambda t: table[np.rint(np.asarray(t) / h).astype(int)]  # noqa: E731
     torques = rng.uniform(-0.02, 0.02, n)
-    sim = simulate(params, n, dt, motor_torque=torques, external_force=force, substeps=substeps,
-                   sensors=EXACT)
+    sim = simulate(
+        params, n, dt, motor_torque=torques, external_force=force, substeps=substeps, sensors=EXACT
+    )
     a, b = first_order_form(params)
     block = np.zeros((6, 6))
     block[:4, :4], block[:4, 4:] = a, b
@@ -155,7 +203,9 @@ def test_substeps_are_exact_for_a_force_held_over_each_substep(params, rng):
     for k in range(n):
         expected.append(state)
         for j in range(substeps):
-            state = phi[:4, :4] @ state + phi[:4, 4:] @ np.array([torques[k], table[k * substeps + j]])
+            state = phi[:4, :4] @ state + phi[:4, 4:] @ np.array(
+                [torques[k], table[k * substeps + j]]
+            )
     expected = np.array(expected)
     scale = np.abs(expected).max(axis=0)
     np.testing.assert_allclose(sim.states / scale, expected / scale, rtol=0, atol=1e-10)
@@ -168,14 +218,14 @@ def test_callable_force_converges_as_substeps_grow(params):
     n, dt = 200, 1e-3
     stamps = np.arange(n, dtype=np.int64) * 1_000_000
     exact, _ = ExactSampler(params, 40.0, 25.0).run(stamps, np.zeros(n))
-    force = lambda t: 40.0 * np.sin(2 * np.pi * 25.0 * np.asarray(t))        # noqa: E731
+    force = lambda t: 40.0 * np.sin(2 * np.pi * 25.0 * np.asarray(t))  # noqa: E731
     scale = np.abs(exact).max(axis=0)
     errors = []
     for substeps in (1, 4, 16, 64):
         sim = simulate(params, n, dt, external_force=force, substeps=substeps, sensors=EXACT)
         errors.append(np.abs((sim.states - exact) / scale).max())
     for coarse, fine in zip(errors, errors[1:]):
-        assert fine < coarse / 3.0                # ~4x per 4x more sub-steps
+        assert fine < coarse / 3.0  # ~4x per 4x more sub-steps
     assert errors[-1] < 1e-2
 
 
@@ -192,6 +242,7 @@ def test_initial_state_and_reset(params):
 
 
 # -- the stage -------------------------------------------------------------------
+
 
 def test_stage_axes_are_independent(params):
     sensors = SensorModel(motor_angle_noise_std=1e-4)
@@ -210,8 +261,9 @@ def test_stage_axes_are_independent(params):
     # y with no input stays at rest; with a force it moves like its own axis
     assert all(np.array_equal(s["y"].state, np.zeros(4)) for s in quiet_y)
     alone = simulate(y_params, 200, external_force=30.0, substeps=1, sensors=EXACT)
-    np.testing.assert_allclose(np.array([s["y"].state for s in pushed_y]), alone.states,
-                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        np.array([s["y"].state for s in pushed_y]), alone.states, rtol=1e-12, atol=1e-15
+    )
     # each axis has its own noise stream
     x_noise = np.array([s["x"].motor_angle - s["x"].state[0] for s in quiet_y])
     y_noise = np.array([s["y"].motor_angle - s["y"].state[0] for s in quiet_y])
@@ -225,8 +277,12 @@ def test_stage_needs_an_axis():
 
 # -- noise -----------------------------------------------------------------------
 
-NOISY = SensorModel(quantize=False, motor_angle_noise_std=2e-3, spring_deformation_noise_std=5e-6,
-                    load_cell_noise_std=0.5)
+NOISY = SensorModel(
+    quantize=False,
+    motor_angle_noise_std=2e-3,
+    spring_deformation_noise_std=5e-6,
+    load_cell_noise_std=0.5,
+)
 
 
 def test_noise_is_seeded_and_reproducible(params):
@@ -238,22 +294,25 @@ def test_noise_is_seeded_and_reproducible(params):
         np.testing.assert_array_equal(getattr(a, column), getattr(b, column))
         np.testing.assert_array_equal(getattr(a, column), getattr(d, column))
         assert not np.array_equal(getattr(a, column), getattr(c, column))
-    np.testing.assert_array_equal(a.states, c.states)          # noise does not touch the motion
+    np.testing.assert_array_equal(a.states, c.states)  # noise does not touch the motion
 
 
 def test_noise_has_the_configured_standard_deviation(params):
     # 4000 samples: the sample std is within ~1.1 % (1 sigma) of the true one.
     sim = simulate(params, 4000, external_force=10.0, sensors=NOISY, seed=8)
-    for measured, true, std in [(sim.motor_angle, sim.states[:, 0], 2e-3),
-                                (sim.spring_deformation, sim.states[:, 1], 5e-6),
-                                (sim.load_cell, sim.external_force, 0.5)]:
+    for measured, true, std in [
+        (sim.motor_angle, sim.states[:, 0], 2e-3),
+        (sim.spring_deformation, sim.states[:, 1], 5e-6),
+        (sim.load_cell, sim.external_force, 0.5),
+    ]:
         error = measured - true
         assert np.std(error) == pytest.approx(std, rel=0.06)
         assert abs(np.mean(error)) < 4 * std / math.sqrt(error.size)
 
 
-@pytest.mark.parametrize("name", ["motor_angle_noise_std", "spring_deformation_noise_std",
-                                  "load_cell_noise_std"])
+@pytest.mark.parametrize(
+    "name", ["motor_angle_noise_std", "spring_deformation_noise_std", "load_cell_noise_std"]
+)
 @pytest.mark.parametrize("value", [-1.0, math.nan, math.inf, "0.1"])
 def test_sensor_model_refuses_bad_noise(name, value):
     with pytest.raises(ParameterError, match=f"parameter '{name}' must be a finite number >= 0"):
@@ -262,9 +321,12 @@ def test_sensor_model_refuses_bad_noise(name, value):
 
 # -- bad inputs ------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("dt", [0.0, -1e-3, math.nan, math.inf, "1e-3"])
 def test_bad_dt_is_refused(params, dt):
-    with pytest.raises(ParameterError, match="parameter 'dt' must be a finite number of seconds > 0"):
+    with pytest.raises(
+        ParameterError, match="parameter 'dt' must be a finite number of seconds > 0"
+    ):
         AxisPlant(params, dt)
     with pytest.raises(ParameterError, match="parameter 'dt'"):
         simulate(params, 10, dt)
@@ -285,8 +347,9 @@ def test_bad_sample_count_is_refused(params, n_samples):
 @pytest.mark.parametrize("signal", ["motor_torque", "external_force"])
 @pytest.mark.parametrize("value", [np.zeros(9), np.zeros(11), np.zeros((10, 2))])
 def test_arrays_of_the_wrong_length_are_refused(params, signal, value):
-    with pytest.raises(InputError, match=f"{signal} must be a number, a function of time or an "
-                                         "array of 10 samples"):
+    with pytest.raises(
+        InputError, match=f"{signal} must be a number, a function of time or an array of 10 samples"
+    ):
         simulate(params, 10, **{signal: value})
 
 
@@ -301,7 +364,9 @@ def test_functions_of_the_wrong_shape_are_refused(params, signal):
 def test_nan_signals_are_refused(params, signal, form):
     values = np.zeros(10)
     values[3] = math.nan
-    value = values if form == "array" else (lambda t: np.where(np.asarray(t) > 2.5e-3, math.nan, 0.0))
+    value = (
+        values if form == "array" else (lambda t: np.where(np.asarray(t) > 2.5e-3, math.nan, 0.0))
+    )
     with pytest.raises(InputError, match=f"{signal} contains NaN or infinite values"):
         simulate(params, 10, **{signal: value})
 
@@ -324,6 +389,7 @@ def test_initial_state_of_the_wrong_shape_is_refused(params, state):
 
 # -- end stops ------------------------------------------------------------------------
 
+
 def test_end_stops_change_nothing_away_from_them(params, rng):
     torques = rng.uniform(-0.01, 0.01, 400)
     free = AxisPlant(params, sensors=EXACT, substeps=4)
@@ -335,7 +401,8 @@ def test_end_stops_change_nothing_away_from_them(params, rng):
 
 def test_a_held_torque_drives_the_load_into_the_stop_and_it_rests_there(params):
     """A constant motor torque tau pushes the load with Nm tau (eq. 13 at rest); at rest in
-    the stop the contact spring balances it: x_l = travel + Nm tau / k."""
+    the stop the contact spring balances it: x_l = travel + Nm tau / k.
+    """
     stops = EndStops(travel_m=0.05, stiffness=2e5, damping=5e3)
     plant = AxisPlant(params, substeps=10, sensors=EXACT, end_stops=stops)
     torque = 1.23 * params.torque_constant
@@ -351,7 +418,7 @@ def test_a_held_torque_drives_the_load_into_the_stop_and_it_rests_there(params):
 def test_end_stops_only_push(params):
     stops = EndStops(travel_m=0.1)
     assert stops.force(0.12, 0.0) < 0 and stops.force(-0.12, 0.0) > 0
-    assert stops.force(0.12, -10.0) == 0.0          # leaving the stop fast: no pull
+    assert stops.force(0.12, -10.0) == 0.0  # leaving the stop fast: no pull
     assert stops.force(0.05, 3.0) == 0.0
 
 

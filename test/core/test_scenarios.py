@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 from scipy import integrate, signal
 
 from rfsea_core import ActuatorParams, ParameterError, SensorModel
-from rfsea_core.scenarios import SCENARIOS, THESIS_DRIVE, THESIS_FORCE, chirp, push, scenario, sinusoid
+from rfsea_core.scenarios import (
+    SCENARIOS,
+    THESIS_DRIVE,
+    THESIS_FORCE,
+    chirp,
+    push,
+    scenario,
+    sinusoid,
+)
 
 
 def test_sinusoid():
@@ -17,7 +24,9 @@ def test_sinusoid():
     np.testing.assert_allclose(profile(t), [0.0, 3.0, 0.0, -3.0], atol=1e-12)
 
 
-@pytest.mark.parametrize("peak, duration, start", [(12.0, 2.0, 0.2), (45.0, 0.5, 0.2), (5.0, 0.1, 0.0)])
+@pytest.mark.parametrize(
+    "peak, duration, start", [(12.0, 2.0, 0.2), (45.0, 0.5, 0.2), (5.0, 0.1, 0.0)]
+)
 def test_push_is_a_raised_cosine_bump(peak, duration, start):
     profile = push(peak, duration, start)
     t = np.linspace(start - 0.5, start + duration + 0.5, 200_001)
@@ -33,7 +42,9 @@ def test_push_is_a_raised_cosine_bump(peak, duration, start):
     assert np.abs(np.diff(values)).max() < peak * 1e-3
 
 
-@pytest.mark.parametrize("start_hz, stop_hz, duration", [(0.2, 5.0, 4.0), (0.5, 10.0, 4.0), (8.0, 1.0, 2.0)])
+@pytest.mark.parametrize(
+    "start_hz, stop_hz, duration", [(0.2, 5.0, 4.0), (0.5, 10.0, 4.0), (8.0, 1.0, 2.0)]
+)
 def test_chirp_is_a_linear_sweep(start_hz, stop_hz, duration):
     t = np.linspace(0.0, duration, 40_001)
     profile = chirp(20.0, start_hz, stop_hz, duration)
@@ -72,7 +83,9 @@ def test_thesis_scenarios_run_what_they_describe(name, drive):
     np.testing.assert_array_equal(sim.motor_angle, sim.states[:, 0])
 
 
-@pytest.mark.parametrize("name, peak, duration", [("slow_push", 12.0, 2.0), ("fast_push", 45.0, 0.5)])
+@pytest.mark.parametrize(
+    "name, peak, duration", [("slow_push", 12.0, 2.0), ("fast_push", 45.0, 0.5)]
+)
 def test_push_scenarios_peak_and_last_as_described(name, peak, duration):
     sc = scenario(name)
     t = np.arange(int(round(sc.duration_s * 1e4))) * 1e-4
@@ -80,11 +93,13 @@ def test_push_scenarios_peak_and_last_as_described(name, peak, duration):
     assert force.max() == pytest.approx(peak, rel=1e-6)
     support = t[force > 0]
     assert support[-1] - support[0] == pytest.approx(duration, abs=2e-4)
-    assert support[-1] < sc.duration_s                  # the push ends inside the record
+    assert support[-1] < sc.duration_s  # the push ends inside the record
     assert sc.motor_current is THESIS_DRIVE
 
 
-@pytest.mark.parametrize("name, start_hz, stop_hz", [("chirp", 0.2, 5.0), ("chirp_10hz", 0.5, 10.0)])
+@pytest.mark.parametrize(
+    "name, start_hz, stop_hz", [("chirp", 0.2, 5.0), ("chirp_10hz", 0.5, 10.0)]
+)
 def test_chirp_scenarios_sweep_as_described(name, start_hz, stop_hz):
     sc = scenario(name)
     t = np.linspace(0.0, sc.duration_s, 4001)
@@ -115,5 +130,7 @@ def test_every_scenario_runs():
 
 @pytest.mark.parametrize("name", ["thesis", "", "Chirp"])
 def test_unknown_scenario_is_refused(name):
-    with pytest.raises(ParameterError, match=f"unknown scenario {name!r}; choose one of thesis_no_drive"):
+    with pytest.raises(
+        ParameterError, match=f"unknown scenario {name!r}; choose one of thesis_no_drive"
+    ):
         scenario(name)

@@ -39,8 +39,15 @@ def test_a_moving_estimate_is_refused_with_its_spread():
         window.bias()
 
 
-@pytest.mark.parametrize("samples, std, name", [(1, 0.5, "tare_window"), (2.5, 0.5, "tare_window"),
-                                                (10, 0.0, "tare_max_std"), (10, math.nan, "tare_max_std")])
+@pytest.mark.parametrize(
+    "samples, std, name",
+    [
+        (1, 0.5, "tare_window"),
+        (2.5, 0.5, "tare_window"),
+        (10, 0.0, "tare_max_std"),
+        (10, math.nan, "tare_max_std"),
+    ],
+)
 def test_bad_settings_are_refused_by_name(samples, std, name):
     with pytest.raises(ParameterError, match=name):
         TareWindow(samples, std)

@@ -27,6 +27,7 @@ class Probe(Node):
         def store(msg: Any) -> None:
             with self._lock:
                 self.messages[topic].append(msg)
+
         self.create_subscription(msg_type, topic, store, sensor_qos(depth))
 
     def get(self, topic: str) -> list[Any]:

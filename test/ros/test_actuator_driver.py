@@ -15,9 +15,8 @@ from std_msgs.msg import Float64
 
 import rfsea_core
 from rfsea_ros.nodes.actuator_driver import ActuatorDriver
-from rfsea_ros.ros.transport import sensor_qos
 from rfsea_ros.nodes.sim_plant import SimPlant
-
+from rfsea_ros.ros.transport import sensor_qos
 from test.ros.conftest import call_service, wait_for
 from test.ros.probes import Probe
 
@@ -28,9 +27,21 @@ KT = PARAMS.torque_constant
 @pytest.fixture()
 def rig(graph):
     """Plant (x only, 200 Hz) + driver (unconfigured) + a probe; yields helpers."""
-    graph.add(SimPlant(parameter_overrides=[Parameter("axes", value=["x"]), Parameter("rate_hz", value=200.0)]))
-    driver = graph.add(ActuatorDriver(axis="x", node_name="actuator_driver_x", parameter_overrides=[
-        Parameter("x.limits.watchdog_timeout_s", value=0.1), Parameter("diagnostics_period_s", value=0.2)]))
+    graph.add(
+        SimPlant(
+            parameter_overrides=[Parameter("axes", value=["x"]), Parameter("rate_hz", value=200.0)]
+        )
+    )
+    driver = graph.add(
+        ActuatorDriver(
+            axis="x",
+            node_name="actuator_driver_x",
+            parameter_overrides=[
+                Parameter("x.limits.watchdog_timeout_s", value=0.1),
+                Parameter("diagnostics_period_s", value=0.2),
+            ],
+        )
+    )
     probe = graph.add(Probe())
     probe.record("/stage/x/joint_states", JointState)
     probe.record("/stage/x/hw/current_command", Float64)
@@ -40,7 +51,9 @@ def rig(graph):
     get_state = probe.create_client(GetState, "/actuator_driver_x/get_state")
 
     def transition(transition_id: int) -> None:
-        assert call_service(probe, change, ChangeState.Request(transition=Transition(id=transition_id))).success
+        assert call_service(
+            probe, change, ChangeState.Request(transition=Transition(id=transition_id))
+        ).success
 
     def state() -> int:
         return call_service(probe, get_state, GetState.Request()).current_state.id
@@ -71,17 +84,21 @@ def test_lifecycle_transitions_do_what_they_say(rig):
     driver, probe, torque, transition, state = rig
     assert state() == StateMsg.PRIMARY_STATE_UNCONFIGURED
     time.sleep(0.3)
-    assert probe.count("/stage/x/joint_states") == 0          # unconfigured: silent
+    assert probe.count("/stage/x/joint_states") == 0  # unconfigured: silent
 
     transition(Transition.TRANSITION_CONFIGURE)
     assert state() == StateMsg.PRIMARY_STATE_INACTIVE
     wait_for(lambda: probe.count("/stage/x/joint_states") > 20, 10, "joint states once configured")
     msg = probe.get("/stage/x/joint_states")[-1]
-    assert list(msg.name) == ["x_motor", "x_spring"] and len(msg.position) == 2 and len(msg.effort) == 2
+    assert (
+        list(msg.name) == ["x_motor", "x_spring"]
+        and len(msg.position) == 2
+        and len(msg.effort) == 2
+    )
     start = probe.count("/stage/x/hw/current_command")
     send_torque(torque, 0.01, 0.3)
     assert driver._commands_while_inactive > 0
-    assert set(currents_since(probe, start)) == {0.0}         # inactive: no torque
+    assert set(currents_since(probe, start)) == {0.0}  # inactive: no torque
 
     transition(Transition.TRANSITION_ACTIVATE)
     assert state() == StateMsg.PRIMARY_STATE_ACTIVE
@@ -90,8 +107,11 @@ def test_lifecycle_transitions_do_what_they_say(rig):
     applied = currents_since(probe, start)
     assert pytest.approx(0.01 / KT, rel=1e-12) in applied
     # the torque the plant applies comes back in the joint state's effort
-    wait_for(lambda: any(abs(m.effort[0] - 0.01) < 1e-12 for m in probe.get("/stage/x/joint_states")), 5,
-             "applied torque in joint_states effort")
+    wait_for(
+        lambda: any(abs(m.effort[0] - 0.01) < 1e-12 for m in probe.get("/stage/x/joint_states")),
+        5,
+        "applied torque in joint_states effort",
+    )
 
     transition(Transition.TRANSITION_DEACTIVATE)
     assert state() == StateMsg.PRIMARY_STATE_INACTIVE
@@ -104,7 +124,7 @@ def test_lifecycle_transitions_do_what_they_say(rig):
     time.sleep(0.2)
     count = probe.count("/stage/x/joint_states")
     time.sleep(0.3)
-    assert probe.count("/stage/x/joint_states") == count      # silent again
+    assert probe.count("/stage/x/joint_states") == count  # silent again
 
 
 def test_watchdog_zeroes_torque_when_commands_stop(rig):
@@ -114,13 +134,20 @@ def test_watchdog_zeroes_torque_when_commands_stop(rig):
     send_torque(torque, 0.005, 0.4)
     assert probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(0.005 / KT)
     stopped = time.monotonic()
-    wait_for(lambda: probe.get("/stage/x/hw/current_command")[-1].data == 0.0, 2, "zero current after timeout")
+    wait_for(
+        lambda: probe.get("/stage/x/hw/current_command")[-1].data == 0.0,
+        2,
+        "zero current after timeout",
+    )
     elapsed = time.monotonic() - stopped
     assert elapsed >= 0.09, "zeroed before the 0.1 s timeout"
-    status = wait_for(lambda: (s := latest_driver_status(probe)) is not None and s.level == b"\x02" and s, 3,
-                      "diagnostics ERROR")
+    status = wait_for(
+        lambda: (s := latest_driver_status(probe)) is not None and s.level == b"\x02" and s,
+        3,
+        "diagnostics ERROR",
+    )
     assert "watchdog" in status.message
-    send_torque(torque, 0.005, 0.2)                             # commands again: torque again
+    send_torque(torque, 0.005, 0.2)  # commands again: torque again
     assert probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(0.005 / KT)
 
 
@@ -132,18 +159,38 @@ def test_torque_and_current_limits_saturate_and_are_reported(rig):
     send_torque(torque, 10.0, 0.05)
     send_torque(torque, -10.0, 0.05)
     currents = currents_since(probe, 0)
-    assert max(currents) == pytest.approx(limit_torque / KT) and min(currents) == pytest.approx(-limit_torque / KT)
+    assert max(currents) == pytest.approx(limit_torque / KT) and min(currents) == pytest.approx(
+        -limit_torque / KT
+    )
     assert driver._saturations > 0
-    values = wait_for(lambda: (s := latest_driver_status(probe)) is not None and
-                      {kv.key: kv.value for kv in s.values}.get("saturations", "0") != "0" and s, 3,
-                      "saturations in diagnostics")
+    values = wait_for(
+        lambda: (
+            (s := latest_driver_status(probe)) is not None
+            and {kv.key: kv.value for kv in s.values}.get("saturations", "0") != "0"
+            and s
+        ),
+        3,
+        "saturations in diagnostics",
+    )
     assert values.level in (b"\x00", b"\x01")
 
 
 def test_travel_limit_refuses_torque_that_pushes_further_out(graph):
-    graph.add(SimPlant(parameter_overrides=[Parameter("axes", value=["x"]), Parameter("rate_hz", value=200.0)]))
-    driver = graph.add(ActuatorDriver(axis="x", node_name="actuator_driver_x", parameter_overrides=[
-        Parameter("autostart", value=True), Parameter("x.limits.travel_limit", value=0.001)]))
+    graph.add(
+        SimPlant(
+            parameter_overrides=[Parameter("axes", value=["x"]), Parameter("rate_hz", value=200.0)]
+        )
+    )
+    driver = graph.add(
+        ActuatorDriver(
+            axis="x",
+            node_name="actuator_driver_x",
+            parameter_overrides=[
+                Parameter("autostart", value=True),
+                Parameter("x.limits.travel_limit", value=0.001),
+            ],
+        )
+    )
     probe = graph.add(Probe())
     probe.record("/stage/x/joint_states", JointState)
     probe.record("/stage/x/hw/current_command", Float64)
@@ -151,9 +198,9 @@ def test_travel_limit_refuses_torque_that_pushes_further_out(graph):
     wait_for(lambda: probe.count("/stage/x/joint_states") > 5, 10, "joint states")
     send_torque(torque, 0.02, 1.0)
     position = driver._load_position
-    assert position > 0.001                                     # it moved out and past the limit
+    assert position > 0.001  # it moved out and past the limit
     assert probe.get("/stage/x/hw/current_command")[-1].data == 0.0
-    send_torque(torque, -0.02, 0.1)                             # pulling back in is allowed
+    send_torque(torque, -0.02, 0.1)  # pulling back in is allowed
     assert probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(-0.02 / KT)
 
 
@@ -174,50 +221,77 @@ def test_axis_y_from_the_command_line_is_the_y_axis(ros_context):
 
 def test_a_command_older_than_the_watchdog_timeout_is_dropped(rig):
     """The age of each command (from its source timestamp) is checked when it is taken: one
-    sent longer ago than the watchdog timeout is never applied."""
+    sent longer ago than the watchdog timeout is never applied.
+    """
     from rfsea_ros.ros.cdr import encode_float64
+
     driver, probe, torque, transition, state = rig
     transition(Transition.TRANSITION_CONFIGURE)
     transition(Transition.TRANSITION_ACTIVATE)
     now = time.time_ns()
     old = now - int(0.5e9)
     # sent long ago, received just now (a flooded transport): dropped
-    driver._on_torque_command(encode_float64(0.004), {"source_timestamp": old, "received_timestamp": now})
+    driver._on_torque_command(
+        encode_float64(0.004), {"source_timestamp": old, "received_timestamp": now}
+    )
     # sent and received long ago (this node stalled): dropped
-    driver._on_torque_command(encode_float64(0.004), {"source_timestamp": old, "received_timestamp": old})
+    driver._on_torque_command(
+        encode_float64(0.004), {"source_timestamp": old, "received_timestamp": old}
+    )
     assert driver._stale_commands == 2 and driver._commands == 0
-    driver._on_torque_command(encode_float64(0.004), {"source_timestamp": time.time_ns(),
-                                                       "received_timestamp": time.time_ns()})
+    driver._on_torque_command(
+        encode_float64(0.004),
+        {"source_timestamp": time.time_ns(), "received_timestamp": time.time_ns()},
+    )
     assert driver._commands == 1
-    wait_for(lambda: probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(0.004 / KT), 2,
-             "the fresh command applied")
+    wait_for(
+        lambda: probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(0.004 / KT),
+        2,
+        "the fresh command applied",
+    )
 
 
 def test_command_age_uses_the_source_timestamp_and_falls_back_on_reception():
     from rfsea_ros.nodes.actuator_driver import command_age_s
+
     now = 10_000_000_000
-    assert command_age_s({"source_timestamp": now - 300_000_000, "received_timestamp": now}, now) == pytest.approx(0.3)
+    assert command_age_s(
+        {"source_timestamp": now - 300_000_000, "received_timestamp": now}, now
+    ) == pytest.approx(0.3)
     # a source clock ahead of ours: the reception time
-    assert command_age_s({"source_timestamp": now + 5_000_000, "received_timestamp": now - 20_000_000},
-                         now) == pytest.approx(0.02)
+    assert command_age_s(
+        {"source_timestamp": now + 5_000_000, "received_timestamp": now - 20_000_000}, now
+    ) == pytest.approx(0.02)
     assert command_age_s({}, now) == 0.0
 
 
 def test_commands_are_kept_one_deep(rig):
     driver, *_ = rig
     from rfsea_ros.ros.transport import command_qos
+
     assert command_qos().depth == 1
     driver.trigger_configure()
-    [(subscription, _, with_info)] = [entry for entry in driver._loop._subscriptions
-                                      if entry[0].topic_name == "/stage/x/torque_command"]
+    [(subscription, _, with_info)] = [
+        entry
+        for entry in driver._loop._subscriptions
+        if entry[0].topic_name == "/stage/x/torque_command"
+    ]
     assert subscription.qos_profile.depth == 1 and with_info
 
 
 def test_the_plant_zeroes_the_current_when_its_driver_goes_quiet(graph):
     """A real drive's own watchdog: sim_plant replaces a current command older than
-    current_watchdog_s by zero (so a killed driver cannot leave the motor driven)."""
-    plant = graph.add(SimPlant(parameter_overrides=[Parameter("axes", value=["x"]), Parameter("rate_hz", value=200.0),
-                                                    Parameter("current_watchdog_s", value=0.1)]))
+    current_watchdog_s by zero (so a killed driver cannot leave the motor driven).
+    """
+    plant = graph.add(
+        SimPlant(
+            parameter_overrides=[
+                Parameter("axes", value=["x"]),
+                Parameter("rate_hz", value=200.0),
+                Parameter("current_watchdog_s", value=0.1),
+            ]
+        )
+    )
     probe = graph.add(Probe())
     current = probe.create_publisher(Float64, "/stage/x/hw/current_command", sensor_qos())
     wait_for(lambda: current.get_subscription_count() >= 1, 10, "plant subscription")

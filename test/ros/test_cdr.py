@@ -11,8 +11,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from rfsea_core.errors import SampleRejected
-from rfsea_ros.ros.cdr import JointStateDecoder, WrenchStampedEncoder
 from rfsea_ros.messages import parse_joint_state
+from rfsea_ros.ros.cdr import JointStateDecoder, WrenchStampedEncoder
 
 
 @pytest.mark.parametrize("frame_id", ["stage", "", "a", "a_much_longer_frame_name"])
@@ -20,7 +20,9 @@ def test_encoded_wrench_is_what_rclpy_deserializes(frame_id):
     rng = np.random.default_rng(3)
     encoder = WrenchStampedEncoder(frame_id)
     for _ in range(50):
-        stamp = int(rng.integers(0, 2**31 - 1)) * 1_000_000_000 + int(rng.integers(0, 1_000_000_000))
+        stamp = int(rng.integers(0, 2**31 - 1)) * 1_000_000_000 + int(
+            rng.integers(0, 1_000_000_000)
+        )
         x, y, z = rng.normal(size=3) * 100
         msg = deserialize_message(encoder.encode(stamp, x, y, z), WrenchStamped)
         assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == stamp
@@ -51,14 +53,17 @@ def test_decoder_reads_what_rclpy_serializes(names, position, velocity, effort, 
     assert got == parse_joint_state(msg, "x")
 
 
-@pytest.mark.parametrize("names,position,effort,reason", [
-    (["y_motor", "y_spring"], [1.0, 2.0], [3.0], "wrong_names"),
-    (["x_motor"], [1.0], [3.0], "wrong_names"),
-    (["x_motor", "x_spring"], [1.0], [3.0], "missing_position"),
-    (["x_motor", "x_spring"], [1.0, 2.0], [], "missing_effort"),
-    (["x_motor", "x_spring"], [math.nan, 2.0], [3.0], "not_finite"),
-    (["x_motor", "x_spring"], [1.0, 2.0], [math.inf], "not_finite"),
-])
+@pytest.mark.parametrize(
+    "names,position,effort,reason",
+    [
+        (["y_motor", "y_spring"], [1.0, 2.0], [3.0], "wrong_names"),
+        (["x_motor"], [1.0], [3.0], "wrong_names"),
+        (["x_motor", "x_spring"], [1.0], [3.0], "missing_position"),
+        (["x_motor", "x_spring"], [1.0, 2.0], [], "missing_effort"),
+        (["x_motor", "x_spring"], [math.nan, 2.0], [3.0], "not_finite"),
+        (["x_motor", "x_spring"], [1.0, 2.0], [math.inf], "not_finite"),
+    ],
+)
 def test_decoder_rejects_like_the_message_parser(names, position, effort, reason):
     msg = joint_state(names, position, [], effort)
     with pytest.raises(SampleRejected) as decoded:
@@ -76,15 +81,28 @@ def test_truncated_or_foreign_bytes_are_rejected_not_raised():
             decoder.decode(data[:cut])
         assert err.value.reason == "malformed"
     with pytest.raises(SampleRejected):
-        decoder.decode(b"\x01\x00\x00\x00" + data[4:])   # big-endian marker
+        decoder.decode(b"\x01\x00\x00\x00" + data[4:])  # big-endian marker
 
 
-@pytest.mark.parametrize("names,frame", [(["x_motor", "x_spring"], "stage"), (["y_motor_encoder", "y_spring_encoder"], ""),
-                                         (["a", "bb", "ccc"], "f")])
+@pytest.mark.parametrize(
+    "names,frame",
+    [
+        (["x_motor", "x_spring"], "stage"),
+        (["y_motor_encoder", "y_spring_encoder"], ""),
+        (["a", "bb", "ccc"], "f"),
+    ],
+)
 def test_encoded_joint_state_is_what_rclpy_deserializes(names, frame):
     from rfsea_ros.ros.cdr import JointStateEncoder
+
     encoder = JointStateEncoder(names, frame)
-    msg = deserialize_message(encoder.encode(1_234_000_000_567, (1.5, -2.5), (3.25, 4.0)), JointState)
+    msg = deserialize_message(
+        encoder.encode(1_234_000_000_567, (1.5, -2.5), (3.25, 4.0)), JointState
+    )
     assert list(msg.name) == names and msg.header.frame_id == frame
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1234, 567)
-    assert list(msg.position) == [1.5, -2.5] and list(msg.velocity) == [] and list(msg.effort) == [3.25, 4.0]
+    assert (
+        list(msg.position) == [1.5, -2.5]
+        and list(msg.velocity) == []
+        and list(msg.effort) == [3.25, 4.0]
+    )

@@ -1,5 +1,6 @@
 """Each node executable, found the way `ros2 run` finds it in a colcon install, runs in its own process
-over real DDS and shuts down cleanly on Ctrl-C."""
+over real DDS and shuts down cleanly on Ctrl-C.
+"""
 
 from __future__ import annotations
 
@@ -16,16 +17,16 @@ from std_msgs.msg import Float64
 import rfsea_core
 from rfsea_core.scenarios import scenario
 from rfsea_ros.bag.simulated import write_simulation_bag
-from test.workspace import ros2run_resolve, sourced_environment
-
 from test.ros.conftest import wait_for
 from test.ros.probes import Probe
+from test.workspace import ros2run_resolve, sourced_environment
 
 
 class Process:
     def __init__(self, env, path, *args):
-        self.popen = subprocess.Popen([str(path), *args], env=env, stdout=subprocess.PIPE,
-                                      stderr=subprocess.STDOUT, text=True)
+        self.popen = subprocess.Popen(
+            [str(path), *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
 
     def stop(self) -> tuple[int, str]:
         if self.popen.poll() is None:
@@ -68,12 +69,29 @@ def test_sim_plant_driver_and_estimator_as_separate_processes(run, graph):
     probe.record("/stage/x/joint_states", JointState)
     probe.record("/stage/x/external_force", WrenchStamped)
     probe.record("/stage/x/torque_command", Float64)
-    plant = run("sim_plant", "--ros-args", "-p", "axes:=[x]", "-p", "rate_hz:=200.0", "-p", "profile:=thesis")
+    plant = run(
+        "sim_plant",
+        "--ros-args",
+        "-p",
+        "axes:=[x]",
+        "-p",
+        "rate_hz:=200.0",
+        "-p",
+        "profile:=thesis",
+    )
     driver = run("actuator_driver", "--ros-args", "-p", "axis:=x", "-p", "autostart:=true")
-    estimator = run("force_estimator", "--ros-args", "-p", "axes:=[x]", "-p", "sample_interval_s:=0.005")
+    estimator = run(
+        "force_estimator", "--ros-args", "-p", "axes:=[x]", "-p", "sample_interval_s:=0.005"
+    )
     torque = run("torque_profile", "--ros-args", "-p", "axes:=[x]", "-p", "rate_hz:=200.0")
-    wait_for(lambda: probe.count("/stage/x/external_force") > 100, 30, "estimates from the process graph")
-    wait_for(lambda: probe.count("/stage/x/torque_command") > 10, 30, "torque commands from torque_profile")
+    wait_for(
+        lambda: probe.count("/stage/x/external_force") > 100, 30, "estimates from the process graph"
+    )
+    wait_for(
+        lambda: probe.count("/stage/x/torque_command") > 10,
+        30,
+        "torque commands from torque_profile",
+    )
     wait_for(lambda: "actuator_driver_x" in probe.get_node_names(), 10, "the driver in the graph")
     for process in (torque, estimator, driver, plant):
         stopped_cleanly(process)
@@ -93,12 +111,24 @@ def test_bag_player_plays_a_bag_into_the_graph(run, graph, tmp_path):
     probe = graph.add(Probe())
     probe.record("/stage/x/joint_states", JointState)
     from rosgraph_msgs.msg import Clock
+
     probe.record("/clock", Clock)
-    player = run("bag_player", "--ros-args", "-p", f"bag:={bag}", "-p", "rate:=2.0", "-p", "wait_for_subscribers:=1")
-    wait_for(lambda: probe.count("/stage/x/joint_states") == 300, 30, "every joint state of the bag")
+    player = run(
+        "bag_player",
+        "--ros-args",
+        "-p",
+        f"bag:={bag}",
+        "-p",
+        "rate:=2.0",
+        "-p",
+        "wait_for_subscribers:=1",
+    )
+    wait_for(
+        lambda: probe.count("/stage/x/joint_states") == 300, 30, "every joint state of the bag"
+    )
     out, _ = player.popen.communicate(timeout=30)
     assert player.popen.returncode == 0, out
-    assert "900 messages played" in out   # joint states, load cell, applied force
+    assert "900 messages played" in out  # joint states, load cell, applied force
     assert probe.count("/clock") > 10
     first = probe.get("/stage/x/joint_states")[0]
     assert first.position[1] == sim["x"].spring_deformation[0]
@@ -110,8 +140,17 @@ def _shorten(result, n):
 
 SIGNALLED = {
     "sim_plant": ("--ros-args", "-p", "axes:=[x]", "-p", "rate_hz:=200.0"),
-    "actuator_driver": ("--ros-args", "-p", "axis:=x", "-p", "autostart:=true", "-p", "estimator:=kalman",
-                        "-p", "sample_interval_s:=0.005"),
+    "actuator_driver": (
+        "--ros-args",
+        "-p",
+        "axis:=x",
+        "-p",
+        "autostart:=true",
+        "-p",
+        "estimator:=kalman",
+        "-p",
+        "sample_interval_s:=0.005",
+    ),
     "force_estimator": ("--ros-args", "-p", "axes:=[x]"),
     "torque_profile": ("--ros-args", "-p", "axes:=[x]", "-p", "rate_hz:=200.0"),
     "stage": ("--ros-args", "-p", "duration_s:=0.0", "-p", "rate_hz:=250.0"),
@@ -122,7 +161,8 @@ SIGNALLED = {
 @pytest.mark.parametrize("executable", list(SIGNALLED))
 def test_every_executable_stops_cleanly_on_sigint_and_sigterm(run, graph, executable, signum):
     """Started as ros2 run would, running, then signalled: exit status 0 within 15 s, no
-    traceback, no process left.  A driver's last current command is zero."""
+    traceback, no process left.  A driver's last current command is zero.
+    """
     probe = graph.add(Probe(f"probe_{executable}_{signum.name}".lower()))
     probe.record("/stage/x/hw/current_command", Float64)
     probe.record("/stage/x/torque_command", Float64)
@@ -132,7 +172,11 @@ def test_every_executable_stops_cleanly_on_sigint_and_sigterm(run, graph, execut
     alive = "/stage/x/torque_command" if executable == "torque_profile" else "/diagnostics"
     wait_for(lambda: probe.count(alive) > 0, 30, f"{executable} running")
     if executable == "actuator_driver":
-        wait_for(lambda: probe.count("/stage/x/hw/current_command") > 10, 30, "the driver commanding the plant")
+        wait_for(
+            lambda: probe.count("/stage/x/hw/current_command") > 10,
+            30,
+            "the driver commanding the plant",
+        )
     process.popen.send_signal(signum)
     try:
         out, _ = process.popen.communicate(timeout=15)

@@ -11,7 +11,6 @@ from sensor_msgs.msg import JointState
 
 import rfsea_core
 from rfsea_ros.nodes.stage import build_stage
-
 from test.ros.conftest import wait_for
 from test.ros.probes import Probe, stamp_ns
 
@@ -35,8 +34,14 @@ CONTRACT = {
 
 
 def test_running_stage_keeps_the_topic_contract(graph):
-    values = {"axes": ["x", "y"], "rate_hz": RATE, "profile": "thesis", "profile_period_s": 0.0,
-              "observer": "kalman", "drive": True}
+    values = {
+        "axes": ["x", "y"],
+        "rate_hz": RATE,
+        "profile": "thesis",
+        "profile_period_s": 0.0,
+        "observer": "kalman",
+        "drive": True,
+    }
     probe = Probe()
     for axis in "xy":
         probe.record(f"/stage/{axis}/joint_states", JointState)
@@ -56,8 +61,12 @@ def test_running_stage_keeps_the_topic_contract(graph):
         assert name in topics, f"{name} missing from the graph"
         assert msgtype in topics[name], f"{name} has types {topics[name]}"
 
-    snapshot = {topic: probe.get(topic) for topic in list(probe.messages)}   # outputs first, then inputs
-    snapshot.update({f"/stage/{a}/joint_states": probe.get(f"/stage/{a}/joint_states") for a in "xy"})
+    snapshot = {
+        topic: probe.get(topic) for topic in list(probe.messages)
+    }  # outputs first, then inputs
+    snapshot.update(
+        {f"/stage/{a}/joint_states": probe.get(f"/stage/{a}/joint_states") for a in "xy"}
+    )
     for axis, other in (("x", "y"), ("y", "x")):
         joints = snapshot[f"/stage/{axis}/joint_states"]
         stamps = np.array([stamp_ns(m) for m in joints])
@@ -66,7 +75,7 @@ def test_running_stage_keeps_the_topic_contract(graph):
         for m in joints:
             assert list(m.name) == [f"{axis}_motor", f"{axis}_spring"]
             assert len(m.position) == 2 and len(m.effort) == 2
-            assert m.effort[1] == PARAMS.spring_stiffness * m.position[1]   # N = N/m * m
+            assert m.effort[1] == PARAMS.spring_stiffness * m.position[1]  # N = N/m * m
         by_stamp = {stamp_ns(m): m for m in joints}
         # the motor angle is whole encoder counts: 2 pi / 20000 rad
         counts = np.array([m.position[0] for m in joints]) / PARAMS.motor_angle_quantum
@@ -78,14 +87,21 @@ def test_running_stage_keeps_the_topic_contract(graph):
                 assert m.header.frame_id == "stage"
                 assert stamp_ns(m) in by_stamp, "an output whose stamp is no joint state's"
                 assert getattr(m.wrench.force, other) == 0.0 and m.wrench.force.z == 0.0
-        spring = {stamp_ns(m): m.wrench.force.x if axis == "x" else m.wrench.force.y
-                  for m in snapshot[f"/stage/{axis}/spring_force"]}
+        spring = {
+            stamp_ns(m): m.wrench.force.x if axis == "x" else m.wrench.force.y
+            for m in snapshot[f"/stage/{axis}/spring_force"]
+        }
         for s, value in spring.items():
             assert value == by_stamp[s].effort[1]
         # live physics: the estimate follows the load cell, the spring force does not
-        truth = {stamp_ns(m): getattr(m.wrench.force, axis) for m in snapshot[f"/stage/{axis}/load_cell"]}
-        estimate = {stamp_ns(m): getattr(m.wrench.force, axis) for m in snapshot[f"/stage/{axis}/external_force"]}
-        common = sorted(set(truth) & set(estimate) & set(spring))[int(0.5 * RATE):]
+        truth = {
+            stamp_ns(m): getattr(m.wrench.force, axis) for m in snapshot[f"/stage/{axis}/load_cell"]
+        }
+        estimate = {
+            stamp_ns(m): getattr(m.wrench.force, axis)
+            for m in snapshot[f"/stage/{axis}/external_force"]
+        }
+        common = sorted(set(truth) & set(estimate) & set(spring))[int(0.5 * RATE) :]
         assert len(common) > 0.5 * RATE
         est_err = np.sqrt(np.mean([(estimate[s] - truth[s]) ** 2 for s in common]))
         spring_err = np.sqrt(np.mean([(spring[s] - truth[s]) ** 2 for s in common]))
@@ -104,9 +120,20 @@ def test_running_stage_keeps_the_topic_contract(graph):
     for driver in stage.drivers:
         stats = driver.estimation.stats
         assert stats.received == driver._readings and stats.accepted == stats.received
-        assert driver._readings >= stage.plant.samples - 5   # (the last few may be on their way)
+        assert driver._readings >= stage.plant.samples - 5  # (the last few may be on their way)
 
-    expected = {"rfsea sim_plant", "rfsea actuator x", "rfsea actuator y", "rfsea force_estimator x",
-                "rfsea force_estimator y"}
-    wait_for(lambda: expected <= {status.name for array in probe.get("/diagnostics") for status in array.status},
-             10, "diagnostics from every node")
+    expected = {
+        "rfsea sim_plant",
+        "rfsea actuator x",
+        "rfsea actuator y",
+        "rfsea force_estimator x",
+        "rfsea force_estimator y",
+    }
+    wait_for(
+        lambda: (
+            expected
+            <= {status.name for array in probe.get("/diagnostics") for status in array.status}
+        ),
+        10,
+        "diagnostics from every node",
+    )

@@ -6,7 +6,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import get_typestore, Stores
+from rosbags.typesys import Stores, get_typestore
 
 
 def read_all(path: Path) -> dict[str, list]:
@@ -14,7 +14,9 @@ def read_all(path: Path) -> dict[str, list]:
     out: dict[str, list] = defaultdict(list)
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         for connection, timestamp, rawdata in reader.messages():
-            out[connection.topic].append((timestamp, reader.deserialize(rawdata, connection.msgtype)))
+            out[connection.topic].append(
+                (timestamp, reader.deserialize(rawdata, connection.msgtype))
+            )
     return dict(out)
 
 

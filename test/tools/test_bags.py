@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 
 from rfsea_ros.bag.replay import replay
-
 from test.tools.bagread import read_all, stamp_ns
 
 BAGS = Path(__file__).resolve().parents[2] / "bags"
@@ -22,7 +21,7 @@ def test_bag_has_the_documented_topics_and_length(name):
     assert set(messages) == {"/stage/x/joint_states", "/stage/x/load_cell", "/stage/applied_force"}
     assert all(len(v) == LENGTHS[name] for v in messages.values())
     first = messages["/stage/x/joint_states"][0][1]
-    assert stamp_ns(first) == 1_767_225_600 * 1_000_000_000     # 2026-01-01T00:00:00Z
+    assert stamp_ns(first) == 1_767_225_600 * 1_000_000_000  # 2026-01-01T00:00:00Z
 
 
 def test_replaying_the_thesis_bag_shows_what_the_readme_says(tmp_path):
@@ -33,10 +32,27 @@ def test_replaying_the_thesis_bag_shows_what_the_readme_says(tmp_path):
 
 
 def test_bags_are_reproducible_from_the_documented_command(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "rfsea_ros.cli", "simulate", "thesis_drive", "fast_push",
-                             "--axes", "x", "-o", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rfsea_ros.cli",
+            "simulate",
+            "thesis_drive",
+            "fast_push",
+            "--axes",
+            "x",
+            "-o",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     for name in LENGTHS:
         made, committed = read_all(tmp_path / name), read_all(BAGS / name)
         for topic in committed:
-            assert [(t, repr(m)) for t, m in made[topic]] == [(t, repr(m)) for t, m in committed[topic]], topic
+            assert [(t, repr(m)) for t, m in made[topic]] == [
+                (t, repr(m)) for t, m in committed[topic]
+            ], topic

@@ -1,5 +1,6 @@
 """Data is sacred: rfsea replay never harms its input, never leaves half a bag, refuses in one line
-before it reads anything, and writes bags as rosbag2 names them."""
+before it reads anything, and writes bags as rosbag2 names them.
+"""
 
 from __future__ import annotations
 
@@ -16,25 +17,32 @@ import pytest
 import yaml
 
 import rfsea_core
-from rfsea_ros.bag.errors import BagError
 from rfsea_core.errors import ParameterError
 from rfsea_core.scenarios import scenario
-from rfsea_ros.bag.writer import BagOutput
+from rfsea_ros.bag.errors import BagError
 from rfsea_ros.bag.replay import replay
 from rfsea_ros.bag.simulated import write_simulation_bag
-
+from rfsea_ros.bag.writer import BagOutput
 from test.tools.bagread import read_all
 
 
 def fingerprint(path: Path) -> dict[str, str]:
     """Every file under a path and the hash of its bytes."""
-    return {str(p.relative_to(path)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(path.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(path)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(path.rglob("*"))
+        if p.is_file()
+    }
 
 
 def run_cli(*args: str, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rfsea_ros.cli", *args], capture_output=True, text=True,
-                          timeout=120, **kwargs)
+    return subprocess.run(
+        [sys.executable, "-m", "rfsea_ros.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        **kwargs,
+    )
 
 
 def one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
@@ -55,13 +63,19 @@ def guarded_bag(sim_bag):
 
 # -- outputs that would harm the input ---------------------------------------------------
 
-@pytest.mark.parametrize("where, message", [
-    (lambda bag: bag, "is the input bag"),
-    (lambda bag: bag.parent, "contains the input bag"),
-    (lambda bag: bag / "sub", "lies inside the input bag"),
-    (lambda bag: next(bag.glob("*.mcap")), "lies inside the input bag"),
-])
-def test_an_output_that_is_contains_or_lies_inside_the_input_is_refused(guarded_bag, where, message):
+
+@pytest.mark.parametrize(
+    "where, message",
+    [
+        (lambda bag: bag, "is the input bag"),
+        (lambda bag: bag.parent, "contains the input bag"),
+        (lambda bag: bag / "sub", "lies inside the input bag"),
+        (lambda bag: next(bag.glob("*.mcap")), "lies inside the input bag"),
+    ],
+)
+def test_an_output_that_is_contains_or_lies_inside_the_input_is_refused(
+    guarded_bag, where, message
+):
     with pytest.raises(BagError, match=message):
         replay(guarded_bag, where(guarded_bag), overwrite=True)
 
@@ -96,18 +110,22 @@ def test_an_unwritable_or_missing_output_directory_is_refused_before_reading(tmp
     missing_input = tmp_path / "not_there"
     with pytest.raises(BagError, match="output directory .* does not exist"):
         replay(missing_input, tmp_path / "nowhere" / "out")
-    monkeypatch.setattr(os, "access", lambda path, mode: False)     # (root may write anywhere)
+    monkeypatch.setattr(os, "access", lambda path, mode: False)  # (root may write anywhere)
     with pytest.raises(BagError, match="is not writable"):
         replay(missing_input, tmp_path / "out")
 
 
 def test_parameters_are_checked_before_the_bag_is_read(tmp_path, sim_bag, monkeypatch):
     import rfsea_ros.bag.replay as module
+
     def never(*args, **kwargs):
         raise AssertionError("the bag was read before the parameters were checked")
+
     monkeypatch.setattr(module, "read_stage_bag", never)
     bad = tmp_path / "bad.yaml"
-    bad.write_text("/**:\n  ros__parameters:\n    x:\n      load_mass: -3.0\n    y:\n      load_mass: 27.0\n")
+    bad.write_text(
+        "/**:\n  ros__parameters:\n    x:\n      load_mass: -3.0\n    y:\n      load_mass: 27.0\n"
+    )
     with pytest.raises(ParameterError, match="load_mass"):
         replay(sim_bag, tmp_path / "out", params_file=bad)
     with pytest.raises(ParameterError, match="force_bandwidth_hz"):
@@ -120,23 +138,34 @@ def test_parameters_are_checked_before_the_bag_is_read(tmp_path, sim_bag, monkey
 def test_binary_and_directory_parameter_files_are_one_line_errors(sim_bag, tmp_path):
     binary = tmp_path / "params.bin"
     binary.write_bytes(bytes(range(256)) * 4)
-    one_line_error(run_cli("replay", str(sim_bag), "-o", str(tmp_path / "out"), "--params", str(binary)),
-                   "not a text file")
-    one_line_error(run_cli("replay", str(sim_bag), "-o", str(tmp_path / "out"), "--params", str(tmp_path)),
-                   "is a directory")
+    one_line_error(
+        run_cli("replay", str(sim_bag), "-o", str(tmp_path / "out"), "--params", str(binary)),
+        "not a text file",
+    )
+    one_line_error(
+        run_cli("replay", str(sim_bag), "-o", str(tmp_path / "out"), "--params", str(tmp_path)),
+        "is a directory",
+    )
 
 
 @pytest.mark.parametrize("corruption", ["garbage", "truncated", "wrong_count", "empty"])
 def test_a_corrupt_metadata_file_is_a_one_line_error(sim_bag, tmp_path, corruption):
     metadata = sim_bag / "metadata.yaml"
     text = metadata.read_text()
-    metadata.write_text({"garbage": "\x00\x01 not yaml: [", "truncated": text[: len(text) // 3],
-                         "wrong_count": text.replace("version: 9", "version: 999"), "empty": ""}[corruption])
+    metadata.write_text(
+        {
+            "garbage": "\x00\x01 not yaml: [",
+            "truncated": text[: len(text) // 3],
+            "wrong_count": text.replace("version: 9", "version: 999"),
+            "empty": "",
+        }[corruption]
+    )
     one_line_error(run_cli("replay", str(sim_bag), "-o", str(tmp_path / "out")), "cannot read bag")
     assert not (tmp_path / "out").exists()
 
 
 # -- what is written, and what is left after an interrupt ------------------------------------
+
 
 def test_data_files_are_named_as_rosbag2_names_them(guarded_bag, tmp_path):
     out = tmp_path / "estimated"
@@ -146,7 +175,9 @@ def test_data_files_are_named_as_rosbag2_names_them(guarded_bag, tmp_path):
     assert info["relative_file_paths"] == ["estimated_0.mcap"]
     assert [f["path"] for f in info["files"]] == ["estimated_0.mcap"]
     assert read_all(out)["/stage/x/external_force"]
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "a hidden temporary was left"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], (
+        "a hidden temporary was left"
+    )
     sqlite = tmp_path / "as_sqlite"
     replay(guarded_bag, sqlite, storage="sqlite3")
     assert (sqlite / "as_sqlite_0.db3").is_file()
@@ -158,17 +189,21 @@ def test_the_committed_example_bags_are_named_as_rosbag2_names_them():
         assert {p.name for p in bag.iterdir()} == {f"{bag.name}_0.mcap", "metadata.yaml"}, bag
 
 
-def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(guarded_bag, tmp_path, monkeypatch):
+def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(
+    guarded_bag, tmp_path, monkeypatch
+):
     out = tmp_path / "out"
     replay(guarded_bag, out)
     old = fingerprint(out)
     import rfsea_ros.bag.replay as module
+
     original = module.BagWriter.write
 
     def failing(self, topic, timestamp, msg):
         if topic == "/stage/external_force":
             raise OSError(28, "No space left on device")
         return original(self, topic, timestamp, msg)
+
     monkeypatch.setattr(module.BagWriter, "write", failing)
     with pytest.raises(OSError, match="No space left"):
         replay(guarded_bag, out, overwrite=True)
@@ -177,8 +212,9 @@ def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(guarded_ba
 
 
 def test_a_partial_left_by_a_killed_run_is_cleaned_by_the_next(guarded_bag, tmp_path):
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                          text=True).stdout.strip()
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    ).stdout.strip()
     stale = tmp_path / f".out.rfsea-partial-{dead}"
     (stale / "out").mkdir(parents=True)
     replay(guarded_bag, tmp_path / "out")
@@ -190,24 +226,53 @@ def long_bag(tmp_path_factory):
     """Two axes for 20 s: long enough for a replay to be interrupted half way."""
     params = rfsea_core.ActuatorParams()
     sc = scenario("thesis_drive")
-    results = {axis: rfsea_core.simulate(params, 20000, 1e-3, motor_torque=lambda t: params.torque_constant
-                                         * sc.motor_current(t), external_force=sc.external_force, substeps=1,
-                                         seed=i) for i, axis in enumerate("xy")}
-    return write_simulation_bag(tmp_path_factory.mktemp("long") / "long", results, {"x": params, "y": params})
+    results = {
+        axis: rfsea_core.simulate(
+            params,
+            20000,
+            1e-3,
+            motor_torque=lambda t: params.torque_constant * sc.motor_current(t),
+            external_force=sc.external_force,
+            substeps=1,
+            seed=i,
+        )
+        for i, axis in enumerate("xy")
+    }
+    return write_simulation_bag(
+        tmp_path_factory.mktemp("long") / "long", results, {"x": params, "y": params}
+    )
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_an_interrupt_leaves_no_partial_directory_and_the_input_intact(long_bag, tmp_path, signum):
     before = fingerprint(long_bag)
-    process = subprocess.Popen([sys.executable, "-m", "rfsea_ros.cli", "replay", str(long_bag), "-o",
-                                str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rfsea_ros.cli",
+            "replay",
+            str(long_bag),
+            "-o",
+            str(tmp_path / "out"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 60
-    while not list(tmp_path.glob(".out.rfsea-partial-*")) and process.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)               # writing has begun: the worst moment
+    while (
+        not list(tmp_path.glob(".out.rfsea-partial-*"))
+        and process.poll() is None
+        and time.monotonic() < deadline
+    ):
+        time.sleep(0.02)  # writing has begun: the worst moment
     process.send_signal(signum)
     _, err = process.communicate(timeout=60)
     assert process.returncode == (130 if signum == signal.SIGINT else 143), err
-    messages = [line for line in err.strip().splitlines() if not line.startswith(("reading:", "writing:"))]
+    messages = [
+        line for line in err.strip().splitlines() if not line.startswith(("reading:", "writing:"))
+    ]
     assert len(messages) == 1 and "interrupted" in messages[0] and "Traceback" not in err, err
     assert list(tmp_path.iterdir()) == []
     assert fingerprint(long_bag) == before
@@ -222,7 +287,9 @@ def test_bag_output_checks_have_no_side_effects(tmp_path):
 
 def test_simulated_bags_write_no_nan(tmp_path):
     params = rfsea_core.ActuatorParams()
-    bag = write_simulation_bag(tmp_path / "sim", {"x": scenario("fast_push").run(params)}, {"x": params})
+    bag = write_simulation_bag(
+        tmp_path / "sim", {"x": scenario("fast_push").run(params)}, {"x": params}
+    )
     for topic, messages in read_all(bag).items():
         for _, msg in messages:
             values = list(getattr(msg, "position", [])) + list(getattr(msg, "effort", []))

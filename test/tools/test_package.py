@@ -13,6 +13,7 @@ from test.workspace import PACKAGE, REPO, ros2run_resolve, sourced_environment
 def console_scripts() -> list[str]:
     """Executables declared in setup.py (read independently of setuptools)."""
     import ast
+
     tree = ast.parse((REPO / "setup.py").read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Dict):
@@ -24,6 +25,7 @@ def console_scripts() -> list[str]:
 
 def test_package_xml_is_valid_for_catkin_pkg():
     from catkin_pkg.package import parse_package
+
     package = parse_package(str(REPO / "package.xml"))
     package.validate()
     assert package.name == PACKAGE
@@ -43,10 +45,18 @@ def test_colcon_installs_the_ament_index_marker_and_share_files(workspace):
 def test_every_executable_is_found_the_way_ros2_run_finds_it_and_starts(workspace, executable):
     env = sourced_environment(workspace)
     path = ros2run_resolve(env, PACKAGE, executable)
-    result = subprocess.run([str(path), "--help"], env=env, capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [str(path), "--help"], env=env, capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0, result.stderr
     assert "usage" in result.stdout.lower()
     # it ran the installed copy, not the source tree
-    probe = subprocess.run([sys.executable, "-c", "import rfsea_core, rfsea_ros; print(rfsea_core.__file__)"],
-                           env=env, capture_output=True, text=True, timeout=60, cwd=workspace)
+    probe = subprocess.run(
+        [sys.executable, "-c", "import rfsea_core, rfsea_ros; print(rfsea_core.__file__)"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=workspace,
+    )
     assert str(workspace / "install") in probe.stdout, probe.stdout + probe.stderr

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-
 import subprocess
 import sys
 
@@ -13,12 +12,16 @@ import pytest
 import rfsea_core
 from rfsea_ros.bag.errors import BagError
 from rfsea_ros.bag.replay import replay
-
 from test.tools.bagread import read_all, stamp_ns
 from test.tools.conftest import DT, write_joint_states
 
-ESTIMATE_TOPICS = {"/stage/x/external_force", "/stage/y/external_force", "/stage/x/spring_force",
-                   "/stage/y/spring_force", "/stage/external_force"}
+ESTIMATE_TOPICS = {
+    "/stage/x/external_force",
+    "/stage/y/external_force",
+    "/stage/x/spring_force",
+    "/stage/y/spring_force",
+    "/stage/external_force",
+}
 
 
 def test_output_has_every_input_topic_and_one_estimate_per_joint_state(sim_bag, tmp_path):
@@ -41,18 +44,27 @@ def test_output_has_every_input_topic_and_one_estimate_per_joint_state(sim_bag, 
                 assert msg.wrench.torque.x == msg.wrench.torque.y == msg.wrench.torque.z == 0.0
 
 
-def test_estimates_equal_the_core_batch_observer_on_the_same_samples(sim_bag, tmp_path, simulated, params):
+def test_estimates_equal_the_core_batch_observer_on_the_same_samples(
+    sim_bag, tmp_path, simulated, params
+):
     out = tmp_path / "out"
     replay(sim_bag, out, observer="kalman")
     after = read_all(out)
     for axis in "xy":
         sim = simulated[axis]
         expected = rfsea_core.make_observer("kalman", params, DT).run(
-            sim.motor_angle, sim.spring_deformation, sim.motor_torque)
-        got = np.array([getattr(m.wrench.force, axis) for _, m in after[f"/stage/{axis}/external_force"]])
+            sim.motor_angle, sim.spring_deformation, sim.motor_torque
+        )
+        got = np.array(
+            [getattr(m.wrench.force, axis) for _, m in after[f"/stage/{axis}/external_force"]]
+        )
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
-        spring = np.array([getattr(m.wrench.force, axis) for _, m in after[f"/stage/{axis}/spring_force"]])
-        np.testing.assert_allclose(spring, params.spring_stiffness * sim.spring_deformation, atol=1e-9)
+        spring = np.array(
+            [getattr(m.wrench.force, axis) for _, m in after[f"/stage/{axis}/spring_force"]]
+        )
+        np.testing.assert_allclose(
+            spring, params.spring_stiffness * sim.spring_deformation, atol=1e-9
+        )
 
 
 def test_combined_topic_has_one_message_per_stamp_with_both_axes(sim_bag, tmp_path):
@@ -86,8 +98,9 @@ def test_sqlite3_input_and_output(sim_bag, tmp_path):
     replay(sqlite_out, again)
     assert list(again.glob("*.mcap"))
     first, second = read_all(sqlite_out), read_all(again)
-    assert [m.wrench.force.x for _, m in first["/stage/x/external_force"]] == \
-           [m.wrench.force.x for _, m in second["/stage/x/external_force"]]
+    assert [m.wrench.force.x for _, m in first["/stage/x/external_force"]] == [
+        m.wrench.force.x for _, m in second["/stage/x/external_force"]
+    ]
 
 
 def test_replaying_a_replayed_bag_replaces_the_estimates(sim_bag, tmp_path):
@@ -110,24 +123,31 @@ def test_existing_output_is_refused_unless_overwrite(sim_bag, tmp_path):
         replay(sim_bag, sim_bag, overwrite=True)
 
 
-def test_bad_samples_are_counted_and_get_outputs_that_repeat_the_last_good_one(tmp_path, params, epoch):
+def test_bad_samples_are_counted_and_get_outputs_that_repeat_the_last_good_one(
+    tmp_path, params, epoch
+):
     """A bad sample with a sane stamp repeats the last good estimate and spring force; a
-    duplicate stamp gets no output: no output holds a NaN and every topic's stamps increase."""
+    duplicate stamp gets no output: no output holds a NaN and every topic's stamps increase.
+    """
     rows = [(epoch + k * 1_000_000, 0.0, 0.0, 0.0) for k in range(20)]
-    rows[5] = (rows[5][0], float("nan"), 0.0, 0.0)                  # NaN
-    rows[8] = (rows[7][0], 0.0, 0.0, 0.0)                           # duplicate stamp
-    rows[11] = (rows[11][0], 0.0, 0.0, 0.0, None, [])               # no effort
-    rows[14] = (rows[14][0], 0.0, math.inf, 0.0, ["a", "b"])       # wrong names (and an infinity)
+    rows[5] = (rows[5][0], float("nan"), 0.0, 0.0)  # NaN
+    rows[8] = (rows[7][0], 0.0, 0.0, 0.0)  # duplicate stamp
+    rows[11] = (rows[11][0], 0.0, 0.0, 0.0, None, [])  # no effort
+    rows[14] = (rows[14][0], 0.0, math.inf, 0.0, ["a", "b"])  # wrong names (and an infinity)
     bag = write_joint_states(tmp_path / "bad", "x", rows, params.spring_stiffness)
     report = replay(bag, tmp_path / "out")
-    assert report.axes["x"].rejected == {"not_finite": 1, "duplicate_stamp": 1,
-                                         "missing_effort": 1, "wrong_names": 1}
+    assert report.axes["x"].rejected == {
+        "not_finite": 1,
+        "duplicate_stamp": 1,
+        "missing_effort": 1,
+        "wrong_names": 1,
+    }
     out = read_all(tmp_path / "out")
     for topic in ("/stage/x/external_force", "/stage/x/spring_force", "/stage/external_force"):
         messages = [m for _, m in out[topic]]
         stamps = [stamp_ns(m) for m in messages]
-        assert len(messages) == 19, topic                          # all but the duplicate
-        assert stamps == sorted(set(stamps))                        # strictly increasing
+        assert len(messages) == 19, topic  # all but the duplicate
+        assert stamps == sorted(set(stamps))  # strictly increasing
         assert rows[8][0] == rows[7][0] and stamps.count(rows[7][0]) == 1
         assert all(math.isfinite(m.wrench.force.x) for m in messages)
     forces = {stamp_ns(m): m.wrench.force.x for _, m in out["/stage/x/external_force"]}
@@ -140,20 +160,28 @@ def test_bad_samples_are_counted_and_get_outputs_that_repeat_the_last_good_one(t
 def test_stamp_jumps_are_reported_and_later_samples_keep_their_order(tmp_path, params, epoch):
     hour = 3600 * 1_000_000_000
     rows = [(epoch + k * 1_000_000, 0.0, 0.0, 0.0) for k in range(10)]
-    rows += [(epoch + hour + k * 1_000_000, 0.0, 0.0, 0.0) for k in range(10)]     # an hour later
-    rows += [(epoch + k * 1_000_000 + 500_000, 0.0, 0.0, 0.0) for k in range(5)]   # back to the start
-    logged = [epoch + k * 1_000_000 for k in range(len(rows))]      # the recorder's clock ran on
-    bag = write_joint_states(tmp_path / "jumps", "x", rows, params.spring_stiffness, log_times=logged)
+    rows += [(epoch + hour + k * 1_000_000, 0.0, 0.0, 0.0) for k in range(10)]  # an hour later
+    rows += [
+        (epoch + k * 1_000_000 + 500_000, 0.0, 0.0, 0.0) for k in range(5)
+    ]  # back to the start
+    logged = [epoch + k * 1_000_000 for k in range(len(rows))]  # the recorder's clock ran on
+    bag = write_joint_states(
+        tmp_path / "jumps", "x", rows, params.spring_stiffness, log_times=logged
+    )
     report = replay(bag, tmp_path / "out")
     table = report.table()
     assert "jump forward by 3599.991 s after joint state 9" in table
-    assert "jump back by 3600.0" in table and "5 joint states before the previous stamp have no output" in table
+    assert (
+        "jump back by 3600.0" in table
+        and "5 joint states before the previous stamp have no output" in table
+    )
     stamps = [stamp_ns(m) for _, m in read_all(tmp_path / "out")["/stage/x/external_force"]]
     assert len(stamps) == 20 and stamps == sorted(stamps)
 
 
 def test_bag_without_joint_states_names_the_topics_present(tmp_path, sim_bag):
     from rfsea_ros.bag.writer import BagWriter
+
     path = tmp_path / "other"
     with BagWriter(path) as writer:
         writer.add_topic("/chatter", "std_msgs/msg/String")
@@ -164,8 +192,9 @@ def test_bag_without_joint_states_names_the_topics_present(tmp_path, sim_bag):
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rfsea_ros.cli", *args], capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "rfsea_ros.cli", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_cli_replay_success_and_one_line_errors(sim_bag, tmp_path):
@@ -176,26 +205,64 @@ def test_cli_replay_success_and_one_line_errors(sim_bag, tmp_path):
     for args, message in [
         (("replay", str(sim_bag), "-o", str(tmp_path / "out")), "exists; pass --overwrite"),
         (("replay", str(tmp_path / "missing"), "-o", str(tmp_path / "o2")), "input bag not found"),
-        (("replay", str(sim_bag), "-o", str(tmp_path / "o3"), "--params", str(tmp_path / "nope.yaml")),
-         "parameter file not found"),
-        (("replay", str(sim_bag), "-o", str(tmp_path / "o4"), "--observer", "lfo", "--force-bandwidth-hz", "5"),
-         "applies to kalman and smoother only"),
-        (("replay", str(sim_bag), "-o", str(tmp_path / "o5"), "--cutoff-hz", "900", "--observer", "lfo"),
-         "Nyquist"),
+        (
+            (
+                "replay",
+                str(sim_bag),
+                "-o",
+                str(tmp_path / "o3"),
+                "--params",
+                str(tmp_path / "nope.yaml"),
+            ),
+            "parameter file not found",
+        ),
+        (
+            (
+                "replay",
+                str(sim_bag),
+                "-o",
+                str(tmp_path / "o4"),
+                "--observer",
+                "lfo",
+                "--force-bandwidth-hz",
+                "5",
+            ),
+            "applies to kalman and smoother only",
+        ),
+        (
+            (
+                "replay",
+                str(sim_bag),
+                "-o",
+                str(tmp_path / "o5"),
+                "--cutoff-hz",
+                "900",
+                "--observer",
+                "lfo",
+            ),
+            "Nyquist",
+        ),
     ]:
         result = run_cli(*args)
         assert result.returncode == 1, (args, result.stderr)
         assert message in result.stderr
         assert "Traceback" not in result.stderr
-        lines = [line for line in result.stderr.strip().splitlines()
-                 if not line.startswith(("reading:", "writing:"))]   # progress lines
+        lines = [
+            line
+            for line in result.stderr.strip().splitlines()
+            if not line.startswith(("reading:", "writing:"))
+        ]  # progress lines
         assert len(lines) == 1, lines
 
 
 def test_cli_replay_with_params_file(sim_bag, tmp_path):
     params_file = tmp_path / "p.yaml"
-    params_file.write_text("/**:\n  ros__parameters:\n    x: {load_mass: 30.0}\n    y: {load_mass: 30.0}\n")
-    ok = run_cli("replay", str(sim_bag), "-o", str(tmp_path / "out"), "--params", str(params_file), "-q")
+    params_file.write_text(
+        "/**:\n  ros__parameters:\n    x: {load_mass: 30.0}\n    y: {load_mass: 30.0}\n"
+    )
+    ok = run_cli(
+        "replay", str(sim_bag), "-o", str(tmp_path / "out"), "--params", str(params_file), "-q"
+    )
     assert ok.returncode == 0, ok.stderr
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    x: {load_mas: 30.0}\n")
