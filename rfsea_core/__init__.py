@@ -8,9 +8,9 @@ Pure Python (numpy/scipy); no ROS imports.  The stable API::
     forces = obs.run(theta_m, x_s, tau_m)            # or stamps_ns=...
 """
 
-from rfsea_core.errors import InputError, ParameterError, RfseaError, SampleRejected
-from rfsea_core.factory import OBSERVER_KINDS, make_observer
-from rfsea_core.kalman import (
+from .errors import InputError, ParameterError, RfseaError, SampleRejected
+from .factory import OBSERVER_KINDS, make_observer
+from .kalman import (
     KalmanDesign,
     KalmanObserver,
     ObserverHealth,
@@ -18,16 +18,16 @@ from rfsea_core.kalman import (
     kalman_observer,
     thesis_kalman_observer,
 )
-from rfsea_core.model import (
+from .model import (
     StateSpace,
     continuous_state_space,
     discretize_zoh,
     load_position_per_torque,
     transfer_functions,
 )
-from rfsea_core.observers import LinearObserver, ObserverRecord, RecentSamples, load_force_observer
-from rfsea_core.params import ActuatorParams, load_params
-from rfsea_core.plant import (
+from .observers import LinearObserver, ObserverRecord, RecentSamples, load_force_observer
+from .params import ActuatorParams, load_params
+from .plant import (
     AxisPlant,
     EndStops,
     SensorModel,

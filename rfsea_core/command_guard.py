@@ -11,8 +11,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from rfsea_core.errors import ParameterError
-from rfsea_core.validation import positive_number
+from .errors import ParameterError
+from .validation import positive_number
 
 #: Description and unit of every drive-limit parameter.
 LIMIT_DOCS: dict[str, str] = {
@@ -80,18 +80,19 @@ class CommandGuard:
 
     @property
     def max_torque(self) -> float:
-        """The largest torque magnitude applied: the torque limit or the current limit's torque, N m."""
+        """The largest torque magnitude applied, N m (torque or current limit)."""
         return min(self.limits.torque_limit, self.limits.current_limit * self.torque_constant)
 
     def command(self, torque: float, now_s: float) -> bool:
-        """Record a torque request (N m) received at steady-clock time ``now_s``; True if it saturates."""
+        """Record a torque request, N m, sent at steady time ``now_s``; True if it saturates."""
         self._requested = float(torque) if math.isfinite(torque) else 0.0
         self._last_command_s = now_s
         return abs(self._requested) > self.max_torque
 
     def reset(self, now_s: float | None = None) -> None:
-        """Forget the last request (deactivation), or arm the watchdog from ``now_s`` (activation):
-        then no command within the timeout counts as the commands having stopped.
+        """Forget the last request (deactivation), or arm the watchdog from ``now_s`` (activation).
+
+        Once armed, no command within the timeout counts as the commands having stopped.
         """
         self._requested = 0.0
         self._last_command_s = None

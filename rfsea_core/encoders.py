@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rfsea_core.params import ActuatorParams
-from rfsea_core.validation import positive_integer, positive_number
+from .params import ActuatorParams
+from .validation import positive_integer, positive_number
 
 #: Description and unit of every encoder-geometry parameter.
 ENCODER_DOCS: dict[str, str] = {

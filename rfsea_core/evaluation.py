@@ -7,9 +7,9 @@ from typing import Mapping, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from rfsea_core.factory import make_observer
-from rfsea_core.params import ActuatorParams
-from rfsea_core.plant import SimulationResult
+from .factory import make_observer
+from .params import ActuatorParams
+from .plant import SimulationResult
 
 #: Samples left out of RMS figures at the start of a run (observer start-up), s.
 SETTLE_S = 0.2
@@ -52,6 +52,8 @@ def estimate_all(
 
 
 class Comparison(NamedTuple):
+    """Every estimate of one record (by :data:`COMPARED` name) and its RMS error, N."""
+
     estimates: dict[str, NDArray[np.float64]]
     rms: dict[str, float]
 

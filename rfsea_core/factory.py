@@ -4,16 +4,17 @@ from __future__ import annotations
 
 from typing import Any, Union
 
-from rfsea_core.errors import ParameterError
-from rfsea_core.kalman import KalmanObserver, RtsSmoother, kalman_observer, thesis_kalman_observer
-from rfsea_core.observers import LinearObserver, load_force_observer
-from rfsea_core.params import ActuatorParams
+from .errors import ParameterError
+from .kalman import KalmanObserver, RtsSmoother, kalman_observer, thesis_kalman_observer
+from .observers import LinearObserver, load_force_observer
+from .params import ActuatorParams
 
 Observer = Union[LinearObserver, KalmanObserver, RtsSmoother]
 
 #: Observer names and what they are.
 OBSERVER_KINDS = {
-    "kalman": "Kalman observer, double-integrated-random-walk force, tuned by force_bandwidth_hz (default)",
+    "kalman": "Kalman observer, double-integrated random-walk force, one knob: force_bandwidth_hz "
+    "(default)",
     "kalman_thesis": "the thesis's Kalman observer: constant force, hand-set Q (5) and R (2)",
     "lfo": "load force observer with the Q-filter (cutoff_hz), full spring dynamics",
     "lfo_thesis": "load force observer neglecting the spring part's motion, as the thesis suggests",

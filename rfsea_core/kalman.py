@@ -3,10 +3,12 @@
 The state is the axis's mechanical state augmented with a model of the
 external force (eq. 27)::
 
-    x = [theta_m, x_s, theta_m', x_s', d_l]                force_model="constant"  (thesis)
-    x = [theta_m, x_s, theta_m', x_s', d_l, d_l']          force_model="integrated_random_walk"
-    x = [theta_m, x_s, theta_m', x_s', d_l, d_l', d_l'']   force_model="double_integrated_random_walk"
-                                                           (the default of :func:`kalman_observer`)
+    force_model="constant" (the thesis):
+        x = [theta_m, x_s, theta_m', x_s', d_l]
+    force_model="integrated_random_walk":
+        x = [theta_m, x_s, theta_m', x_s', d_l, d_l']
+    force_model="double_integrated_random_walk" (the default of kalman_observer):
+        x = [theta_m, x_s, theta_m', x_s', d_l, d_l', d_l'']
 
 measured y = [theta_m, x_s], input u = tau_m.  The matrices come from
 :func:`rfsea_core.model.continuous_state_space` (not from the thesis's printed
@@ -46,19 +48,18 @@ a time-varying Kalman filter that carries its covariance, with a fast path:
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field
 from functools import cached_property
 from operator import mul
-from typing import Literal, NamedTuple, Sequence
+from typing import Any, Literal, NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from rfsea_core.errors import ParameterError, RfseaError, SampleRejected
-from rfsea_core.model import continuous_state_space, zoh
-from rfsea_core.observers import (
+from .errors import ParameterError, RfseaError, SampleRejected
+from .model import continuous_state_space, zoh
+from .observers import (
     RESTART,
     IntervalGrid,
     ObserverRecord,
@@ -67,9 +68,10 @@ from rfsea_core.observers import (
     check_sample,
     run_streaming,
 )
-from rfsea_core.params import ActuatorParams
-from rfsea_core.validation import (
+from .params import ActuatorParams
+from .validation import (
     check_interval,
+    is_real,
     non_negative_number,
     non_negative_values,
     positive_integer,
@@ -94,6 +96,14 @@ _VELOCITY_SCALE_FREQUENCY = 2.0 * math.pi * 10.0
 #: Measurement noise floor, expressed as a force standard deviation [N]: keeps the
 #: design regular when the quanta and noise are configured to zero.
 _MEASUREMENT_FLOOR_N = 1e-3
+
+#: A matrix or vector of floats.
+Matrix = NDArray[np.float64]
+
+#: What a forward pass records per accepted sample, for the smoother:
+#: (interval_ns or None at a start, predicted state, prior covariance or None if settled,
+#: posterior state, posterior covariance or None if settled).
+Step = tuple[int | None, list[float] | None, Matrix | None, list[float], Matrix | None]
 
 #: Index of the force d_l in every state vector.
 FORCE = 4
@@ -204,6 +214,7 @@ class KalmanDesign:
 
     @property
     def n_states(self) -> int:
+        """Number of states: the four mechanical ones and the force model's."""
         return 4 + FORCE_MODEL_ORDER[self.force_model]
 
     # -- scaled continuous model -----------------------------------------
@@ -233,7 +244,7 @@ class KalmanDesign:
         r = np.maximum(r, np.diag([floor, floor]))
         return ScaledModel(a_scaled, b_scaled, c, q, r)
 
-    def discrete_input(self, interval: float) -> tuple[NDArray, NDArray]:
+    def discrete_input(self, interval: float) -> tuple[Matrix, Matrix]:
         """(Ad, Bd) over ``interval`` seconds, zero-order-hold input (:func:`rfsea_core.model.zoh`).
 
         A zero interval (stamps closer than the interval grid's resolution) is
@@ -244,7 +255,7 @@ class KalmanDesign:
             return np.eye(self.n_states), np.zeros((self.n_states, 1))
         return zoh(model.A, model.B, interval)
 
-    def discrete_scaled(self, interval: float) -> tuple[NDArray, NDArray, NDArray]:
+    def discrete_scaled(self, interval: float) -> tuple[Matrix, Matrix, Matrix]:
         """(Ad, Bd, Qd) over ``interval`` seconds: ZOH input, Van Loan noise integral.
 
         The Van Loan block is used for Qd only, with the noise normalised
@@ -266,16 +277,16 @@ class KalmanDesign:
         return ad, bd, 0.5 * (qd + qd.T)
 
     def steady_state(self, interval: float | None = None) -> SteadyState:
-        """Steady-state gain and covariances for samples ``interval`` apart (default: the nominal dt)."""
+        """Steady-state gain and covariances for samples ``interval`` apart (default dt)."""
         ad, _, qd = self.discrete_scaled(self.dt if interval is None else interval)
         c, r = self._continuous.C, self._continuous.R
         try:
-            prior = linalg.solve_discrete_are(ad.T, c.T, qd, r)
+            riccati = linalg.solve_discrete_are(ad.T, c.T, qd, r)
         except (np.linalg.LinAlgError, ValueError) as err:
             raise ParameterError(
                 f"Kalman design failed ({err}); check 'process_noise' and 'measurement_noise'"
             ) from err
-        prior = 0.5 * (prior + prior.T)
+        prior: Matrix = np.asarray(0.5 * (riccati + riccati.T), dtype=np.float64)
         gain, posterior = measurement_update(prior, c, r)
         return SteadyState(gain, prior, posterior)
 
@@ -316,9 +327,11 @@ class KalmanDesign:
         return Transition(ad, b_previous, b_current, lost_shapes, lost_independent, m - 1)
 
     def initial_covariance(self, initial_std_n: float) -> NDArray[np.float64]:
-        """Covariance of a (re)start (scaled): the readings' own variance for the positions,
-        ``initial_std_n`` for the velocities and the force, a tenth of it for the force's
-        derivatives (a human force changes by tens of newtons in tenths of a second).
+        """Covariance of a (re)start, scaled.
+
+        The readings' own variance for the positions, ``initial_std_n`` for the
+        velocities and the force, a tenth of it for the force's derivatives (a
+        human force changes by tens of newtons in tenths of a second).
 
         Every scaled state is a force (N), so one spread serves velocities and force alike.
         """
@@ -334,7 +347,7 @@ def _float_rows(matrix: NDArray[np.float64]) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(float(v) for v in row) for row in matrix)
 
 
-def measurement_update(prior: NDArray, c: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+def measurement_update(prior: Matrix, c: Matrix, r: Matrix) -> tuple[Matrix, Matrix]:
     """(gain, posterior) of a Kalman update from a prior covariance (Joseph form, symmetrized)."""
     gain = prior @ c.T @ np.linalg.inv(c @ prior @ c.T + r)
     i_kc = np.eye(prior.shape[0]) - gain @ c
@@ -406,6 +419,7 @@ class IntervalModel(NamedTuple):
 
     @property
     def lost_ticks(self) -> int:
+        """Samples lost within the interval (0 without a gap)."""
         return self.transition.lost_ticks
 
 
@@ -423,6 +437,7 @@ class FastRows(NamedTuple):
     gain_spring: tuple[float, ...]  # K[:, 1]
 
     def predict(self, x: list[float], previous_torque: float) -> list[float]:
+        """The predicted state from the posterior ``x`` and the torque held over the interval."""
         augmented = x + [previous_torque]
         forces = x[FORCE:]
         return [sum(map(mul, row, augmented)) for row in self.mechanics] + [
@@ -501,9 +516,7 @@ class KalmanObserver:
         interval_resolution_s: float = 1e-5,
     ) -> None:
         check_observer_timing(design.dt, reset_after_s, interval_resolution_s)
-        if isinstance(settled_tolerance, bool) or not (
-            isinstance(settled_tolerance, numbers.Real) and 0.0 <= settled_tolerance < 1.0
-        ):
+        if not (is_real(settled_tolerance) and 0.0 <= settled_tolerance < 1.0):
             raise ParameterError(
                 f"parameter 'settled_tolerance' must be in [0, 1), got {settled_tolerance!r}"
             )
@@ -540,7 +553,7 @@ class KalmanObserver:
         self._nominal_fast = self._fast_rows(self.grid.nominal_key)
         self._s_inverse = (float(s_inverse[0, 0]), float(s_inverse[0, 1]), float(s_inverse[1, 1]))
         self.outliers = self.restarts = self.bridged_gaps = 0
-        self.recorder: list | None = None
+        self.recorder: list[Step] | None = None
         self.reset()
 
     # -- state -----------------------------------------------------------------
@@ -655,9 +668,9 @@ class KalmanObserver:
         y_angle, y_spring = motor_angle * self._scale_angle, spring_deformation * self._scale_spring
         try:
             if self._covariance is None and self._band_ns[0] <= interval <= self._band_ns[1]:
-                self._fast_step(interval, y_angle, y_spring)
+                x = self._fast_step(x, interval, y_angle, y_spring)
             else:
-                self._full_step(interval, y_angle, y_spring, motor_torque)
+                x = self._full_step(x, interval, y_angle, y_spring, motor_torque)
         except SampleRejected:
             self.outliers += 1
             self._outlier_run += 1
@@ -673,16 +686,18 @@ class KalmanObserver:
         self.clock.accept(stamp_ns, interval)
         self._track_torque(motor_torque, interval)
         self._previous_torque = motor_torque
-        self.estimate = self._x[FORCE]
+        self.estimate = x[FORCE]
         return self.estimate
 
-    def _fast_step(self, interval_ns: int, y_angle: float, y_spring: float) -> None:
-        """The steady-state filter over an interval within the jitter band (covariance stays steady)."""
+    def _fast_step(
+        self, x: list[float], interval_ns: int, y_angle: float, y_spring: float
+    ) -> list[float]:
+        """The steady-state filter over an interval in the jitter band (its covariance stays)."""
         if interval_ns == self.grid.nominal_ns:
             rows = self._nominal_fast
         else:
             rows = self._fast_between(interval_ns)
-        predicted = rows.predict(self._x, self._previous_torque)
+        predicted = rows.predict(x, self._previous_torque)
         nu_angle, nu_spring = y_angle - predicted[0], y_spring - predicted[1]
         s00, s01, s11 = self._s_inverse
         nis = (
@@ -691,20 +706,21 @@ class KalmanObserver:
             + s11 * nu_spring * nu_spring
         )
         self._gate_reading(nis)
-        self._x = [
+        self._x = x = [
             p + ka * nu_angle + ks * nu_spring
             for p, ka, ks in zip(predicted, rows.gain_angle, rows.gain_spring)
         ]
         if self.recorder is not None:
-            self.recorder.append((interval_ns, predicted, None, list(self._x), None))
+            self.recorder.append((interval_ns, predicted, None, list(x), None))
+        return x
 
     def _full_step(
-        self, interval_ns: int, y_angle: float, y_spring: float, motor_torque: float
-    ) -> None:
-        """A Kalman step with the full covariance (after gaps, restarts and outliers, until settled)."""
+        self, x: list[float], interval_ns: int, y_angle: float, y_spring: float, motor_torque: float
+    ) -> list[float]:
+        """A Kalman step with the full covariance (after gaps, restarts, outliers)."""
         model, fused = self._model_between(interval_ns)
         covariance = self.steady.posterior if self._covariance is None else self._covariance
-        predicted = fused.dot(np.array(self._x + [self._previous_torque, motor_torque]))
+        predicted = fused.dot(np.array(x + [self._previous_torque, motor_torque]))
         a = model.transition.A
         prior = a.dot(covariance).dot(a.T)
         prior += model.process_noise
@@ -723,7 +739,7 @@ class KalmanObserver:
         )
         self._gate_reading(nis)
         gain = prior[:, :2].dot(np.array([[i00, i01], [i01, i11]]))
-        self._x = (predicted + gain.dot(np.array([nu_angle, nu_spring]))).tolist()
+        self._x = x = (predicted + gain.dot(np.array([nu_angle, nu_spring]))).tolist()
         # Joseph form with C = [I 0]: (I - K C) P- (I - K C)' + K R K'
         reduced = prior - gain.dot(prior[:2, :])
         posterior = reduced - reduced[:, :2].dot(gain.T) + (gain * self._r_diagonal).dot(gain.T)
@@ -743,10 +759,11 @@ class KalmanObserver:
                     interval_ns,
                     predicted.tolist(),
                     prior,
-                    list(self._x),
+                    list(x),
                     None if settled else posterior,
                 )
             )
+        return x
 
     def _gate_reading(self, nis: float) -> None:
         """Accept a reading or raise SampleRejected("outlier"); keep the running innovation ratio.
@@ -929,7 +946,7 @@ class KalmanObserver:
         motor_torque: ArrayLike,
         stamps_ns: ArrayLike | None = None,
     ) -> ObserverRecord:
-        """As :meth:`run`, with the standard deviation and the rejected samples (:class:`ObserverRecord`)."""
+        """As :meth:`run`, with the std and the rejected samples (an ObserverRecord)."""
         columns, stamps = validated_columns(
             motor_angle, spring_deformation, motor_torque, stamps_ns
         )
@@ -945,7 +962,7 @@ def kalman_observer(
     force_model: ForceModel = "double_integrated_random_walk",
     motor_angle_noise_std: float = 0.0,
     spring_deformation_noise_std: float = 0.0,
-    **options: float,
+    **options: Any,
 ) -> KalmanObserver:
     """The default observer: a double-integrated random walk for the force, physically tuned.
 
@@ -979,7 +996,7 @@ def thesis_kalman_observer(
     *,
     process_noise: Sequence[float] = THESIS_PROCESS_NOISE,
     measurement_noise: Sequence[float] = THESIS_MEASUREMENT_NOISE,
-    **options: float,
+    **options: Any,
 ) -> KalmanObserver:
     """The thesis's observer: constant-force model, 5 + 2 hand-set intensities.
 
@@ -1020,6 +1037,7 @@ class RtsSmoother:
         self.dt = forward.dt
 
     def update(self, *args: object, **kwargs: object) -> float:
+        """Refused: a smoother needs the whole record (:meth:`run`)."""
         raise RfseaError(
             "the smoother needs the whole record: call run() on arrays (use 'kalman' for streaming)"
         )
@@ -1043,7 +1061,8 @@ class RtsSmoother:
     ) -> ObserverRecord:
         """As :meth:`run`, with the rejected samples (the std is NaN: not computed)."""
         forward = self.forward
-        forward.recorder = steps = []
+        steps: list[Step] = []
+        forward.recorder = steps
         try:
             record = forward.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns)
         finally:
@@ -1058,8 +1077,8 @@ class RtsSmoother:
         return ObserverRecord(force, np.full(force.shape, np.nan), record.accepted)
 
 
-def smooth_states(forward: KalmanObserver, steps: list) -> NDArray[np.float64]:
-    """RTS backward pass over the steps a forward pass recorded; smoothed scaled states, one row per step.
+def smooth_states(forward: KalmanObserver, steps: list[Step]) -> NDArray[np.float64]:
+    """RTS backward pass over a forward pass's recorded steps: smoothed scaled states, one per step.
 
     Each step is ``(interval_ns, predicted, prior, posterior_x, posterior)``:
     ``interval_ns`` None at a (re)start, ``prior``/``posterior`` None where
@@ -1069,7 +1088,7 @@ def smooth_states(forward: KalmanObserver, steps: list) -> NDArray[np.float64]:
     states = np.array([step[3] for step in steps]) if n else np.zeros((0, forward.design.n_states))
     smoothed = states.copy()
     steady_posterior = forward.steady.posterior
-    gains: dict[int, NDArray] = {}
+    gains: dict[int, Matrix] = {}
     for k in range(n - 2, -1, -1):
         interval_ns, predicted, prior, _, _ = steps[k + 1]
         if interval_ns is None:

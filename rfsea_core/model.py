@@ -17,15 +17,15 @@ positive towards +x_l; at rest Ks x_s = d_l).
 from __future__ import annotations
 
 import math
-import numbers
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
-from rfsea_core.errors import InputError
-from rfsea_core.params import ActuatorParams
+from .errors import InputError
+from .params import ActuatorParams
+from .validation import is_real
 
 #: Names of the state, input and output vectors of :func:`continuous_state_space`.
 STATE_NAMES = ("motor_angle", "spring_deformation", "motor_velocity", "spring_velocity")
@@ -106,11 +106,7 @@ def zoh(
     The matrix exponential of the augmented matrix [[A, B], [0, 0]] dt; the
     one discretization of the package (plant, observers).
     """
-    if (
-        isinstance(dt, bool)
-        or not isinstance(dt, numbers.Real)
-        or not (dt > 0.0 and math.isfinite(dt))
-    ):
+    if not (is_real(dt) and dt > 0.0 and math.isfinite(dt)):
         raise InputError(f"sample interval must be > 0 s and finite, got {dt!r}")
     n, m = b.shape
     augmented = np.zeros((n + m, n + m))
@@ -121,7 +117,7 @@ def zoh(
 
 
 def discretize_zoh(system: StateSpace, dt: float) -> StateSpace:
-    """Exact zero-order-hold discretization of a :class:`StateSpace` over ``dt`` seconds (:func:`zoh`).
+    """Exact zero-order-hold discretization of a :class:`StateSpace` over ``dt`` s (:func:`zoh`).
 
     x[k+1] = Ad x[k] + Bd u[k] is exact for inputs held over each interval.
     """
@@ -134,7 +130,7 @@ def mechanical_energy(params: ActuatorParams, state: ArrayLike) -> NDArray[np.fl
     x = np.asarray(state, dtype=float)
     velocities = x[..., 2:4]
     kinetic = 0.5 * np.einsum("...i,ij,...j->...", velocities, mass_matrix(params), velocities)
-    return kinetic + 0.5 * params.spring_stiffness * x[..., 1] ** 2
+    return np.asarray(kinetic + 0.5 * params.spring_stiffness * x[..., 1] ** 2, dtype=np.float64)
 
 
 class TransferFunctions(NamedTuple):
@@ -210,7 +206,9 @@ class PolesZeros(NamedTuple):
 
 
 def load_position_per_torque(params: ActuatorParams) -> PolesZeros:
-    """x_l / tau_m of eqs. (19)-(23)::
+    """Load position per motor torque, x_l / tau_m, of eqs. (19)-(23).
+
+    ::
 
         x_l / tau_m = Nm^-1 (Ms s^2 + Bs s + Ks) / (a1 s^4 + a2 s^3 + a3 s^2 + a4 s)
 
@@ -234,4 +232,5 @@ def load_position_per_torque(params: ActuatorParams) -> PolesZeros:
     a4 = bl * ks / n**2 + bm * ks
     numerator = np.trim_zeros(np.array([ms, bs, ks]) / n, "f")
     denominator = np.array([a1, a2, a3, a4, 0.0])
-    return PolesZeros(numerator, denominator, np.roots(numerator), np.roots(denominator))
+    zeros = np.roots(numerator).astype(np.complex128)
+    return PolesZeros(numerator, denominator, zeros, np.roots(denominator).astype(np.complex128))

@@ -27,7 +27,7 @@ What every observer shares (this module):
 The load force observer is a fixed linear filter, :class:`LinearObserver`,
 in the discrete state-space form::
 
-    f_k = C z_k + D w_k,    z_{k+1} = A z_k + B w_k,    w_k = [theta_m_k, x_s_k, tau_m_{k-1}, tau_m_k]
+    f_k = C z_k + D w_k,   z_{k+1} = A z_k + B w_k,   w_k = [theta_m_k, x_s_k, tau_{k-1}, tau_k]
 
 fused into one matrix so that a streamed sample costs one small
 matrix-vector product in plain Python floats (cheaper than numpy at this
@@ -38,16 +38,15 @@ well and have a step of their own.
 from __future__ import annotations
 
 import math
-import numbers
 from operator import mul
 from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rfsea_core.errors import ParameterError, SampleRejected
-from rfsea_core.params import ActuatorParams
-from rfsea_core.validation import check_interval, validated_columns
+from .errors import ParameterError, SampleRejected
+from .params import ActuatorParams
+from .validation import check_interval, is_real, validated_columns
 
 _INF = math.inf
 
@@ -67,7 +66,7 @@ PLAUSIBLE_MOTOR_TORQUE = 1e4  # N m
 
 
 def check_sample(motor_angle: float, spring_deformation: float, motor_torque: float) -> None:
-    """Raise :class:`SampleRejected` for a non-finite (``not_finite``) or absurd (``implausible``) sample."""
+    """Raise SampleRejected for a non-finite (``not_finite``) or absurd value (``implausible``)."""
     if not (
         -PLAUSIBLE_MOTOR_ANGLE <= motor_angle <= PLAUSIBLE_MOTOR_ANGLE
         and -PLAUSIBLE_SPRING_DEFORMATION <= spring_deformation <= PLAUSIBLE_SPRING_DEFORMATION
@@ -96,7 +95,7 @@ class ObserverRecord(NamedTuple):
 
 
 class IntervalGrid:
-    """Sample intervals on a grid: linear up to :data:`LINEAR_GRID_LIMIT` nominal intervals, geometric beyond.
+    """Sample intervals on a grid, linear to LINEAR_GRID_LIMIT nominal intervals, geometric beyond.
 
     Grid point ``k`` of the linear part is ``k * resolution_ns``; beyond it,
     neighbouring points are :data:`LOG_GRID_RATIO` apart.  An observer caches
@@ -160,6 +159,7 @@ class SampleClock:
         self.last_ns: int | None = None
 
     def advance(self, stamp_ns: int | None) -> int:
+        """The interval to a new sample's stamp, ns, or :data:`RESTART` (see the class)."""
         last = self.last_ns
         if stamp_ns is None or last is None:
             return self.nominal_ns
@@ -176,6 +176,7 @@ class SampleClock:
         return interval
 
     def accept(self, stamp_ns: int | None, interval_ns: int) -> None:
+        """Record the stamp of a sample that was used."""
         if stamp_ns is not None:
             self.last_ns = stamp_ns
         elif self.last_ns is not None:
@@ -185,18 +186,11 @@ class SampleClock:
 def check_observer_timing(dt: float, reset_after_s: float, interval_resolution_s: float) -> None:
     """The timing settings every observer takes, checked together."""
     check_interval(dt)
-    if not (
-        isinstance(reset_after_s, numbers.Real)
-        and not isinstance(reset_after_s, bool)
-        and math.isfinite(reset_after_s)
-        and reset_after_s > dt
-    ):
+    if not (is_real(reset_after_s) and math.isfinite(reset_after_s) and reset_after_s > dt):
         raise ParameterError(
             f"parameter 'reset_after_s' must exceed dt = {dt} s, got {reset_after_s!r}"
         )
-    if not (
-        isinstance(interval_resolution_s, (int, float)) and 1e-9 <= interval_resolution_s <= dt
-    ):
+    if not (is_real(interval_resolution_s) and 1e-9 <= interval_resolution_s <= dt):
         raise ParameterError(
             "parameter 'interval_resolution_s' must be between 1 ns and dt, "
             f"got {interval_resolution_s!r}"
@@ -259,11 +253,11 @@ class RecentSamples:
         return len(self._samples)
 
     def samples(self) -> list[tuple[float, float, float, int | None]]:
-        """The kept samples, oldest first: (motor_angle, spring_deformation, motor_torque, stamp_ns)."""
+        """The kept samples, oldest first: (angle, deformation, torque, stamp)."""
         return list(self._samples)
 
     def warm(self, observer: "Streaming") -> float:
-        """Reset ``observer`` and feed it every kept sample; returns its estimate after the last (NaN if none)."""
+        """Reset ``observer``, feed it every kept sample; its last estimate (NaN if none)."""
         observer.reset()
         for motor_angle, spring_deformation, motor_torque, stamp_ns in self._samples:
             try:
@@ -281,9 +275,11 @@ class Streaming(Protocol):
     estimate: float
 
     @property
-    def estimate_std(self) -> float: ...
+    def estimate_std(self) -> float:
+        """Standard deviation of the last estimate, N (NaN if unknown)."""
 
-    def reset(self) -> None: ...
+    def reset(self) -> None:
+        """Forget all samples."""
 
     def update(
         self,
@@ -291,7 +287,8 @@ class Streaming(Protocol):
         spring_deformation: float,
         motor_torque: float,
         stamp_ns: int | None = None,
-    ) -> float: ...
+    ) -> float:
+        """Use one sample; the external-force estimate at it, N."""
 
 
 class Discretization(NamedTuple):
@@ -405,7 +402,7 @@ class LinearObserver:
         motor_torque: float,
         stamp_ns: int | None,
     ) -> float:
-        """Initialize as if the sample, its torque included, had been held for ever (filter at rest)."""
+        """Initialize as if the sample, its torque included, had been held for ever (at rest)."""
         d = self._nominal
         w = np.array([motor_angle, spring_deformation, motor_torque, motor_torque])
         z = np.linalg.solve(np.eye(d.A.shape[0]) - d.A, d.B @ w)
@@ -457,7 +454,7 @@ class LinearObserver:
         motor_torque: ArrayLike,
         stamps_ns: ArrayLike | None = None,
     ) -> ObserverRecord:
-        """As :meth:`run`, with the standard deviation and the rejected samples (:class:`ObserverRecord`)."""
+        """As :meth:`run`, with the std and the rejected samples (an ObserverRecord)."""
         columns, stamps = validated_columns(
             motor_angle, spring_deformation, motor_torque, stamps_ns
         )

@@ -20,12 +20,16 @@ agree on every number.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
-from rfsea_core.errors import ParameterError
-from rfsea_core.validation import finite_number
+from .errors import ParameterError
+from .validation import finite_number
+
+if TYPE_CHECKING:
+    from yaml import SafeLoader
 
 AXES = ("x", "y")
 
@@ -192,7 +196,7 @@ def read_parameter_file(path: str | Path) -> dict[str, Any]:
     except OSError as err:
         raise ParameterError(f"cannot read parameter file {path}: {err.strerror}") from err
     try:
-        document = yaml.load(text, Loader=_RclLikeLoader)
+        document = yaml.load(text, Loader=_rcl_like_loader())
     except yaml.YAMLError as err:
         where = getattr(err, "problem_mark", None)
         at = f" (line {where.line + 1}, column {where.column + 1})" if where is not None else ""
@@ -208,7 +212,9 @@ def read_parameter_file(path: str | Path) -> dict[str, Any]:
     return merged
 
 
-def _collect_sections(node: Mapping[str, Any], prefix: str, out: list, path: Path) -> None:
+def _collect_sections(
+    node: Mapping[str, Any], prefix: str, out: list[tuple[str, Mapping[str, Any]]], path: Path
+) -> None:
     """Append (name, parameters) of every ``ros__parameters`` section under ``node``."""
     for name, body in node.items():
         full = f"{prefix}/{str(name).strip('/')}" if prefix else str(name)
@@ -235,7 +241,9 @@ def _has_section(node: Mapping[str, Any]) -> bool:
     )
 
 
-def _rcl_like_loader() -> type:
+@functools.cache
+def _rcl_like_loader() -> type[SafeLoader]:
+    """The YAML loader, built on first use (``import rfsea_core`` stays free of yaml)."""
     import re
 
     import yaml
@@ -249,20 +257,6 @@ def _rcl_like_loader() -> type:
         list("-+0123456789."),
     )
     return Loader
-
-
-class _LazyLoader:
-    """Builds the YAML loader class on first use (keeps ``import rfsea_core`` free of yaml)."""
-
-    _cls: type | None = None
-
-    def __call__(self, stream: Any) -> Any:
-        if _LazyLoader._cls is None:
-            _LazyLoader._cls = _rcl_like_loader()
-        return _LazyLoader._cls(stream)
-
-
-_RclLikeLoader = _LazyLoader()
 
 
 def load_params(path: str | Path | None = None, axis: str = "x") -> ActuatorParams:

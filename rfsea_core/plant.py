@@ -18,10 +18,10 @@ from typing import Callable, Mapping, NamedTuple, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rfsea_core.errors import InputError, ParameterError
-from rfsea_core.model import continuous_state_space, discretize_zoh
-from rfsea_core.params import ActuatorParams
-from rfsea_core.validation import (
+from .errors import InputError, ParameterError
+from .model import continuous_state_space, discretize_zoh
+from .params import ActuatorParams
+from .validation import (
     check_interval,
     non_negative_number,
     positive_integer,
@@ -137,7 +137,7 @@ class SimulationResult(NamedTuple):
     @property
     def times(self) -> NDArray[np.float64]:
         """Sample times in seconds."""
-        return self.stamps_ns * 1e-9
+        return self.stamps_ns.astype(np.float64) * 1e-9
 
 
 class AxisPlant:
@@ -184,7 +184,7 @@ class AxisPlant:
         self._rng = np.random.default_rng(seed)
         self._sub = discretize_zoh(continuous_state_space(params), self.dt / substeps)
         self._full = discretize_zoh(continuous_state_space(params), self.dt)
-        self._sub_offsets = np.arange(substeps) * (self.dt / substeps)
+        self._sub_offsets = np.arange(substeps, dtype=np.float64) * (self.dt / substeps)
         self._dt_ns = int(round(self.dt * 1e9))
         self.reset(initial_state)
 
@@ -204,7 +204,7 @@ class AxisPlant:
     def step(
         self,
         motor_torque: float,
-        external_force: float | Callable[[NDArray[np.float64]], NDArray[np.float64]],
+        external_force: float | Callable[[NDArray[np.float64]], ArrayLike],
     ) -> AxisSample:
         """Measure at the current time, then advance one sample.
 
@@ -271,10 +271,11 @@ class AxisPlant:
         self.sample_index += 1
 
     def _near_stop(self) -> bool:
-        """Whether the load could reach a stop within this sample (then sub-steps check for contact)."""
+        """Whether the load could reach a stop within this sample (sub-steps then check contact)."""
         x, n = self.state, self.params.transmission_ratio
         reach = abs(x[3] + x[2] / n) * self.dt
-        return abs(x[1] + x[0] / n) + reach >= self.end_stops.travel_m  # type: ignore[union-attr]
+        travel = self.end_stops.travel_m if self.end_stops is not None else math.inf
+        return bool(abs(x[1] + x[0] / n) + reach >= travel)
 
 
 def simulate(
@@ -301,7 +302,7 @@ def simulate(
     plant = AxisPlant(
         params, dt, substeps=substeps, sensors=sensors, seed=seed, initial_state=initial_state
     )
-    times = np.arange(n_samples) * plant.dt
+    times = np.arange(n_samples, dtype=np.float64) * plant.dt
     torques = _per_sample(motor_torque, times, "motor_torque")
     if callable(external_force):
         forces = _evaluate(
@@ -311,9 +312,9 @@ def simulate(
         forces = np.repeat(
             _per_sample(external_force, times, "external_force")[:, None], substeps, axis=1
         )
-    samples = [None] * n_samples
+    samples: list[AxisSample] = []
     for k in range(n_samples):
-        samples[k] = plant._measure(torques[k], forces[k, 0])
+        samples.append(plant._measure(torques[k], forces[k, 0]))
         plant._advance(torques[k], forces[k])
     columns = list(zip(*samples))
     return SimulationResult(
@@ -338,7 +339,9 @@ def _finite(value: object, name: str) -> float:
     return number
 
 
-def _evaluate(function: Callable, times: NDArray[np.float64], name: str) -> NDArray[np.float64]:
+def _evaluate(
+    function: Callable[[NDArray[np.float64]], ArrayLike], times: NDArray[np.float64], name: str
+) -> NDArray[np.float64]:
     """A function of time on a grid of times: finite values of the grid's shape."""
     values = np.asarray(function(times), dtype=float)
     return _shaped(
@@ -398,7 +401,9 @@ class StagePlant:
         }
 
     def step(
-        self, motor_torques: Mapping[str, float], external_forces: Mapping[str, float | Callable]
+        self,
+        motor_torques: Mapping[str, float],
+        external_forces: Mapping[str, float | Callable[[NDArray[np.float64]], ArrayLike]],
     ) -> dict[str, AxisSample]:
         """Advance every axis one sample; missing entries mean zero, unknown axes are refused."""
         unknown = (set(motor_torques) | set(external_forces)) - set(self.axes)

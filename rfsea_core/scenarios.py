@@ -9,9 +9,9 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from rfsea_core.errors import ParameterError
-from rfsea_core.params import ActuatorParams
-from rfsea_core.plant import SensorModel, SimulationResult, simulate
+from .errors import ParameterError
+from .params import ActuatorParams
+from .plant import SensorModel, SimulationResult, simulate
 
 Profile = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from rfsea_core.errors import RfseaError
-from rfsea_core.validation import positive_integer, positive_number
+from .errors import RfseaError
+from .validation import positive_integer, positive_number
 
 
 class TareWindow:
@@ -24,19 +24,22 @@ class TareWindow:
     def __init__(self, samples: int, max_std: float) -> None:
         positive_integer(samples, "tare_window", minimum=2)
         self.max_std = positive_number(max_std, "tare_max_std")
+        self.samples = samples
         self._values: deque[float] = deque(maxlen=samples)
 
     def add(self, estimate: float) -> None:
+        """Keep one estimate, N (the oldest goes when the window is full)."""
         self._values.append(estimate)
 
     def clear(self) -> None:
+        """Forget every estimate kept."""
         self._values.clear()
 
     def bias(self) -> float:
         """Mean of the window, N; raises RfseaError when it is not full or not at rest."""
         n = len(self._values)
-        if n < self._values.maxlen:
-            raise RfseaError(f"only {n} of {self._values.maxlen} samples in the tare window yet")
+        if n < self.samples:
+            raise RfseaError(f"only {n} of {self.samples} samples in the tare window yet")
         mean = math.fsum(self._values) / n
         std = math.sqrt(math.fsum((v - mean) ** 2 for v in self._values) / (n - 1))
         if std > self.max_std:

@@ -16,10 +16,11 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rfsea_core.errors import InputError, ParameterError
+from .errors import InputError, ParameterError
 
 
-def _is_real(value: Any) -> bool:
+def is_real(value: object) -> bool:
+    """A real number that is not a ``bool`` (which Python counts as an integer)."""
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
@@ -30,7 +31,7 @@ def finite_number(
 
     ``what`` (e.g. "Ks, total spring stiffness, N/m") is added to range errors.
     """
-    if not _is_real(value):
+    if not is_real(value):
         raise ParameterError(f"parameter '{name}' must be a number, got {value!r}")
     if not math.isfinite(value):
         raise ParameterError(f"parameter '{name}' must be finite, got {value!r}")
@@ -44,14 +45,14 @@ def finite_number(
 
 def positive_number(value: Any, name: str) -> float:
     """A finite number > 0."""
-    if not (_is_real(value) and math.isfinite(value) and value > 0):
+    if not (is_real(value) and math.isfinite(value) and value > 0):
         raise ParameterError(f"parameter '{name}' must be a finite number > 0, got {value!r}")
     return float(value)
 
 
 def non_negative_number(value: Any, name: str) -> float:
     """A finite number >= 0."""
-    if not (_is_real(value) and math.isfinite(value) and value >= 0):
+    if not (is_real(value) and math.isfinite(value) and value >= 0):
         raise ParameterError(f"parameter '{name}' must be a finite number >= 0, got {value!r}")
     return float(value)
 
@@ -65,7 +66,7 @@ def positive_integer(value: Any, name: str, minimum: int = 1) -> int:
 
 def check_interval(dt: Any, name: str = "dt") -> float:
     """A sample interval in seconds: a finite number > 0."""
-    if not (_is_real(dt) and math.isfinite(dt) and dt > 0):
+    if not (is_real(dt) and math.isfinite(dt) and dt > 0):
         raise ParameterError(
             f"parameter '{name}' must be a finite number of seconds > 0, got {dt!r}"
         )
@@ -77,7 +78,7 @@ def non_negative_values(values: Sequence[Any], name: str, length: int) -> tuple[
     if len(values) != length:
         raise ParameterError(f"parameter '{name}' needs {length} values, got {len(values)}")
     for v in values:
-        if not (_is_real(v) and math.isfinite(v) and v >= 0):
+        if not (is_real(v) and math.isfinite(v) and v >= 0):
             raise ParameterError(f"parameter '{name}' values must be finite and >= 0, got {v!r}")
     return tuple(float(v) for v in values)
 
