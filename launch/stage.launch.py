@@ -25,6 +25,7 @@ from launch import LaunchDescription
 
 
 def generate_launch_description() -> LaunchDescription:
+    """The launch arguments, sim_plant, a driver per axis, force_estimator and torque_profile."""
     default_params = os.path.join(get_package_share_directory("rfsea_ros"), "config", "rfsea.yaml")
     params_file = LaunchConfiguration("params_file")
     rate = ParameterValue(LaunchConfiguration("rate_hz"), value_type=float)

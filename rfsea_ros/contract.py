@@ -23,8 +23,9 @@ NS_PER_S = 1_000_000_000
 
 
 def joint_states_topic(axis: str) -> str:
-    """sensor_msgs/JointState: ``[a_motor, a_spring]``, position [theta_m rad, x_s m], effort
-    [tau_m N m applied from this stamp on, Ks x_s N]; the stamp is the sample time.
+    """sensor_msgs/JointState: ``[a_motor, a_spring]``; the stamp is the sample time.
+
+    Position [theta_m rad, x_s m], effort [tau_m N m applied from this stamp on, Ks x_s N].
     """
     return f"{NAMESPACE}/{axis}/joint_states"
 
@@ -35,8 +36,9 @@ def torque_command_topic(axis: str) -> str:
 
 
 def external_force_topic(axis: str | None = None) -> str:
-    """geometry_msgs/WrenchStamped: the estimate of one axis (in its component), or of both
-    (``axis=None``: ``/stage/external_force``).
+    """geometry_msgs/WrenchStamped: the estimate of one axis (in its component), or of both.
+
+    Both with ``axis=None``: ``/stage/external_force``.
     """
     return f"{NAMESPACE}/external_force" if axis is None else f"{NAMESPACE}/{axis}/external_force"
 
@@ -47,7 +49,10 @@ def spring_force_topic(axis: str) -> str:
 
 
 def smoothed_force_topic(axis: str) -> str:
-    """geometry_msgs/WrenchStamped: fixed-lag smoothed estimate, stamped with the sample it estimates."""
+    """geometry_msgs/WrenchStamped: fixed-lag smoothed estimate.
+
+    Stamped with the sample it estimates.
+    """
     return f"{NAMESPACE}/{axis}/external_force_smoothed"
 
 
@@ -69,7 +74,10 @@ def force_std_topic(axis: str) -> str:
 
 
 def force_bias_topic(axis: str) -> str:
-    """geometry_msgs/WrenchStamped: the tare bias subtracted from the axis's estimate, N (latched)."""
+    """geometry_msgs/WrenchStamped: the tare bias subtracted from the axis's estimate, N.
+
+    Latched.
+    """
     return f"{NAMESPACE}/{axis}/force_bias"
 
 
@@ -78,9 +86,10 @@ CLEAR_TARE_SERVICE = f"{NAMESPACE}/clear_tare"
 
 
 def encoders_topic(axis: str) -> str:
-    """The simulated hardware: sensor_msgs/JointState, name ``[a_motor_encoder,
-    a_spring_encoder]``, position = counts, effort[0] = the actual motor current [A]
-    applied from this stamp on.
+    """The simulated hardware: sensor_msgs/JointState, the encoder counts of one axis.
+
+    Name ``[a_motor_encoder, a_spring_encoder]``, position = counts, effort[0] = the actual
+    motor current [A] applied from this stamp on.
     """
     return f"{NAMESPACE}/{axis}/hw/encoders"
 
@@ -96,6 +105,7 @@ def joint_names(axis: str) -> list[str]:
 
 
 def encoder_names(axis: str) -> list[str]:
+    """``[a_motor_encoder, a_spring_encoder]``: the joints of one axis's encoder JointState."""
     return [f"{axis}_motor_encoder", f"{axis}_spring_encoder"]
 
 

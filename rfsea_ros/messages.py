@@ -44,7 +44,10 @@ def parse_joint_state(msg: Any, axis: str) -> JointSample:
 def joint_sample(
     axis: str, stamp_ns: int, names: list[str], position: Any, effort: Any
 ) -> JointSample:
-    """The checks of one axis's joint state, whatever it was decoded from (message object or CDR)."""
+    """The checks of one axis's joint state, whatever it was decoded from.
+
+    The fields may come from a message object or straight from CDR.
+    """
     expected = joint_names(axis)
     if names[:2] != expected:
         raise SampleRejected("wrong_names", f"joint names {names} are not {expected}")
@@ -75,7 +78,10 @@ def force_vector(
 
 
 def make_wrench_stamped(types: Any, stamp_ns: int, force_xyz: tuple[float, float, float]) -> Any:
-    """A WrenchStamped in frame ``stage``; ``types`` has WrenchStamped, Header, Time, Wrench, Vector3."""
+    """A WrenchStamped in frame ``stage``.
+
+    ``types`` has WrenchStamped, Header, Time, Wrench, Vector3.
+    """
     sec, nanosec = split_stamp(stamp_ns)
     header = types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=FRAME_ID)
     wrench = types.Wrench(

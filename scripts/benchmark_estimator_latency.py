@@ -1,15 +1,18 @@
 #!/usr/bin/env python3
-"""Latency and losses of the force_estimator node, side by side with a do-nothing relay (a script, not a test).
+"""Latency and losses of the force_estimator node, side by side with a do-nothing relay.
 
-One run, four processes on an isolated DDS domain (localhost only):
+A script, not a test.  One run, four processes on an isolated DDS domain (localhost only):
 
 - publisher: /stage/x/joint_states and /stage/y/joint_states at --rate Hz each for --duration s,
-  header.stamp = the sample's scheduled time (the contract's sample time; a late publisher shows as latency);
+  header.stamp = the sample's scheduled time (the contract's sample time; a late publisher
+  shows as latency);
 - relay: JointState in -> WrenchStamped out on /bench/<a>/relay with the same stamp, no maths
   (the floor that rclpy and DDS set);
-- force_estimator: the real node (default Kalman observer), publishing /stage/<a>/external_force; the joint states
-  replay the thesis's motor-driven simulation as one continuous trajectory;
-- measurer: subscribes to both outputs on a data loop (rfsea_ros.ros.dataloop), latency = receive time - stamp.
+- force_estimator: the real node (default Kalman observer), publishing
+  /stage/<a>/external_force; the joint states replay the thesis's motor-driven simulation as
+  one continuous trajectory;
+- measurer: subscribes to both outputs on a data loop (rfsea_ros.ros.dataloop),
+  latency = receive time - stamp.
 
 Both sinks see the same input stream at the same time, so their figures compare like with like.
 Target: no lost samples, estimator p99 within 1.5x the relay's p99.
@@ -34,6 +37,11 @@ AXES = ("x", "y")
 
 
 def role_publisher(rate: float, duration: float, expect_subscribers: int) -> None:
+    """The publisher: both axes' joint states at ``rate`` for ``duration``, then the counts sent.
+
+    It waits for ``expect_subscribers`` subscribers per topic first; the counts are printed as
+    JSON.
+    """
     import rclpy
     from sensor_msgs.msg import JointState
 
@@ -79,7 +87,8 @@ def role_publisher(rate: float, duration: float, expect_subscribers: int) -> Non
         k = state["k"]
         state["k"] += 1
         # the sample's time, as the contract has it: when it was due, whether or not the
-        # publisher was on time (latency = receive time - stamp then includes the publisher's lateness)
+        # publisher was on time (latency = receive time - stamp then includes the publisher's
+        # lateness)
         stamp = start_ns + int(round(k * 1e9 / rate))
         for a in AXES:
             msg = messages[a]
@@ -105,6 +114,7 @@ def role_publisher(rate: float, duration: float, expect_subscribers: int) -> Non
 
 
 def role_relay() -> None:
+    """The relay: each joint state back out as a WrenchStamped with its stamp, until SIGINT."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
@@ -131,8 +141,10 @@ def role_relay() -> None:
 
 
 def role_measurer(duration: float, warmup: float) -> None:
-    """Receives both sinks' outputs as raw CDR on a data loop of its own (the stamp read straight
-    from the bytes), so that the measurer itself is not what falls behind.
+    """The measurer: both sinks' outputs, received as raw CDR on a data loop of its own.
+
+    The stamp is read straight from the bytes, so that the measurer itself is not what falls
+    behind.  The figures per sink and axis are printed as JSON.
     """
     import struct
 
@@ -192,6 +204,7 @@ def role_measurer(duration: float, warmup: float) -> None:
 
 
 def orchestrate(args: argparse.Namespace) -> None:
+    """The whole benchmark: start the four processes, then print the table and the targets."""
     env = dict(
         os.environ,
         ROS_DOMAIN_ID=str(random.randint(0, 101)),
@@ -202,7 +215,8 @@ def orchestrate(args: argparse.Namespace) -> None:
     estimator_exe = Path(python).with_name("force_estimator")
     me = [python, str(HERE)]
     print(
-        f"{args.duration:g} s at {args.rate:g} Hz per axis, axes x and y, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}",
+        f"{args.duration:g} s at {args.rate:g} Hz per axis, axes x and y, "
+        f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}",
         flush=True,
     )
     background = [
@@ -250,7 +264,8 @@ def orchestrate(args: argparse.Namespace) -> None:
         process.send_signal(signal.SIGINT)
         process.wait(timeout=20)
     print(
-        f"\n{'sink':<22}{'sent':>8}{'received':>10}{'lost':>7}{'p50 [ms]':>10}{'p99 [ms]':>10}{'max [ms]':>10}"
+        f"\n{'sink':<22}{'sent':>8}{'received':>10}{'lost':>7}"
+        f"{'p50 [ms]':>10}{'p99 [ms]':>10}{'max [ms]':>10}"
     )
     for key, row in result.items():
         sink, axis = key.split("/")
@@ -276,6 +291,7 @@ def orchestrate(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
+    """Run the role the command line names (by default, the whole benchmark)."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -27,6 +27,7 @@ from rfsea_core.scenarios import SCENARIOS
 
 
 def accuracy_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
+    """RMS errors of every compared estimate in every scenario, quantized and exact."""
     print("RMS error against the true external force [N], 1 kHz, first 0.2 s left out")
     header = f"{'scenario':<30}" + "".join(f"{k:>14}" for k in COMPARED)
     print(header)
@@ -72,6 +73,7 @@ def dropped_samples_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
 
 
 def lost_runs(n: int, length: int, every: int, offset: int = 137) -> np.ndarray:
+    """A kept-sample mask of ``n``: runs of ``length`` lost every ``every``, from ``offset``."""
     keep = np.ones(n, bool)
     for start in range(offset, n, every):
         keep[start : start + length] = False
@@ -98,7 +100,8 @@ def lost_runs_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
     sim = dataclasses.replace(SCENARIOS["thesis_drive"], duration_s=6.0).run(params, dt)
     n = sim.stamps_ns.size
     print(
-        "Runs of lost samples, thesis_drive (quantized, 6 s): RMS error [N] over the received samples after 0.2 s"
+        "Runs of lost samples, thesis_drive (quantized, 6 s): "
+        "RMS error [N] over the received samples after 0.2 s"
     )
     print(
         f"{'case':<28}{'spring':>9}{'lfo':>9}{'kalman':>9}{'max err':>9}{'std max':>9}{'target':>8}"
@@ -172,7 +175,8 @@ def startup_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
             error = np.abs(record.force - sim.external_force)
             line += (
                 f"; std within 10 % of its steady {obs.force_std:.2f} N after {settled} samples; "
-                f"largest error after 50 ms {error[50:].max():.1f} N, after 200 ms {error[200:].max():.1f} N"
+                f"largest error after 50 ms {error[50:].max():.1f} N, "
+                f"after 200 ms {error[200:].max():.1f} N"
             )
         print(line)
     print()
@@ -198,7 +202,8 @@ def jitter_table(params: rfsea_core.ActuatorParams, dt: float, jitter_s: float =
         np.searchsorted(indices, np.arange(indices[-1] + 1), side="right") - 1
     ]
     print(
-        f"Stamps jittered by up to +-{jitter_s * 1e6:.0f} us, thesis_drive: RMS error [N] after 0.2 s"
+        f"Stamps jittered by up to +-{jitter_s * 1e6:.0f} us, thesis_drive: "
+        "RMS error [N] after 0.2 s"
     )
     print(f"{'encoders':<10}" + "".join(f"{k:>12}" for k in ("lfo", "kalman", "smoother")))
     for quantize in (False, True):
@@ -269,6 +274,7 @@ def time_filterpy(
 
 
 def cost_table(params: rfsea_core.ActuatorParams, dt: float, samples: int, repeats: int) -> None:
+    """Streaming cost per sample of each observer, and of filterpy's filter on the same model."""
     import dataclasses
 
     # one continuous trajectory (a tiled one jumps at each repeat, which the gate refuses)
@@ -291,7 +297,8 @@ def cost_table(params: rfsea_core.ActuatorParams, dt: float, samples: int, repea
     filterpy_cost = time_filterpy(default, columns, repeats)
     rows.append(("filterpy KalmanFilter, same model", filterpy_cost))
     print(
-        f"Streaming cost per sample per axis (best of {repeats} runs of {samples} samples, one process)"
+        "Streaming cost per sample per axis "
+        f"(best of {repeats} runs of {samples} samples, one process)"
     )
     for label, cost in rows:
         print(
@@ -306,6 +313,7 @@ def cost_table(params: rfsea_core.ActuatorParams, dt: float, samples: int, repea
 
 
 def main() -> None:
+    """Print every table (with ``--skip-accuracy``, only the streaming cost)."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

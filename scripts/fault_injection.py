@@ -36,6 +36,7 @@ BIN = Path(sys.executable).parent
 
 
 def environment() -> dict[str, str]:
+    """The environment of the processes: ours, on a random localhost-only ROS domain."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(0, 101))
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -78,6 +79,7 @@ class Graph:
             self.start(name)
 
     def start(self, name: str) -> None:
+        """Start one of the graph's processes by name (its output captured)."""
         executable, *args = self.COMMANDS[name]
         self.processes[name] = subprocess.Popen(
             [str(BIN / executable), *args, "--log-level", "warn"],
@@ -88,11 +90,15 @@ class Graph:
         )
 
     def kill(self, name: str) -> None:
+        """Kill one of the graph's processes with SIGKILL and wait for it."""
         self.processes[name].send_signal(signal.SIGKILL)
         self.processes[name].wait()
 
     def terminate_all(self) -> list[tuple[str, int | None, float, bool]]:
-        """SIGTERM to each living process; (name, exit status, seconds to exit, traceback printed)."""
+        """SIGTERM to each living process.
+
+        Returns (name, exit status, seconds to exit, traceback printed) of each.
+        """
         results = []
         for name, process in self.processes.items():
             if process.poll() is not None:
@@ -180,12 +186,14 @@ class Recorder:
                 self.diagnostics[status.name] = values
 
     def status(self, name: str) -> dict[str, str]:
+        """The latest values of the diagnostic status ``name`` (empty before the first)."""
         with self.lock:
             return dict(self.diagnostics.get(name, {}))
 
     def first_after(
         self, series: list[tuple[float, float]], since: float, predicate
     ) -> float | None:
+        """Seconds from ``since`` to the first later value that ``predicate`` accepts, or None."""
         with self.lock:
             for t, value in series:
                 if t >= since and predicate(value):
@@ -201,6 +209,10 @@ class Recorder:
         return sum("external_force" in r for r in rows), len(rows)
 
     def rms_errors(self, axis: str, since_stamp: int) -> tuple[float, float, int]:
+        """RMS errors of the estimate and the spring force against the load cell, and the count.
+
+        Over the stamps since ``since_stamp`` that have all three.
+        """
         with self.lock:
             rows = [r for s, r in self.forces[axis].items() if s >= since_stamp and len(r) == 3]
         if not rows:
@@ -210,6 +222,7 @@ class Recorder:
         return est**0.5, spring**0.5, len(rows)
 
     def close(self) -> None:
+        """Stop receiving, destroy the node and shut rclpy down."""
         import rclpy
 
         self._running = False
@@ -237,6 +250,7 @@ print(sent, switch)     # CLOCK_MONOTONIC is the same in every process of the ma
 
 
 def main() -> None:
+    """Start the graph, inject the faults in turn and print what was measured."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -267,18 +281,21 @@ def main() -> None:
             estimation = recorder.status(f"rfsea force_estimator {axis}")
             accepted = int(estimation.get("accepted", 0)) - start_accepted[axis]
             line = (
-                f"   {axis}: estimated {accepted} of {produced} samples (~{100 * accepted / max(produced, 1):.0f} %, "
+                f"   {axis}: estimated {accepted} of {produced} samples "
+                f"(~{100 * accepted / max(produced, 1):.0f} %, "
                 f"from diagnostics), max gap {estimation.get('max_stamp_gap_ms')} ms"
             )
             if axis == "x":
                 estimated, sampled = recorder.delivered(axis, start_stamp)
                 line = (
                     f"   {axis}: estimated {estimated} of the {sampled} samples the plant took "
-                    f"({100 * estimated / max(sampled, 1):.1f} %), max gap {estimation.get('max_stamp_gap_ms')} ms"
+                    f"({100 * estimated / max(sampled, 1):.1f} %), "
+                    f"max gap {estimation.get('max_stamp_gap_ms')} ms"
                 )
                 estimate, spring, rows = recorder.rms_errors(axis, start_stamp)
                 line += (
-                    f"; RMS error against the load cell: estimate {estimate:.2f} N, spring {spring:.2f} N "
+                    f"; RMS error against the load cell: estimate {estimate:.2f} N, "
+                    f"spring {spring:.2f} N "
                     f"({rows} samples)"
                 )
             print(line)
@@ -322,7 +339,8 @@ def main() -> None:
         plant = recorder.status("rfsea sim_plant")
         print(
             f"4. kill -9 driver x: the plant applies zero current after "
-            f"{'never' if zeroed is None else f'{zeroed * 1e3:.0f} ms'} (its watchdog 100 ms, bound 250 ms); "
+            f"{'never' if zeroed is None else f'{zeroed * 1e3:.0f} ms'} "
+            "(its watchdog 100 ms, bound 250 ms); "
             f"load x at {plant.get('x_load_position_m')} m; plant says: {plant.get('_message')}"
         )
 
@@ -331,18 +349,21 @@ def main() -> None:
         time.sleep(2.2)
         after = int(recorder.status("rfsea force_estimator y").get("accepted", 0))
         print(
-            f"5. kill -9 force_estimator: driver y kept estimating ({after - before} samples in ~2 s)"
+            "5. kill -9 force_estimator: driver y kept estimating "
+            f"({after - before} samples in ~2 s)"
         )
         graph.kill("sim_plant")
         time.sleep(2.5)
         driver = recorder.status("rfsea actuator y")
         print(
-            f"   kill -9 sim_plant: driver y says '{driver.get('_message')}' (level {driver.get('_level')})"
+            f"   kill -9 sim_plant: driver y says '{driver.get('_message')}' "
+            f"(level {driver.get('_level')})"
         )
         print("6. SIGTERM to the rest:")
         for name, code, seconds_, traceback in graph.terminate_all():
             print(
-                f"   {name}: exit status {code} after {seconds_:.2f} s{', TRACEBACK' if traceback else ''}"
+                f"   {name}: exit status {code} after {seconds_:.2f} s"
+                f"{', TRACEBACK' if traceback else ''}"
             )
     finally:
         recorder.close()

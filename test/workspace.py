@@ -1,4 +1,7 @@
-"""A colcon workspace with this package built in it, shared by the packaging and executable tests."""
+"""A colcon workspace with this package built in it.
+
+It is shared by the packaging and executable tests.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +19,10 @@ IGNORED = shutil.ignore_patterns(
 
 
 def build_workspace(ws: Path) -> Path:
-    """Copy the repository into ``ws/src`` and ``colcon build`` it; checks colcon sees an ament_python package."""
+    """Copy the repository into ``ws/src`` and ``colcon build`` it.
+
+    Checks that colcon sees an ament_python package.
+    """
     shutil.copytree(REPO, ws / "src" / PACKAGE, ignore=IGNORED)
     colcon = Path(sys.executable).with_name("colcon")
     listed = subprocess.run(
@@ -41,7 +47,10 @@ def sourced_environment(ws: Path) -> dict[str, str]:
 
 
 def ros2run_resolve(env: dict[str, str], package: str, executable: str) -> Path:
-    """What `ros2 run package executable` executes: AMENT_PREFIX_PATH -> ament index -> lib/<pkg>/<exe>."""
+    """What `ros2 run package executable` executes.
+
+    AMENT_PREFIX_PATH -> ament index -> lib/<pkg>/<exe>.
+    """
     for prefix in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
         marker = Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / package
         if marker.is_file():

@@ -6,4 +6,7 @@ from rfsea_core.errors import RfseaError
 
 
 class BagError(RfseaError):
-    """A bag cannot be read or written (missing, wrong topics, an output that must not be touched...)."""
+    """A bag cannot be read or written.
+
+    The bag is missing, has the wrong topics, is an output that must not be touched...
+    """

@@ -12,9 +12,13 @@ from typing import Callable, Protocol
 
 
 class Report(Protocol):
-    def update(self, done: int) -> None: ...
+    """The progress report of one job, as a :data:`Reporter` returns it."""
 
-    def close(self) -> None: ...
+    def update(self, done: int) -> None:
+        """Say that ``done`` of the job's ``total`` items are done."""
+
+    def close(self) -> None:
+        """End the report."""
 
 
 Reporter = Callable[[str, int], Report]

@@ -24,6 +24,7 @@ from .progress import Reporter, silent
 
 
 def jazzy_typestore() -> Any:
+    """The rosbags typestore of the ROS 2 Jazzy message definitions."""
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
@@ -83,6 +84,7 @@ class AxisRecord:
 
     @property
     def size(self) -> int:
+        """The number of joint states, rejected ones included."""
         return int(self.stamps_ns.size)
 
 
@@ -136,7 +138,10 @@ class StageBag:
 
 
 def stage_axes(path: str | Path) -> list[str]:
-    """The axes whose joint states a bag holds (from its metadata), or BagError saying what it holds."""
+    """The axes whose joint states a bag holds (from its metadata).
+
+    Raises BagError, saying what the bag holds, when there are none (or one has the wrong type).
+    """
     reader = open_reader(path)
     try:
         topics = {c.topic: c.msgtype for c in reader.connections}
@@ -146,7 +151,8 @@ def stage_axes(path: str | Path) -> list[str]:
     if not axes:
         listing = ", ".join(sorted(topics)) or "none"
         raise BagError(
-            f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); topics in the bag: {listing}"
+            f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); "
+            f"topics in the bag: {listing}"
         )
     for axis in axes:
         topic = joint_states_topic(axis)

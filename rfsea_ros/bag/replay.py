@@ -82,8 +82,10 @@ class ReplayReport:
     errors_against: dict[str, dict[str, tuple[float, float, int]]] = field(default_factory=dict)
 
     def table(self) -> str:
-        """A plain-text summary (under 100 columns): samples and rejections per axis, stamp jumps,
-        then the RMS errors of the spring force and of the estimate against each reference.
+        """A plain-text summary of the replay, under 100 columns.
+
+        Samples and rejections per axis, stamp jumps, then the RMS errors of the spring force
+        and of the estimate against each reference.
         """
         lines = [
             f"replay (observer {self.observer})",
@@ -179,8 +181,10 @@ def _outputs(
     estimate: NDArray[np.float64],
     spring: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """What each joint state writes: its own values if good, else the last good ones; nothing
-    before the first good sample or for a stamp not after the last written one.
+    """What each joint state writes: its own values if good, else the last good ones.
+
+    Nothing is written before the first good sample or for a stamp not after the last written
+    one.
     """
     force_out, spring_out = np.full(stamps.size, np.nan), np.full(stamps.size, np.nan)
     written = np.zeros(stamps.size, dtype=bool)
@@ -197,14 +201,18 @@ def _outputs(
 
 
 def stamp_jumps(record: AxisRecord, reset_after_ns: int) -> list[str]:
-    """Lines naming every jump of an axis's stamps longer than ``reset_after_ns``, forward or back."""
+    """Lines naming every jump of an axis's stamps longer than ``reset_after_ns``.
+
+    Jumps forward and back are both named.
+    """
     lines = []
     steps = np.diff(record.stamps_ns)
     for k in np.flatnonzero(np.abs(steps) > reset_after_ns).tolist():
         seconds = steps[k] * 1e-9
         if seconds > 0:
             lines.append(
-                f"stamps jump forward by {seconds:.3f} s after joint state {k} (the observer restarted)"
+                f"stamps jump forward by {seconds:.3f} s after joint state {k} "
+                "(the observer restarted)"
             )
         else:
             later = int((record.stamps_ns[k + 1 :] <= record.stamps_ns[k]).sum())
@@ -243,7 +251,10 @@ def replay(
     storage: str = "mcap",
     progress: Reporter | None = None,
 ) -> ReplayReport:
-    """Estimate the external force over a bag and write the result bag (see the module docstring)."""
+    """Estimate the external force over a bag and write the result bag.
+
+    See the module docstring.
+    """
     input_bag, output_bag = Path(input_bag).expanduser(), Path(output_bag).expanduser()
     if observer not in rfsea_core.OBSERVER_KINDS:
         raise ParameterError(

@@ -29,8 +29,9 @@ def write_simulation_bag(
     epoch_ns: int = SIM_EPOCH_NS,
     progress: Reporter | None = None,
 ) -> Path:
-    """Write one bag of a simulated run: per axis joint states and load cell, plus the applied force.
+    """Write one bag of a simulated run and return its path.
 
+    Per axis joint states and load cell, plus the applied force.
     ``/stage/applied_force`` carries the true external force of every axis (the
     simulation's ground truth); ``/stage/<a>/load_cell`` the simulated load cell.
     """

@@ -19,6 +19,7 @@ STORAGES = ("mcap", "sqlite3")
 
 
 def storage_plugin(name: str) -> Any:
+    """The rosbags storage plugin of a storage name (mcap or sqlite3), or BagError."""
     from rosbags.rosbag2 import StoragePlugin
 
     if name not in STORAGES:
@@ -137,7 +138,10 @@ def _process_alive(pid: int) -> bool:
 
 
 def _name_data_files_as_rosbag2(bag: Path) -> None:
-    """``<name>.mcap`` (what rosbags writes) -> ``<name>_0.mcap`` (what rosbag2 writes), metadata too."""
+    """``<name>.mcap`` (what rosbags writes) -> ``<name>_0.mcap`` (what rosbag2 writes).
+
+    The metadata too.
+    """
     metadata = bag / "metadata.yaml"
     text = metadata.read_text(encoding="utf-8")
     for suffix in (".mcap", ".db3"):
@@ -166,6 +170,10 @@ class BagWriter:
         self._connections: dict[str, Any] = {}
 
     def add_topic(self, topic: str, msgtype: str, *, typestore: Any = None, qos: Any = ()) -> None:
+        """Add a connection for ``topic`` of type ``msgtype`` (offering the QoS ``qos``).
+
+        The type's definition comes from ``typestore``, else the Jazzy typestore.
+        """
         try:
             self._connections[topic] = self._writer.add_connection(
                 topic, msgtype, typestore=typestore or self.typestore, offered_qos_profiles=qos
@@ -174,18 +182,22 @@ class BagWriter:
             raise BagError(f"cannot add topic {topic}: {err}") from err
 
     def has_topic(self, topic: str) -> bool:
+        """Whether a connection for ``topic`` was added."""
         return topic in self._connections
 
     def write(self, topic: str, timestamp_ns: int, msg: Any) -> None:
+        """Serialize ``msg`` to CDR and write it on ``topic`` at ``timestamp_ns``."""
         msgtype = self._connections[topic].msgtype
         self._writer.write(
             self._connections[topic], timestamp_ns, self.typestore.serialize_cdr(msg, msgtype)
         )
 
     def write_raw(self, topic: str, timestamp_ns: int, rawdata: bytes | memoryview) -> None:
+        """Write an already serialized (CDR) message on ``topic`` at ``timestamp_ns``."""
         self._writer.write(self._connections[topic], timestamp_ns, rawdata)
 
     def close(self) -> None:
+        """Close the bag (rosbags writes its metadata then)."""
         self._writer.close()
 
     def __enter__(self) -> "BagWriter":

@@ -28,6 +28,10 @@ REPLAY_OBSERVERS = tuple(rfsea_core.OBSERVER_KINDS)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``rfsea`` command: run the chosen subcommand and return the exit status.
+
+    Errors a user can cause print one line and give 1; SIGINT and SIGTERM give 130 and 143.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "run"):
@@ -57,8 +61,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         name = received[0] if received else "SIGINT"
         print(
-            f"rfsea {args.command}: interrupted ({name}); nothing was written, an existing output is "
-            "as it was",
+            f"rfsea {args.command}: interrupted ({name}); nothing was written, "
+            "an existing output is as it was",
             file=sys.stderr,
         )
         return 143 if name == "SIGTERM" else 130
@@ -69,6 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser, with the replay, simulate, analyze and demo subcommands."""
     parser = argparse.ArgumentParser(
         prog="rfsea", description="RFSEA external-force estimation, offline tools."
     )
@@ -252,7 +257,8 @@ def _analyze(args: argparse.Namespace) -> int:
             if pole.imag > 0:
                 wn = abs(pole)
                 print(
-                    f"  {label} mode: {wn / (2 * 3.141592653589793):.2f} Hz, damping ratio {-pole.real / wn:.3f}"
+                    f"  {label} mode: {wn / (2 * 3.141592653589793):.2f} Hz, "
+                    f"damping ratio {-pole.real / wn:.3f}"
                 )
     return 0
 

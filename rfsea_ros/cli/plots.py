@@ -25,8 +25,9 @@ def _pyplot():
 def bode_figure(
     params: ActuatorParams, path: str | Path, *, f_min: float = 0.5, f_max: float = 500.0
 ) -> Path:
-    """Eq. (14) from the motor torque to motor velocity, spring deformation and load position
-    (the model curves of the thesis's Figs. 6-8), RFSEA and FSEA.
+    """Bode plots of eq. (14), RFSEA and FSEA (the model curves of the thesis's Figs. 6-8).
+
+    From the motor torque to motor velocity, spring deformation and load position.
     """
     plt = _pyplot()
     f = np.logspace(np.log10(f_min), np.log10(f_max), 800)

@@ -14,8 +14,9 @@ STOP = threading.Event()
 
 
 def progress_bar(quiet: bool = False) -> "Callable[[str, int], Progress]":
-    """A reporter for the bag tools (:mod:`rfsea_ros.bag.progress`): this bar, or a silent one that
-    still stops an interrupted job.
+    """A reporter for the bag tools (:mod:`rfsea_ros.bag.progress`).
+
+    This bar, or (``quiet``) a silent one that still stops an interrupted job.
     """
     return lambda label, total: Progress(label, total, quiet=quiet)
 
@@ -38,6 +39,7 @@ class Progress:
         self._last_quarter = -1
 
     def update(self, done: int) -> None:
+        """Show ``done`` of the total; raise KeyboardInterrupt once :data:`STOP` is set."""
         if STOP.is_set():
             raise KeyboardInterrupt
         if self.quiet:
@@ -56,6 +58,7 @@ class Progress:
                 self.stream.write(f"{self.label}: {done}/{self.total} ({100 * fraction:3.0f} %)\n")
 
     def close(self) -> None:
+        """End the redrawn line on a terminal."""
         if not self.quiet and self._tty:
             self.stream.write("\n")
             self.stream.flush()

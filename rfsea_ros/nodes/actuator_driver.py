@@ -70,10 +70,11 @@ _NO_COMMAND = GuardedCommand(0.0, 0.0, False, False, False)
 
 
 class ActuatorDriver(LifecycleNode):
-    """Driver of one axis (parameter ``axis``); the hardware is a :mod:`rfsea_ros.nodes.backends` backend.
+    """Driver of one axis (parameter ``axis``).
 
-    ``backend`` (an :class:`ActuatorBackend` object) overrides the ``backend``
-    parameter: the one-process ``stage`` hands its drivers the plant itself.
+    The hardware is a :mod:`rfsea_ros.nodes.backends` backend.  ``backend`` (an
+    :class:`ActuatorBackend` object) overrides the ``backend`` parameter: the
+    one-process ``stage`` hands its drivers the plant itself.
     """
 
     def __init__(
@@ -142,8 +143,9 @@ class ActuatorDriver(LifecycleNode):
 
     # -- lifecycle -----------------------------------------------------------
     def build_settings(self, values: dict[str, Any]) -> Any:
-        """The estimator's settings, validated (None without an estimator).  They are read-only:
-        for run-time changes, use force_estimator (source joint_states).
+        """The estimator's settings, validated (None without an estimator).
+
+        They are read-only: for run-time changes, use force_estimator (source joint_states).
         """
         estimator = values["estimator"]
         if estimator == "none":
@@ -156,6 +158,10 @@ class ActuatorDriver(LifecycleNode):
         return estimator_settings({**values, "observer": estimator}, axis_params(values, self.axis))
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:
+        """Check the parameters, then open the hardware, the publishers and the data loop.
+
+        A bad parameter is logged and fails the transition.
+        """
         values = current_values(self)
         try:
             self.params = axis_params(values, self.axis)
@@ -170,8 +176,9 @@ class ActuatorDriver(LifecycleNode):
         if not self.geometry.matches(self.params):
             self.get_logger().warning(
                 f"encoder geometry gives {self.geometry.motor_angle_per_count:.6g} rad and "
-                f"{self.geometry.spring_deformation_per_count:.6g} m per count, but the observers assume "
-                f"{self.params.motor_angle_quantum:.6g} rad and {self.params.spring_deformation_quantum:.6g} m"
+                f"{self.geometry.spring_deformation_per_count:.6g} m per count, "
+                f"but the observers assume {self.params.motor_angle_quantum:.6g} rad and "
+                f"{self.params.spring_deformation_quantum:.6g} m"
             )
         from geometry_msgs.msg import WrenchStamped
         from std_msgs.msg import Float64
@@ -216,6 +223,7 @@ class ActuatorDriver(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
+        """Start applying torque commands (zero torque until the first one arrives)."""
         with self._lock:
             self.guard.reset(now_s=self._steady_s())  # no command within the timeout: zero torque
             self._commands_since_activation = 0
@@ -224,6 +232,7 @@ class ActuatorDriver(LifecycleNode):
         return super().on_activate(state)
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        """Stop applying torque commands and write zero current."""
         with self._lock:
             self._active = False
             self.guard.reset()
@@ -232,15 +241,18 @@ class ActuatorDriver(LifecycleNode):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        """Zero current, close the hardware, stop the data loop and drop what configure made."""
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        """Stop applying commands and tear down as :meth:`on_cleanup` does."""
         self._active = False
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: State) -> TransitionCallbackReturn:
+        """Stop applying commands and tear down as :meth:`on_cleanup` does."""
         self._active = False
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
@@ -269,7 +281,10 @@ class ActuatorDriver(LifecycleNode):
 
     # -- data path -----------------------------------------------------------
     def _on_torque_command(self, raw: bytes, info: dict[str, Any]) -> None:
-        """A torque command, applied from when it was sent; one older than the watchdog timeout is dropped."""
+        """A torque command, applied from when it was sent.
+
+        One older than the watchdog timeout is dropped.
+        """
         with self._lock:
             if not self._active:
                 self._commands_while_inactive += 1
@@ -436,6 +451,10 @@ def command_age_s(info: dict[str, Any], now_ns: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``actuator_driver`` executable: ``--help``, or the driver spun until stopped.
+
+    Returns the exit status.
+    """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
         from rfsea_core.command_guard import LIMIT_DOCS

@@ -27,8 +27,10 @@ HW_NAMESPACE = "/stage/{axis}/hw"
 
 
 def encoders_topic(axis: str) -> str:
-    """sensor_msgs/JointState: name [a_motor_encoder, a_spring_encoder], position = counts,
-    effort[0] = actual motor current [A] applied from this stamp on.
+    """sensor_msgs/JointState: the encoder counts and motor current of one axis.
+
+    Name [a_motor_encoder, a_spring_encoder], position = counts, effort[0] = actual motor
+    current [A] applied from this stamp on.
     """
     return HW_NAMESPACE.format(axis=axis) + "/encoders"
 
@@ -39,6 +41,7 @@ def current_command_topic(axis: str) -> str:
 
 
 def encoder_names(axis: str) -> list[str]:
+    """``[a_motor_encoder, a_spring_encoder]``: the joints of one axis's encoder JointState."""
     return [f"{axis}_motor_encoder", f"{axis}_spring_encoder"]
 
 
@@ -79,6 +82,10 @@ class SimulatedBackend(ActuatorBackend):
         self._open = False
 
     def open(self, loop: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
+        """Subscribe to the plant's encoders and publish current commands, through ``loop``.
+
+        A malformed encoder message is dropped with a (throttled) warning.
+        """
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
@@ -107,6 +114,7 @@ class SimulatedBackend(ActuatorBackend):
         self._open = True
 
     def write_current(self, amperes: float) -> None:
+        """Publish the current command, A (while open)."""
         if self._open:
             from ..ros.cdr import encode_float64
 
@@ -132,14 +140,17 @@ class InProcessPlantBackend(ActuatorBackend):
         self._axis: str | None = None
 
     def open(self, loop: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
+        """Connect to the plant's axis, which then hands each reading to ``on_reading``."""
         self._plant.connect(axis, on_reading)
         self._axis = axis
 
     def write_current(self, amperes: float) -> None:
+        """Hand the current command to the plant, A (while connected)."""
         if self._axis is not None:
             self._plant.command_current(self._axis, float(amperes))
 
     def close(self) -> None:
+        """Zero current and disconnect from the plant."""
         if self._axis is not None:
             self._plant.command_current(self._axis, 0.0)
             self._plant.disconnect(self._axis)

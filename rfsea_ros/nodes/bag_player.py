@@ -37,6 +37,8 @@ def message_class(msgtype: str) -> Any:
 
 
 class BagPlayer(Node):
+    """The ``bag_player`` node: a bag's recorded messages, played at their pace times ``rate``."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bag_player", **kwargs)
         declare(self, "bag", "", "bag to play (directory of a rosbag2 bag)", read_only=True)
@@ -154,11 +156,16 @@ class BagPlayer(Node):
                 self.get_logger().info(f"bag finished: {self.played} messages played")
 
     def destroy_node(self) -> None:
+        """Close the bag, then destroy the node."""
         self._reader.close()
         super().destroy_node()
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``bag_player`` executable: ``--help``, or the bag played until it ends or is stopped.
+
+    Returns the exit status.
+    """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
         print_help(

@@ -75,7 +75,9 @@ SOURCES = ("joint_states", "drivers")
 
 
 class ForceEstimator(ValidatedParameters, Node):
-    """See the module docstring.  ``subscribe=False`` leaves the inputs to in-process callers
+    """The ``force_estimator`` node; see the module docstring.
+
+    ``subscribe=False`` leaves the inputs to in-process callers
     (:meth:`on_joint_state` / :meth:`on_axis_estimate`), as the one-process ``stage`` does.
     """
 
@@ -184,7 +186,10 @@ class ForceEstimator(ValidatedParameters, Node):
 
     # -- settings --------------------------------------------------------------
     def build_settings(self, values: Mapping[str, Any]) -> dict[str, EstimatorSettings]:
-        """Per-axis settings from parameter values (ParameterError naming the parameter otherwise)."""
+        """Per-axis settings from parameter values.
+
+        A bad value raises ParameterError naming the parameter.
+        """
         if self.source == "joint_states":
             return {
                 axis: estimator_settings(values, axis_params(values, axis)) for axis in self.axes
@@ -195,6 +200,10 @@ class ForceEstimator(ValidatedParameters, Node):
         return {axis: settings for axis in self.axes}
 
     def apply_settings(self, settings: dict[str, EstimatorSettings]) -> None:
+        """Hand each axis's estimation its new, validated settings.
+
+        With source drivers, the tare windows start afresh if their settings changed.
+        """
         previous, self.settings = self.settings, settings
         for axis, estimation in self.estimations.items():
             estimation.apply(settings[axis])
@@ -208,6 +217,7 @@ class ForceEstimator(ValidatedParameters, Node):
             self.get_logger().info(f"observer {first.observer} {dict(first.observer_options)}")
 
     def destroy_node(self) -> None:
+        """Destroy the data loop (its thread and companion node), then the node."""
         self.loop.destroy()
         super().destroy_node()
 
@@ -278,8 +288,9 @@ class ForceEstimator(ValidatedParameters, Node):
 
     # -- diagnostics ---------------------------------------------------------------
     def _best_effort_publishers(self, topic: str) -> list[str]:
-        """Publishers of a topic whose best-effort QoS this reliable subscription cannot take
-        (the QoS-event callbacks that would report it are off on the data path, see node_support).
+        """Publishers of a topic whose best-effort QoS this reliable subscription cannot take.
+
+        The QoS-event callbacks that would report it are off on the data path, see node_support.
         """
         from rclpy.qos import ReliabilityPolicy
 
@@ -329,6 +340,10 @@ class ForceEstimator(ValidatedParameters, Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``force_estimator`` executable: ``--help``, or the node spun until stopped.
+
+    Returns the exit status.
+    """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
         rows = [

@@ -255,6 +255,7 @@ class SimPlant(Node):
             self.loop.start()
 
     def destroy_node(self) -> None:
+        """Destroy the data loop (its thread and companion node), then the node."""
         self.loop.destroy()
         super().destroy_node()
 
@@ -267,7 +268,10 @@ class SimPlant(Node):
         self.command_current(axis, value)
 
     def command_current(self, axis: str, amperes: float) -> None:
-        """Set an axis's motor current, A (non-finite: zero); it holds for ``current_watchdog_s``."""
+        """Set an axis's motor current, A (non-finite: zero).
+
+        It holds for ``current_watchdog_s``.
+        """
         self._current[axis] = amperes if math.isfinite(amperes) else 0.0
         self._current_at[axis] = time.monotonic()
 
@@ -278,6 +282,7 @@ class SimPlant(Node):
         self._readers[axis] = on_reading
 
     def disconnect(self, axis: str) -> None:
+        """Stop delivering the axis's readings by direct call (back to the hw/encoders topic)."""
         self._readers.pop(axis, None)
 
     @property
@@ -410,6 +415,10 @@ class SimPlant(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``sim_plant`` executable: ``--help``, or the node spun until stopped.
+
+    Returns the exit status.
+    """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
         rows = [

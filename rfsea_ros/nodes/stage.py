@@ -67,11 +67,13 @@ class LiveView(Node):
         self.create_timer(print_period_s, self._print_line)
 
     def on_truth(self, axis: str, stamp_ns: int, force: float) -> None:
+        """Take the true force (the plant's load cell) of one axis at a stamp."""
         self._store(axis, stamp_ns, {"true": force})
 
     def on_estimate(
         self, axis: str, stamp_ns: int, force: float, spring: float, std: float
     ) -> None:
+        """Take one axis's estimate and spring force at a stamp (``std`` is not used)."""
         self._store(axis, stamp_ns, {"estimate": force, "spring": spring})
 
     def _store(self, axis: str, stamp: int, values: dict[str, float]) -> None:
@@ -111,16 +113,22 @@ class LiveView(Node):
         print(" | ".join(parts), flush=True)
 
     def summary(self, estimated: dict[str, int], simulated: int) -> str:
-        """RMS errors against the true force (leaving out the first ``SETTLE_S`` of stamps), and
-        how many of the plant's samples each axis estimated.
+        """RMS errors against the true force, and how many samples each axis estimated.
+
+        The errors leave out the first ``SETTLE_S`` of stamps; the counts are of the plant's
+        samples.
         """
         lines = [
             "",
-            f"{'axis':<5}{'estimated samples':>22}{'spring RMS error':>19}{'estimate RMS error':>21}",
+            f"{'axis':<5}{'estimated samples':>22}"
+            f"{'spring RMS error':>19}{'estimate RMS error':>21}",
         ]
         for axis in self.axes:
             count, spring, estimate = self._totals[axis]
-            share = f"{estimated.get(axis, 0)} of {simulated} ({100 * estimated.get(axis, 0) / max(simulated, 1):.0f} %)"
+            share = (
+                f"{estimated.get(axis, 0)} of {simulated} "
+                f"({100 * estimated.get(axis, 0) / max(simulated, 1):.0f} %)"
+            )
             if not count:
                 lines.append(f"{axis:<5}{share:>22}   (no complete samples)")
                 continue
@@ -141,12 +149,14 @@ class Stage(NamedTuple):
 
     @property
     def nodes(self) -> list[Node]:
+        """Every node of the stage: plant, drivers, estimator and the torque profile if any."""
         return [self.plant, *self.drivers, self.estimator, *([self.torque] if self.torque else [])]
 
 
 def build_stage(values: dict[str, Any]) -> Stage:
-    """The stage's nodes, with ``values`` as parameter overrides (a ``--params-file`` given to the
-    process applies to all of them as usual).
+    """The stage's nodes, with ``values`` as parameter overrides, the plant started.
+
+    A ``--params-file`` given to the process applies to all of them as usual.
     """
     axes = list(values["axes"])
     rate = float(values["rate_hz"])
@@ -211,6 +221,7 @@ class StageSettings(Node):
         declare(self, "print_period_s", 0.75, "live view period, s", read_only=True)
 
     def values(self) -> dict[str, Any]:
+        """The parameter values, checked (axes, rate, print period and durations)."""
         values = {name: p.value for name, p in self.get_parameters_by_prefix("").items()}
         values["axes"] = axis_list(values["axes"])
         for name in ("rate_hz", "print_period_s"):
@@ -223,6 +234,10 @@ class StageSettings(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``stage`` executable: ``--help``, or the stage run (live view, then the summary).
+
+    Returns the exit status.
+    """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
         print_help(
@@ -264,8 +279,9 @@ def main(argv: list[str] | None = None) -> int:
                 executor.add_node(node)
             duration = float(values["duration_s"])
             print(
-                f"stage: axes {', '.join(values['axes'])} at {values['rate_hz']:g} Hz, external force "
-                f"'{values['profile']}', motor drive {'on' if values['drive'] else 'off'}, observer "
+                f"stage: axes {', '.join(values['axes'])} at {values['rate_hz']:g} Hz, "
+                f"external force '{values['profile']}', "
+                f"motor drive {'on' if values['drive'] else 'off'}, observer "
                 f"{values['observer']}; {'Ctrl-C to stop' if duration <= 0 else f'{duration:g} s'}",
                 flush=True,
             )

@@ -33,6 +33,8 @@ SUMMARY = __doc__.split("\n\n", 1)[1]
 
 
 class TorqueProfile(Node):
+    """The ``torque_profile`` node: a sinusoidal torque command on each axis, at ``rate_hz``."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("torque_profile", **kwargs)
         declare(self, "axes", ["x", "y"], "axes to drive", read_only=True, dynamic_typing=True)
@@ -59,6 +61,7 @@ class TorqueProfile(Node):
         self.loop.start()
 
     def destroy_node(self) -> None:
+        """Destroy the data loop (its thread and companion node), then the node."""
         self.loop.destroy()
         super().destroy_node()
 
@@ -70,6 +73,10 @@ class TorqueProfile(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``torque_profile`` executable: ``--help``, or the node spun until stopped.
+
+    Returns the exit status.
+    """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
         print_help(

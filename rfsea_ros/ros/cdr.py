@@ -44,7 +44,10 @@ def decode_float64(data: bytes) -> float:
 
 
 def decode_wrench_stamped(data: bytes) -> tuple[int, tuple[float, float, float]]:
-    """(stamp_ns, force xyz) of a CDR WrenchStamped; SampleRejected("malformed") if it is not one."""
+    """(stamp_ns, force xyz) of a CDR WrenchStamped.
+
+    SampleRejected("malformed") if it is not one.
+    """
     if data[:2] != b"\x00\x01":
         raise SampleRejected("malformed", "not little-endian CDR")
     try:
@@ -69,6 +72,7 @@ class WrenchStampedEncoder:
         self._frame = frame
 
     def encode(self, stamp_ns: int, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> bytes:
+        """A WrenchStamped of force (x, y, z) at ``stamp_ns``, as CDR."""
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         return _LITTLE_ENDIAN_CDR + self._struct.pack(
             sec, nanosec, len(self._frame), self._frame, x, y, z, 0.0, 0.0, 0.0
@@ -76,7 +80,10 @@ class WrenchStampedEncoder:
 
 
 class JointStateEncoder:
-    """Serializes JointState messages with fixed joint names, two positions, no velocity, two efforts."""
+    """Serializes JointState messages with fixed joint names.
+
+    Two positions, no velocity, two efforts.
+    """
 
     def __init__(self, names: list[str], frame_id: str = FRAME_ID) -> None:
         body = bytearray()
@@ -106,6 +113,7 @@ class JointStateEncoder:
     def encode(
         self, stamp_ns: int, position: tuple[float, float], effort: tuple[float, float]
     ) -> bytes:
+        """A JointState with these positions and efforts at ``stamp_ns``, as CDR."""
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         return (
             _LITTLE_ENDIAN_CDR
@@ -118,7 +126,10 @@ class JointStateEncoder:
 def decode_joint_state(
     data: bytes,
 ) -> tuple[int, list[bytes], tuple[float, ...], tuple[float, ...]]:
-    """(stamp_ns, names, position, effort) of a CDR JointState; SampleRejected("malformed") if it is not one."""
+    """(stamp_ns, names, position, effort) of a CDR JointState.
+
+    SampleRejected("malformed") if it is not one.
+    """
     if data[:2] != b"\x00\x01":
         raise SampleRejected("malformed", "not little-endian CDR")
     try:
@@ -159,6 +170,7 @@ class JointStateDecoder:
         self.axis = axis
 
     def decode(self, data: bytes) -> JointSample:
+        """The checked sample of one CDR joint state (SampleRejected otherwise)."""
         stamp, names, position, effort = decode_joint_state(data)
         return joint_sample(
             self.axis, stamp, [n.decode(errors="replace") for n in names], position, effort

@@ -89,7 +89,9 @@ class DataLoop:
         *,
         with_info: bool = False,
     ) -> Any:
-        """A raw subscription: ``handler(cdr_bytes)``, or ``handler(cdr_bytes, info)`` with the
+        """A raw subscription on the companion, its topic resolved through the owner.
+
+        The handler is called as ``handler(cdr_bytes)``, or ``handler(cdr_bytes, info)`` with the
         message info (``received_timestamp``, ...) when ``with_info``.
         """
         from rclpy.event_handler import SubscriptionEventCallbacks
@@ -107,7 +109,10 @@ class DataLoop:
         return subscription
 
     def publisher(self, msg_type: Any, topic: str, qos: Any) -> Any:
-        """A publisher on the companion, without QoS-event handlers (publish raw bytes or messages)."""
+        """A publisher on the companion, without QoS-event handlers.
+
+        Publish raw bytes or messages on it.
+        """
         from rclpy.event_handler import PublisherEventCallbacks
 
         return self.node.create_publisher(
@@ -118,7 +123,10 @@ class DataLoop:
         )
 
     def every(self, period_s: float, callback: Callable[[], None]) -> None:
-        """Call ``callback()`` every ``period_s`` on the steady clock (late calls are not repeated)."""
+        """Call ``callback()`` every ``period_s`` on the steady clock.
+
+        Late calls are not repeated.
+        """
         self._check_not_running()
         self._periodic.append([float(period_s), time.monotonic() + period_s, callback])
 
@@ -128,6 +136,7 @@ class DataLoop:
 
     # -- running ---------------------------------------------------------------------
     def start(self) -> None:
+        """Start the thread (once); each periodic callback is first due a period from now."""
         if self._thread is None:
             now = time.monotonic()
             for entry in self._periodic:
@@ -148,11 +157,13 @@ class DataLoop:
             self._thread.join(timeout=5.0)
 
     def destroy(self) -> None:
+        """Stop the thread, then destroy the companion node."""
         self.stop()
         self.node.destroy_node()
 
     @property
     def running(self) -> bool:
+        """Whether the thread is alive and has not been told to stop."""
         return self._thread is not None and self._thread.is_alive() and not self._stopping
 
     def _run(self) -> None:
@@ -179,8 +190,10 @@ class DataLoop:
             self._run_due(time.monotonic())
 
     def _take_ready(self, ready: set[Any]) -> None:
-        """A burst of each ready subscription's queue, in turn; what is left waits for the next
-        round, after the periodic callbacks (a flooded topic must not starve them).
+        """A burst of each ready subscription's queue, in turn.
+
+        What is left waits for the next round, after the periodic callbacks (a flooded topic
+        must not starve them).
         """
         for subscription, handler, with_info in self._subscriptions:
             if subscription.handle.pointer not in ready:

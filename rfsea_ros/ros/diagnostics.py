@@ -10,6 +10,7 @@ from .transport import data_publisher
 def diagnostic_status(
     name: str, hardware_id: str, level: int, message: str, values: Mapping[str, Any]
 ) -> Any:
+    """A diagnostic_msgs/DiagnosticStatus; ``values`` become its key-value pairs, as strings."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
     return DiagnosticStatus(
@@ -35,6 +36,7 @@ class DiagnosticsPublisher:
         self.publisher = data_publisher(node, DiagnosticArray, "/diagnostics", 10)
 
     def publish(self, statuses: list[Any]) -> None:
+        """Publish ``statuses`` as one DiagnosticArray, stamped now."""
         array = self._array(status=statuses)
         array.header.stamp = self._node.get_clock().now().to_msg()
         self.publisher.publish(array)

@@ -60,10 +60,12 @@ ESTIMATOR_PARAMETERS: dict[str, tuple[Any, str]] = {
 
 
 def force_std_topic(axis: str) -> str:
+    """``/stage/<axis>/external_force_std``: the standard deviation of the axis's estimate, N."""
     return f"/stage/{axis}/external_force_std"
 
 
 def force_bias_topic(axis: str) -> str:
+    """``/stage/<axis>/force_bias``: the tare bias subtracted from the axis's estimate, N."""
     return f"/stage/{axis}/force_bias"
 
 
@@ -87,6 +89,7 @@ class EstimatorSettings:
         )
 
     def same_observer(self, other: "EstimatorSettings | None") -> bool:
+        """Whether ``other`` builds the same observer (kind, interval, options and parameters)."""
         return other is not None and (
             self.observer,
             self.sample_interval_s,
@@ -166,6 +169,7 @@ class WindowStatistics:
         self.start()
 
     def start(self) -> None:
+        """Start a new diagnostics period (the running totals go on)."""
         self.window_start = time.monotonic()
         self.window_received = self.window_accepted = self.window_rejected = 0
         self.window_uncertain = 0  # samples whose std exceeded the warning level
@@ -173,6 +177,7 @@ class WindowStatistics:
         self.max_std = 0.0
 
     def reject(self, reason: str) -> None:
+        """Count a rejected sample, by reason."""
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
         self.window_rejected += 1
 
@@ -211,6 +216,7 @@ class AxisEstimation:
         self._health_at_window = self._health_counts()
 
     def publishers(self) -> list[Any]:
+        """The axis's publishers: external force, spring force and the estimate's std."""
         return [self._force.publisher, self._spring.publisher, self._std.publisher]
 
     # -- the data path ------------------------------------------------------------
@@ -259,7 +265,11 @@ class AxisEstimation:
 
     # -- settings, tare ---------------------------------------------------------------
     def apply(self, settings: EstimatorSettings) -> None:
-        """New settings; a new observer is warmed on the last samples first (no start-up transient)."""
+        """New settings; a new observer is warmed on the last samples first.
+
+        So the new observer has no start-up transient.  The tare window starts afresh if its
+        settings changed.
+        """
         with self._lock:
             if not settings.same_observer(self.settings):
                 observer = settings.build_observer()
@@ -309,7 +319,7 @@ class AxisEstimation:
             s.start()
             self._published_std = None  # republished with the next sample
         nominal_ms = self.settings.sample_interval_s * 1e3
-        warn, error = self.settings.std_warn_n, self.settings.std_error_n
+        error = self.settings.std_error_n
         level, message = OK, "estimating"
         if received == 0:
             level, message = WARN, "no joint states"
@@ -414,6 +424,7 @@ class Combiner:
         self.reset()
 
     def reset(self) -> None:
+        """Forget every axis's estimates and start over."""
         self._history: dict[str, deque[tuple[int, float]]] = {
             a: deque(maxlen=1024) for a in self.axes
         }
@@ -421,6 +432,7 @@ class Combiner:
         self._combined = -1
 
     def add(self, axis: str, stamp_ns: int, force: float) -> None:
+        """Take one axis's estimate; publish the stamp's combined force once every axis has it."""
         with self._lock:
             if stamp_ns < self._latest[axis] - self._reset_after_ns:
                 self.reset()
@@ -438,6 +450,7 @@ class Combiner:
 
     @property
     def latest_stamp_ns(self) -> int:
+        """The stamp of the last combined message published (-1 before the first)."""
         return self._combined
 
 

@@ -16,6 +16,7 @@ def wants_help(argv: Sequence[str]) -> bool:
 
 
 def print_help(executable: str, summary: str, parameters: Iterable[tuple[str, str]]) -> None:
+    """Print an executable's ``--help``: usage, summary and one line per parameter."""
     print(
         f"usage: ros2 run rfsea_ros {executable} [--ros-args -p NAME:=VALUE | --params-file FILE]\n"
     )
@@ -81,7 +82,9 @@ def spin_node(
     *,
     until: Callable[[Any], bool] | None = None,
 ) -> int:
-    """rclpy.init, build the node, spin until Ctrl-C, SIGTERM or ``until(node)``; clean up; exit status.
+    """rclpy.init, build the node, spin until Ctrl-C, SIGTERM or ``until(node)``; clean up.
+
+    Returns the exit status: 0, or 1 after a user's error (reported in one line).
 
     Ctrl-C and SIGTERM are handled here (:class:`StopSignals`), not by rclpy,
     so that the context is still valid while the node is destroyed: a

@@ -140,10 +140,12 @@ def _block(values: Mapping[str, Any], prefix: str, cls: type) -> Any:
 
 
 def encoder_geometry(values: Mapping[str, Any], axis: str) -> EncoderGeometry:
+    """EncoderGeometry of one axis from flat parameter values (``x.encoder.<name>`` ...)."""
     return _block(values, f"{axis}.encoder.", EncoderGeometry)
 
 
 def drive_limits(values: Mapping[str, Any], axis: str) -> DriveLimits:
+    """DriveLimits of one axis from flat parameter values (``x.limits.<name>`` ...)."""
     return _block(values, f"{axis}.limits.", DriveLimits)
 
 
@@ -156,6 +158,7 @@ class ValidatedParameters:
     """
 
     def enable_parameter_validation(self) -> None:
+        """From now on, validate run-time parameter changes and apply those that build."""
         self._pending_settings = None
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)

@@ -1,4 +1,7 @@
-"""Publishing and subscribing on the 1 kHz topics: QoS of the contract, raw CDR, no event handlers."""
+"""Publishing and subscribing on the 1 kHz topics.
+
+QoS of the contract, raw CDR, no event handlers.
+"""
 
 from __future__ import annotations
 
@@ -63,7 +66,10 @@ def data_publisher(node: Any, msg_type: Any, topic: str, qos_profile: Any) -> An
 def data_subscription(
     node: Any, msg_type: Any, topic: str, callback: Any, qos_profile: Any, *, raw: bool = False
 ) -> Any:
-    """A subscription without QoS-event handlers (see :func:`data_publisher`); ``raw``: callback gets CDR bytes."""
+    """A subscription without QoS-event handlers (see :func:`data_publisher`).
+
+    With ``raw``, the callback gets CDR bytes.
+    """
     from rclpy.event_handler import SubscriptionEventCallbacks
 
     return node.create_subscription(
@@ -77,7 +83,10 @@ def data_subscription(
 
 
 class WrenchPublisher:
-    """Publishes WrenchStamped in frame ``stage``, serialized directly (:mod:`rfsea_ros.ros.cdr`)."""
+    """Publishes WrenchStamped in frame ``stage``, serialized directly.
+
+    The bytes come from :mod:`rfsea_ros.ros.cdr`.
+    """
 
     def __init__(self, node: Any, topic: str, qos: Any) -> None:
         from geometry_msgs.msg import WrenchStamped
@@ -88,6 +97,7 @@ class WrenchPublisher:
         self._encode = WrenchStampedEncoder().encode
 
     def publish(self, stamp_ns: int, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> None:
+        """Publish the force (x, y, z) stamped ``stamp_ns``."""
         self.publisher.publish(self._encode(stamp_ns, x, y, z))
 
     def publish_axis(self, stamp_ns: int, axis: str, value: float) -> None:
@@ -101,7 +111,10 @@ class WrenchPublisher:
 
 
 class JointStatePublisher:
-    """Publishes JointState with fixed joint names (two positions, two efforts), serialized directly."""
+    """Publishes JointState with fixed joint names, serialized directly.
+
+    Two positions, two efforts.
+    """
 
     def __init__(
         self, node: Any, topic: str, names: list[str], qos: Any, frame_id: str = ""
@@ -116,4 +129,5 @@ class JointStatePublisher:
     def publish(
         self, stamp_ns: int, position: tuple[float, float], effort: tuple[float, float]
     ) -> None:
+        """Publish two positions and two efforts stamped ``stamp_ns``."""
         self.publisher.publish(self._encode(stamp_ns, position, effort))

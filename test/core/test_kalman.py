@@ -130,7 +130,9 @@ def test_force_std_is_the_posterior_force_entry(observers, name):
 
 @pytest.mark.parametrize("name", DESIGN_NAMES)
 def test_scaled_model_is_the_physical_model_in_force_units(table1, observers, name):
-    """A_scaled = S A S^-1 with A the mechanics of eqs. (12)-(13) driven by the
+    """The scaled model is the physical model in force units.
+
+    A_scaled = S A S^-1 with A the mechanics of eqs. (12)-(13) driven by the
     force state and the force chain d_l' = d1, d1' = d2 ..., and S the scales
     (theta_m Ks/Nm, x_s Ks, velocities / (2 pi 10 Hz), force derivatives likewise).
     """
@@ -203,8 +205,10 @@ def test_discrete_process_noise_is_the_van_loan_integral(observers, name):
 
 
 def start_prior(obs, angle, deformation):
-    """What the observer starts from (its documented prior): measured positions, at rest,
-    the force equal to the spring force; the design's initial covariance.
+    """What the observer starts from (its documented prior).
+
+    Measured positions, at rest, the force equal to the spring force; the design's initial
+    covariance.
     """
     design = obs.design
     x = np.zeros(design.n_states)
@@ -237,9 +241,10 @@ def filterpy_estimates(obs, sim, settle=False):
 def test_observer_with_its_full_covariance_is_filterpys_kalman_filter(
     table1, drive_quantized, name
 ):
-    """Never settling (the full covariance at every step), the observer is the textbook
-    Kalman filter: filterpy's, on the same scaled model, from the same prior, agrees to
-    rounding on the quantized case-B record, and its gain converges to the steady one.
+    """Never settling (full covariance at every step), the observer is the textbook Kalman filter.
+
+    Filterpy's, on the same scaled model, from the same prior, agrees to rounding on the
+    quantized case-B record, and its gain converges to the steady one.
     """
     build = kalman_observer if name == "kalman" else thesis_kalman_observer
     obs = build(table1, DT, settled_tolerance=0.0)
@@ -253,9 +258,11 @@ def test_observer_with_its_full_covariance_is_filterpys_kalman_filter(
 
 
 def test_the_fast_path_takes_over_once_the_covariance_has_settled(table1, drive_quantized):
-    """With the default tolerance the observer switches to the steady-state filter when every
-    variance is within 1 % of its steady value; the estimates then differ from the full
-    filter's by far less than the estimate's own spread (force_std ~ 0.6 N).
+    """With the default tolerance the observer switches to the steady-state filter.
+
+    It switches when every variance is within 1 % of its steady value; the estimates then
+    differ from the full filter's by far less than the estimate's own spread
+    (force_std ~ 0.6 N).
     """
     sim = drive_quantized
     args = (sim.motor_angle, sim.spring_deformation, sim.motor_torque)
@@ -289,7 +296,9 @@ def test_state_before_the_first_sample_is_an_error(table1):
 
 
 def test_force_std_is_the_error_of_the_filter_on_its_own_model(observers):
-    """Monte-Carlo: draw states and readings from the design's discrete model
+    """force_std is the spread of the filter's error on its own model (Monte-Carlo).
+
+    Monte-Carlo: draw states and readings from the design's discrete model
     (process noise Qd, measurement noise R) and compare the filter's error
     spread with force_std.  Ten records of 3 s (the model's quadruple
     integral of white noise drifts to impossible positions over longer
@@ -369,7 +378,9 @@ THESIS_ENTRIES = [("process", i) for i in range(5)] + [("measurement", i) for i 
 @pytest.mark.parametrize("value", [1e-12, 1e20])
 @pytest.mark.parametrize("entry", THESIS_ENTRIES, ids=lambda e: f"{e[0]}{e[1]}")
 def test_design_survives_the_thesis_range_of_covariances(table1, drive_quantized, entry, value):
-    """Each of the 7 intensities moved to either end of the printed range
+    """Every intensity at either end of the thesis's printed range gives a sound design.
+
+    Each of the 7 intensities moved to either end of the printed range
     1e-12 ... 1e20 gives a finite, positive definite, stable design.  The one
     exception to strict stability is a force that is modelled as (almost)
     exactly constant: then nothing pulls its estimate and its pole sits at 1.
@@ -437,7 +448,9 @@ def test_encoder_variance_is_the_rounding_error_variance(table1, rng):
 @pytest.mark.parametrize("order", [1, 2, 3])
 @pytest.mark.parametrize("bandwidth_hz", [5.0, 20.0, 80.0])
 def test_bandwidth_knob_places_butterworth_poles(table1, order, bandwidth_hz):
-    """d_l^(order) = white noise of intensity q, observed directly with white
+    """The bandwidth knob puts the Kalman-Bucy filter's Butterworth poles at radius 2 pi f.
+
+    d_l^(order) = white noise of intensity q, observed directly with white
     noise of intensity r: the Kalman-Bucy filter's poles are the Butterworth
     poles of radius (q/r)^(1/(2 order)).  The knob must put that radius at 2 pi f.
     """
@@ -542,7 +555,9 @@ def test_smoother_beats_the_filter_on_quantized_data(table1, drive_quantized):
 
 
 def test_smoother_is_the_rts_recursion(table1, drive_quantized):
-    """An independent Rauch-Tung-Striebel pass (with the torque input) over filterpy's
+    """The smoother is the Rauch-Tung-Striebel recursion over the Kalman filter's pass.
+
+    An independent Rauch-Tung-Striebel pass (with the torque input) over filterpy's
     forward pass (its posterior and prior means and covariances) from the observer's prior;
     the smoother run with its full covariance (settled_tolerance 0) must agree to rounding.
     """

@@ -224,7 +224,9 @@ def test_high_frequency_gains_are_the_inverse_mass_matrix(params):
 
 
 def test_lightly_damped_mode_near_10_hz(params):
-    """Only the spring stores energy, so the undamped problem has one nonzero
+    """The stage has one lightly damped mode, near 10 Hz.
+
+    Only the spring stores energy, so the undamped problem has one nonzero
     eigenvalue: w^2 = Ks (M^-1)_ss.  It lies between the motor-locked value
     Ks/(Ms+Ml) (theta_m fixed) and the load-free value Ks/Ms; with the motor's
     reflected inertia Jm Nm^2 ~ 395 kg >> Ml it sits near the locked one.

@@ -82,7 +82,9 @@ def discrete_response(obs, interval, frequencies):
 @pytest.mark.parametrize("kind", ["lfo", "lfo_thesis"])
 @pytest.mark.parametrize("interval", [DT, 1.05e-3, 2e-3])
 def test_lfo_is_the_bilinear_image_of_eq_25(table1, kind, interval):
-    """The bilinear map (trapezoidal rule) sends z = exp(j w T) to s = j w' with
+    """The discrete LFO is the bilinear image of eq. (25).
+
+    The bilinear map (trapezoidal rule) sends z = exp(j w T) to s = j w' with
     w' = (2 / T) tan(w T / 2): the discrete response at w is eq. (25) at w'.
     """
     obs = make_observer(kind, table1, DT)
@@ -110,8 +112,10 @@ def test_q_filter_corner_is_close_to_the_continuous_one(table1, cutoff_hz):
 
 
 def test_lfo_matches_eq_25_at_low_frequency(table1):
-    """Below a few hertz the discrete LFO is eq. (25): the bilinear map's frequency
-    distortion tan(w T/2)/(w T/2) - 1 is about (w T)^2/12, 1.3e-5 at 2 Hz and 1 ms.
+    """Below a few hertz the discrete LFO is eq. (25).
+
+    The bilinear map's frequency distortion tan(w T/2)/(w T/2) - 1 is about (w T)^2/12,
+    1.3e-5 at 2 Hz and 1 ms.
     """
     obs = make_observer("lfo", table1, DT)
     frequencies = np.linspace(0.1, 2.0, 20)
@@ -155,7 +159,9 @@ def q_minus_one_error(t, cutoff_hz=50.0):
 
 
 def test_lfo_error_on_a_1_hz_force_is_what_1_minus_q_predicts(table1, quiet):
-    """Exact readings: the LFO inverts the dynamics, so d_hat - d_l = (Q - 1) d_l,
+    """On exact readings the LFO's error on a 1 Hz force is what 1 - Q predicts.
+
+    Exact readings: the LFO inverts the dynamics, so d_hat - d_l = (Q - 1) d_l,
     a ~2 N lag at 1 Hz.  Tolerance 5 % of it: the pre-warp shifts Q's phase by
     ~1 - kappa = 0.8 %, and the start-up transient (wc = 314/s) is gone after 0.5 s.
     """
@@ -182,10 +188,12 @@ def fit_sinusoids(t, values, frequencies):
 
 @pytest.mark.parametrize("drive", [False, True])
 def test_lfo_thesis_differs_by_the_spring_part_dynamics(table1, drive, regular, quiet):
-    """Lfo - lfo_thesis = Q(s) (Ms s^2 + Bs s) x_s.  With x_s fitted as 1 Hz + 8 Hz
-    sinusoids (after the 10 Hz mode's transient, e^{-4.1 t}, has decayed) the
-    difference is predicted to within the pre-warp's 1 - kappa^2 = 1.6 % (3 % allowed).
-    The 8 Hz drive, close to the 10 Hz mode, makes it large; without it it is small.
+    """Lfo - lfo_thesis = Q(s) (Ms s^2 + Bs s) x_s.
+
+    With x_s fitted as 1 Hz + 8 Hz sinusoids (after the 10 Hz mode's transient, e^{-4.1 t},
+    has decayed) the difference is predicted to within the pre-warp's 1 - kappa^2 = 1.6 %
+    (3 % allowed).  The 8 Hz drive, close to the 10 Hz mode, makes it large; without it it
+    is small.
     """
     stamps, angle, deformation, torque, _ = regular if drive else quiet
     t = stamps * 1e-9
@@ -340,10 +348,11 @@ def test_regular_stamps_give_the_same_result_as_none(table1, regular, kind, epoc
 
 @pytest.fixture(scope="module")
 def with_drops(table1):
-    """The case-B record with samples 1500 and 2200 lost.  The torque is flat
-    around each lost sample (tau_{k-1} = tau_k = tau_{k+1}), so whatever the
-    observer assumes about the lost torque (held or interpolated) is the truth:
-    it misses a measurement, not an input.
+    """The case-B record with samples 1500 and 2200 lost.
+
+    The torque is flat around each lost sample (tau_{k-1} = tau_k = tau_{k+1}), so whatever
+    the observer assumes about the lost torque (held or interpolated) is the truth: it
+    misses a measurement, not an input.
     """
     stamps = np.arange(3000, dtype=np.int64) * DT_NS
     torque = thesis_drive_torque(table1, stamps)
@@ -368,7 +377,9 @@ def test_a_dropped_sample_is_bridged(table1, with_drops, kind):
 
 @pytest.mark.parametrize("kind", STREAMING_KINDS)
 def test_a_20_ms_gap_is_bridged(table1, quiet, kind):
-    """19 samples lost in the no-drive record (torque zero, so only readings are
+    """A 20 ms gap in the no-drive record is bridged.
+
+    19 samples lost in the no-drive record (torque zero, so only readings are
     missing): well below reset_after_s, so the gap is bridged.  The force moves
     by at most 2 pi f A 20 ms = 6 N meanwhile; 5 % of the amplitude allowed
     against the estimate from every sample.  The thesis's tuning trusts each
@@ -401,9 +412,10 @@ def jittered_stamps() -> np.ndarray:
 @pytest.mark.parametrize("kind", STREAMING_KINDS)
 @pytest.mark.parametrize("drive", [False, True], ids=["no_drive", "drive"])
 def test_jittered_stamps_are_used(table1, kind, drive):
-    """Readings taken exactly at jittered stamps (the torque held between them):
-    with the stamps, +-50 us jitter costs at most 5 % of the force amplitude
-    over the regular-sampling error; ignoring the stamps is worse.
+    """Readings taken exactly at jittered stamps (the torque held between them).
+
+    With the stamps, +-50 us jitter costs at most 5 % of the force amplitude over the
+    regular-sampling error; ignoring the stamps is worse.
     """
     obs = make_observer(kind, table1, DT)
     regular = np.arange(3000, dtype=np.int64) * DT_NS
@@ -435,9 +447,10 @@ def test_a_long_gap_restarts_the_observer(table1, regular, kind):
 @pytest.mark.parametrize("kind", STREAMING_KINDS)
 def test_starting_on_a_static_equilibrium_gives_the_static_force(table1, kind):
     """At rest with the motor holding: tau_m = -F/Nm, Ks x_s = F (eqs. 12-13).
-    The observer starts "as if the sample had been held for ever", so its very
-    first estimate, and every later one, must be F.  This is also what a
-    restart after a long gap does in the middle of a push.
+
+    The observer starts "as if the sample had been held for ever", so its very first
+    estimate, and every later one, must be F.  This is also what a restart after a long gap
+    does in the middle of a push.
     """
     force = 20.0
     n = 300

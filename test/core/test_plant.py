@@ -183,8 +183,9 @@ def test_held_force_substeps_do_not_change_the_result(params, rng):
 
 
 def test_substeps_are_exact_for_a_force_held_over_each_substep(params, rng):
-    """A force constant on each sub-step is integrated exactly: compare with an
-    independent exponential of the equations of motion over h = dt/substeps.
+    """A force constant on each sub-step is integrated exactly.
+
+    Compare with an independent exponential of the equations of motion over h = dt/substeps.
     """
     n, substeps, dt = 100, 4, 1e-3
     h = dt / substeps
@@ -400,7 +401,9 @@ def test_end_stops_change_nothing_away_from_them(params, rng):
 
 
 def test_a_held_torque_drives_the_load_into_the_stop_and_it_rests_there(params):
-    """A constant motor torque tau pushes the load with Nm tau (eq. 13 at rest); at rest in
+    """A held motor torque drives the load into the stop, where it rests.
+
+    A constant motor torque tau pushes the load with Nm tau (eq. 13 at rest); at rest in
     the stop the contact spring balances it: x_l = travel + Nm tau / k.
     """
     stops = EndStops(travel_m=0.05, stiffness=2e5, damping=5e3)

@@ -1,5 +1,7 @@
-"""The observers on an imperfect stream: runs of lost samples, long gaps, corrupt readings,
-run-time changes.  Errors are measured against the simulation's true force.
+"""The observers on an imperfect stream.
+
+Runs of lost samples, long gaps, corrupt readings, run-time changes.  Errors are measured
+against the simulation's true force.
 """
 
 from __future__ import annotations
@@ -66,9 +68,11 @@ def rms(values):
 
 @pytest.mark.parametrize("length, every, target", [(10, 100, 1.0), (25, 150, 1.0), (60, 400, 2.0)])
 def test_runs_of_lost_samples_stay_within_target(table1, drive6, length, every, target):
-    """The issue's targets: runs of 10 ms lost every 100 ms and 25 ms every 150 ms within 1 N
-    RMS, 60 ms every 400 ms within 2 N (received samples after 0.2 s).  The spring force is
-    ~25 N off; holding or interpolating the lost torques alone gave 8-84 N here.
+    """The issue's targets for runs of lost samples.
+
+    Runs of 10 ms lost every 100 ms and 25 ms every 150 ms within 1 N RMS, 60 ms every
+    400 ms within 2 N (received samples after 0.2 s).  The spring force is ~25 N off;
+    holding or interpolating the lost torques alone gave 8-84 N here.
     """
     keep = lost_runs(drive6.stamps_ns.size, length, every)
     obs, stamps, record, error = estimate_over(drive6, keep)
@@ -88,8 +92,9 @@ def test_a_long_gap_restarts_and_recovers(table1, drive6):
 
 
 def test_the_std_grows_across_a_gap_and_says_how_wrong_the_estimate_can_be(table1, drive6):
-    """Right after a gap the published std is larger, the longer the gap; and errors beyond
-    four of the std they came with are rare (they would be the std lying).
+    """Right after a gap the published std is larger, the longer the gap.
+
+    And errors beyond four of the std they came with are rare (they would be the std lying).
     """
     steady = kalman_observer(table1, DT).force_std
     after_gap = {}
@@ -131,7 +136,9 @@ def test_lost_torque_shapes_are_a_bump_and_an_s_curve_of_peak_one():
 
 @pytest.mark.parametrize("interval_ticks", [2, 7, 30])
 def test_transition_across_lost_ticks_is_the_exact_motion(table1, interval_ticks):
-    """An independent propagation, tick by tick, of the mechanics (first_order_form, written
+    """The transition across lost ticks is the exact motion.
+
+    An independent propagation, tick by tick, of the mechanics (first_order_form, written
     from eqs. 12-13) under torques chord + bump + S-curve shapes: the transition's
     A x + b_previous tau0 + b_current tau1 + lost_shapes e is that motion, scaled.
     """
@@ -205,8 +212,10 @@ def stream(obs, angle, deformation, torque, stamps):
     ],
 )
 def test_a_corrupt_reading_is_rejected_not_believed(table1, drive6, kind, reason):
-    """The issue's bound: |error| <= 20 N within 0.5 s of the spike and normal after
-    (within the clean run's largest error); here the spike is rejected outright.
+    """The issue's bound on a corrupt reading.
+
+    |error| <= 20 N within 0.5 s of the spike and normal after (within the clean run's
+    largest error); here the spike is rejected outright.
     """
     obs = kalman_observer(table1, DT)
     estimate, reasons = stream(obs, *corrupted(drive6, kind), drive6.stamps_ns)
@@ -230,7 +239,9 @@ def test_every_observer_rejects_absurd_values(table1, kind):
 
 
 def test_estimates_stay_finite_under_random_corruption(table1, drive6):
-    """Seeded fuzz: 3 % of the samples get a random value in a random field (from 1e-3 to
+    """Random corruption of the readings leaves every estimate and every std finite.
+
+    Seeded fuzz: 3 % of the samples get a random value in a random field (from 1e-3 to
     1e300 times a quantum, either sign); every estimate and every std stays finite.
     """
     rng = np.random.default_rng(11)
@@ -250,7 +261,9 @@ def test_estimates_stay_finite_under_random_corruption(table1, drive6):
 
 
 def test_a_run_of_outliers_restarts_the_observer_and_inflates_the_std(table1, drive6):
-    """A reading the model cannot explain for longer than outlier_run_limit (a spring encoder
+    """A reading the model cannot explain for long restarts the observer; its std says so.
+
+    A reading the model cannot explain for longer than outlier_run_limit (a spring encoder
     that jumped by 1 mm and stayed) restarts the observer, and its std then says the estimate
     is not to be trusted instead of claiming the steady 0.6 N.
     """
@@ -290,9 +303,11 @@ def test_gate_settings_are_validated(table1):
     [("kalman", {"force_bandwidth_hz": 10.0}), ("lfo", {"cutoff_hz": 30.0}), ("kalman_thesis", {})],
 )
 def test_a_warmed_observer_takes_over_without_a_transient(table1, drive6, new_kind, settings):
-    """At 3 s a new observer takes over, warmed on the last 0.5 s: from the switch on it gives
-    what it would have given had it run from the start (to 1 N), where a cold start is tens
-    of newtons off.  That is what makes a run-time parameter change bumpless.
+    """At 3 s a new observer takes over, warmed on the last 0.5 s.
+
+    From the switch on it gives what it would have given had it run from the start (to 1 N),
+    where a cold start is tens of newtons off.  That is what makes a run-time parameter
+    change bumpless.
     """
     old = kalman_observer(table1, DT)
     recent = RecentSamples(0.5, DT)

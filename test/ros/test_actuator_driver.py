@@ -220,8 +220,9 @@ def test_axis_y_from_the_command_line_is_the_y_axis(ros_context):
 
 
 def test_a_command_older_than_the_watchdog_timeout_is_dropped(rig):
-    """The age of each command (from its source timestamp) is checked when it is taken: one
-    sent longer ago than the watchdog timeout is never applied.
+    """The age of each command (from its source timestamp) is checked when it is taken.
+
+    One sent longer ago than the watchdog timeout is never applied.
     """
     from rfsea_ros.ros.cdr import encode_float64
 
@@ -280,8 +281,10 @@ def test_commands_are_kept_one_deep(rig):
 
 
 def test_the_plant_zeroes_the_current_when_its_driver_goes_quiet(graph):
-    """A real drive's own watchdog: sim_plant replaces a current command older than
-    current_watchdog_s by zero (so a killed driver cannot leave the motor driven).
+    """A real drive's own watchdog, in sim_plant.
+
+    sim_plant replaces a current command older than current_watchdog_s by zero (so a killed
+    driver cannot leave the motor driven).
     """
     plant = graph.add(
         SimPlant(

@@ -1,4 +1,6 @@
-"""Each node executable, found the way `ros2 run` finds it in a colcon install, runs in its own process
+"""The node executables, found as `ros2 run` finds them, run and stop cleanly.
+
+Each node executable, found the way `ros2 run` finds it in a colcon install, runs in its own process
 over real DDS and shuts down cleanly on Ctrl-C.
 """
 
@@ -160,8 +162,10 @@ SIGNALLED = {
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("executable", list(SIGNALLED))
 def test_every_executable_stops_cleanly_on_sigint_and_sigterm(run, graph, executable, signum):
-    """Started as ros2 run would, running, then signalled: exit status 0 within 15 s, no
-    traceback, no process left.  A driver's last current command is zero.
+    """Started as ros2 run would, running, then signalled: the executable exits cleanly.
+
+    Exit status 0 within 15 s, no traceback, no process left.  A driver's last current
+    command is zero.
     """
     probe = graph.add(Probe(f"probe_{executable}_{signum.name}".lower()))
     probe.record("/stage/x/hw/current_command", Float64)

@@ -1,5 +1,6 @@
-"""force_estimator over real DDS: contract, equality with the core batch observer, bad input,
-run-time parameters, tare.
+"""force_estimator over real DDS.
+
+Contract, equality with the core batch observer, bad input, run-time parameters, tare.
 """
 
 from __future__ import annotations
@@ -289,8 +290,9 @@ def test_tare_subtracts_the_bias_at_rest_and_refuses_in_motion(graph):
 
 
 def test_topic_remaps_reach_the_data_path_and_node_names_stay_unique(ros_context):
-    """Remapping rules of the command line apply to the data-path companion's topics, and a
-    __node remap renames the estimator without giving the companion the same name.
+    """Remapping rules of the command line apply to the data-path companion's topics.
+
+    A __node remap renames the estimator without giving the companion the same name.
     """
     import rclpy
     from rclpy.context import Context
@@ -375,8 +377,9 @@ def latest_status(probe, name):
 
 
 def test_a_run_time_change_takes_over_without_a_transient(graph):
-    """force_bandwidth_hz changed mid-stream: the new observer is warmed on the last 0.5 s, so
-    from the switch on it gives what it would have given all along (to 1 N).
+    """force_bandwidth_hz changed mid-stream: the new observer is warmed on the last 0.5 s.
+
+    From the switch on it gives what it would have given all along (to 1 N).
     """
     estimator, probe, publisher = start_estimator(graph)
     sim = simulated(1600)

@@ -1,4 +1,7 @@
-"""The simulated stage as a running graph: the topic contract (names, types, frames, stamps, units)."""
+"""The simulated stage as a running graph: the topic contract.
+
+Names, types, frames, stamps, units.
+"""
 
 from __future__ import annotations
 

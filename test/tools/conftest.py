@@ -48,7 +48,9 @@ def sim_bag(tmp_path, simulated, params) -> Path:
 def write_joint_states(
     path: Path, axis: str, rows, spring_stiffness: float, storage: str = "mcap", log_times=None
 ) -> Path:
-    """A bag with one axis's joint states; rows are (stamp_ns, angle, deformation, torque, names?, effort?).
+    """A bag with one axis's joint states.
+
+    Rows are (stamp_ns, angle, deformation, torque, names?, effort?).
 
     Messages are logged at their stamps, or at ``log_times`` (the bag's order) when given.
     """

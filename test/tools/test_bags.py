@@ -1,4 +1,7 @@
-"""The committed example bags: what bags/README.md says they are, and reproducible from its command."""
+"""The committed example bags: what bags/README.md says they are.
+
+They are reproducible from its command.
+"""
 
 from __future__ import annotations
 

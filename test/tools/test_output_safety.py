@@ -1,10 +1,12 @@
-"""Data is sacred: rfsea replay never harms its input, never leaves half a bag, refuses in one line
-before it reads anything, and writes bags as rosbag2 names them.
+"""Data is sacred: rfsea replay never harms its input and never leaves half a bag.
+
+It refuses in one line before it reads anything, and writes bags as rosbag2 names them.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
 import signal
 import subprocess
@@ -116,7 +118,7 @@ def test_an_unwritable_or_missing_output_directory_is_refused_before_reading(tmp
 
 
 def test_parameters_are_checked_before_the_bag_is_read(tmp_path, sim_bag, monkeypatch):
-    import rfsea_ros.bag.replay as module
+    module = importlib.import_module("rfsea_ros.bag.replay")  # rfsea_ros.bag.replay: the function
 
     def never(*args, **kwargs):
         raise AssertionError("the bag was read before the parameters were checked")
@@ -195,7 +197,7 @@ def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(
     out = tmp_path / "out"
     replay(guarded_bag, out)
     old = fingerprint(out)
-    import rfsea_ros.bag.replay as module
+    module = importlib.import_module("rfsea_ros.bag.replay")  # rfsea_ros.bag.replay: the function
 
     original = module.BagWriter.write
 

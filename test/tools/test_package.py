@@ -1,4 +1,7 @@
-"""Packaging: package.xml valid for catkin_pkg, colcon build, executables found as ros2 run finds them."""
+"""Packaging: package.xml valid for catkin_pkg, colcon build.
+
+Executables are found as ros2 run finds them.
+"""
 
 from __future__ import annotations
 

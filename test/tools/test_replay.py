@@ -126,8 +126,10 @@ def test_existing_output_is_refused_unless_overwrite(sim_bag, tmp_path):
 def test_bad_samples_are_counted_and_get_outputs_that_repeat_the_last_good_one(
     tmp_path, params, epoch
 ):
-    """A bad sample with a sane stamp repeats the last good estimate and spring force; a
-    duplicate stamp gets no output: no output holds a NaN and every topic's stamps increase.
+    """A bad sample with a sane stamp repeats the last good estimate and spring force.
+
+    A duplicate stamp gets no output: no output holds a NaN and every topic's stamps
+    increase.
     """
     rows = [(epoch + k * 1_000_000, 0.0, 0.0, 0.0) for k in range(20)]
     rows[5] = (rows[5][0], float("nan"), 0.0, 0.0)  # NaN
