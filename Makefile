@@ -20,7 +20,11 @@ demo: $(INSTALLED)
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/stage --ros-args -p duration_s:=10.0 --log-level warn
 	$(VENV)/bin/rfsea demo -o out/demo
 
+# the gates first (lint, formatting, types: ruff.toml, mypy.ini), then the suite
 test: $(INSTALLED)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 	$(PY) -m pytest test
 
 benchmark: $(INSTALLED)

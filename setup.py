@@ -26,6 +26,10 @@ setup(
         # with /opt/ros/jazzy sourced, leave this extra out.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "test": [
+            "ruff",
+            "mypy",
+            "types-PyYAML",
+            "scipy-stubs",
             "pytest",
             "filterpy",
             "colcon-core",

@@ -5,12 +5,12 @@
 - :mod:`~rfsea_ros.bag.reader`: reading the stage's bags (sqlite3 and mcap).
 - :mod:`~rfsea_ros.bag.writer`: writing bags, never half a bag.
 - :mod:`~rfsea_ros.bag.simulated`: simulated stage runs written as bags.
-- :mod:`~rfsea_ros.bag.replay`: ``rfsea replay``, an estimator run over a recorded bag.
+- :mod:`~rfsea_ros.bag.replayer`: ``rfsea replay``, an estimator run over a recorded bag.
 """
 
 from .errors import BagError
 from .reader import AxisRecord, StageBag, open_reader, read_stage_bag, stage_axes
-from .replay import ReplayReport, replay
+from .replayer import ReplayReport, replay
 from .simulated import write_simulation_bag
 from .writer import BagOutput, BagWriter
 

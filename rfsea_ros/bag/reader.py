@@ -79,8 +79,8 @@ class AxisRecord:
     spring_deformation: NDArray[np.float64]
     motor_torque: NDArray[np.float64]
     valid: NDArray[np.bool_]
+    sequence: NDArray[np.int64]  # position of each among all joint states of the bag
     rejected: dict[str, int] = field(default_factory=dict)
-    sequence: NDArray[np.int64] | None = None  # position among all joint states of the bag
 
     @property
     def size(self) -> int:
@@ -117,7 +117,7 @@ def collect_axis(axis: str, messages: list[Any], sequence: list[int] | None = No
         last_valid_stamp = sample.stamp_ns
     order = np.arange(n) if sequence is None else np.asarray(sequence, dtype=np.int64)
     return AxisRecord(
-        axis, stamps, values[:, 0], values[:, 1], values[:, 2], valid, rejected, order
+        axis, stamps, values[:, 0], values[:, 1], values[:, 2], valid, order, rejected
     )
 
 
@@ -181,7 +181,7 @@ def read_stage_bag(path: str | Path, *, progress: Reporter | None = None) -> Sta
                 raise BagError(
                     f"{path}: {topic} has type {topics[topic]}, expected sensor_msgs/msg/JointState"
                 )
-        reference_topics = {load_cell_topic(a): a for a in AXES}
+        reference_topics: dict[str, str | None] = {load_cell_topic(a): a for a in AXES}
         reference_topics[APPLIED_FORCE_TOPIC] = None
         reference_topics = {
             t: a

@@ -1,13 +1,21 @@
-"""Direct CDR encoding of the two messages on the 1 kHz path.
+"""Direct CDR encoding of the messages on the 1 kHz path.
 
-rclpy's generic path (Python message object <-> C struct <-> CDR) costs tens
-of microseconds per message, several times the observer itself.  The
-estimator therefore reads ``sensor_msgs/JointState`` and writes
-``geometry_msgs/WrenchStamped`` as raw CDR (little-endian, XCDR1 as Fast DDS
-and Cyclone DDS use for ROS 2): primitives aligned to their size relative to
-the start of the payload, after the 4-byte encapsulation header; strings as a
-uint32 length (with the NUL) and the bytes; sequences as a uint32 count and
-the elements.  The tests check both directions against rclpy's serializer.
+The data path reads ``sensor_msgs/JointState`` and writes
+``geometry_msgs/WrenchStamped`` (and ``std_msgs/Float64`` commands) as raw
+CDR: little-endian, XCDR1 as Fast DDS and Cyclone DDS use for ROS 2;
+primitives aligned to their size relative to the start of the payload, after
+the 4-byte encapsulation header; strings as a uint32 length (with the NUL)
+and the bytes; sequences as a uint32 count and the elements.  The tests
+check both directions against rclpy's serializer.
+
+Why not a maintained codec (``scripts/benchmark_cdr.py``, one run here, per
+message): decoding a JointState takes 7.7 us here, 13.0 us with rosbags'
+``deserialize_cdr`` and 22.2 us with rclpy's ``deserialize_message``;
+encoding a WrenchStamped 0.5 us, 8.2 us and 21.2 us.  A sample on the
+estimator's path (one decode, three encodes) costs 9.2 us against 37.6 us
+with the best of the others: at two axes and 1 kHz, 1.8 % of a core against
+7.5 %, in each estimating process.  And rosbags refuses the JointStates that
+rclpy publishers send ("CDR message size mismatch": rclpy pads the end).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from rfsea_ros.bag.replay import replay
+from rfsea_ros.bag.replayer import replay
 from test.tools.bagread import read_all, stamp_ns
 
 BAGS = Path(__file__).resolve().parents[2] / "bags"

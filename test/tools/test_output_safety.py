@@ -6,7 +6,6 @@ It refuses in one line before it reads anything, and writes bags as rosbag2 name
 from __future__ import annotations
 
 import hashlib
-import importlib
 import os
 import signal
 import subprocess
@@ -22,7 +21,7 @@ import rfsea_core
 from rfsea_core.errors import ParameterError
 from rfsea_core.scenarios import scenario
 from rfsea_ros.bag.errors import BagError
-from rfsea_ros.bag.replay import replay
+from rfsea_ros.bag.replayer import replay
 from rfsea_ros.bag.simulated import write_simulation_bag
 from rfsea_ros.bag.writer import BagOutput
 from test.tools.bagread import read_all
@@ -118,7 +117,7 @@ def test_an_unwritable_or_missing_output_directory_is_refused_before_reading(tmp
 
 
 def test_parameters_are_checked_before_the_bag_is_read(tmp_path, sim_bag, monkeypatch):
-    module = importlib.import_module("rfsea_ros.bag.replay")  # rfsea_ros.bag.replay: the function
+    import rfsea_ros.bag.replayer as module
 
     def never(*args, **kwargs):
         raise AssertionError("the bag was read before the parameters were checked")
@@ -197,7 +196,7 @@ def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(
     out = tmp_path / "out"
     replay(guarded_bag, out)
     old = fingerprint(out)
-    module = importlib.import_module("rfsea_ros.bag.replay")  # rfsea_ros.bag.replay: the function
+    import rfsea_ros.bag.replayer as module
 
     original = module.BagWriter.write
 

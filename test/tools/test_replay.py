@@ -11,7 +11,7 @@ import pytest
 
 import rfsea_core
 from rfsea_ros.bag.errors import BagError
-from rfsea_ros.bag.replay import replay
+from rfsea_ros.bag.replayer import replay
 from test.tools.bagread import read_all, stamp_ns
 from test.tools.conftest import DT, write_joint_states
 

@@ -314,9 +314,10 @@ def _write_output(
             if connection.topic in replaced:
                 continue
             writer.write_raw(connection.topic, timestamp, rawdata)
-            axis = joint_topics.get(connection.topic)
-            if axis is None:
+            joint_axis = joint_topics.get(connection.topic)
+            if joint_axis is None:
                 continue
+            axis = joint_axis
             k = counters[axis]
             counters[axis] += 1
             est = estimates[axis]
