@@ -192,7 +192,7 @@ def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from ..bag.replay import replay
+    from ..bag.replayer import replay
 
     report = replay(
         args.input,
@@ -265,7 +265,7 @@ def _analyze(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     """The offline demo: the thesis's simulation table, a replay through a bag, the plots."""
-    from ..bag.replay import replay
+    from ..bag.replayer import replay
     from ..bag.simulated import write_simulation_bag
     from .plots import bode_figure, estimation_figure, pole_zero_figure
 
