@@ -8,7 +8,9 @@ specifications into rclpy profiles (:func:`rfsea_ros.ros.transport.qos`).
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import Literal, Mapping, NamedTuple
+
+from rfsea_core.errors import ParameterError
 
 #: The stage's axes.
 AXES = ("x", "y")
@@ -63,6 +65,80 @@ def load_cell_topic(axis: str) -> str:
 
 #: geometry_msgs/WrenchStamped: the external (human) force applied to the simulated stage.
 APPLIED_FORCE_TOPIC = f"{NAMESPACE}/applied_force"
+
+
+class Topics:
+    """The stage's topic names where a lab's differ: another namespace, or topics named one by one.
+
+    ``Topics()`` is the contract.  ``Topics(namespace="/robot/stage")`` moves
+    every topic; ``joint_states={"x": "/robot/rfsea_x/joint_states"}`` (and
+    ``load_cell``) name an axis's input topics one by one.  The methods have
+    the names and arguments of this module's functions.
+    """
+
+    def __init__(
+        self,
+        namespace: str = NAMESPACE,
+        *,
+        joint_states: Mapping[str, str] | None = None,
+        load_cell: Mapping[str, str] | None = None,
+    ) -> None:
+        for name, value in (
+            ("namespace", namespace),
+            *(
+                (f"{axis} topic", topic)
+                for axis, topic in {**(joint_states or {}), **(load_cell or {})}.items()
+            ),
+        ):
+            if not (
+                isinstance(value, str)
+                and value.startswith("/")
+                and value.strip("/")
+                and " " not in value
+            ):
+                raise ParameterError(
+                    f"{name} must be an absolute topic name like /robot/stage, got {value!r}"
+                )
+        for mapping in (joint_states or {}, load_cell or {}):
+            unknown = set(mapping) - set(AXES)
+            if unknown:
+                raise ParameterError(
+                    f"unknown axis {', '.join(sorted(unknown))}; the axes are x and y"
+                )
+        self.namespace = "/" + namespace.strip("/")
+        self._joint_states = dict(joint_states or {})
+        self._load_cell = dict(load_cell or {})
+
+    def joint_states(self, axis: str) -> str:
+        """An axis's joint-state topic."""
+        return self._joint_states.get(axis, f"{self.namespace}/{axis}/joint_states")
+
+    def load_cell(self, axis: str) -> str:
+        """An axis's load-cell topic."""
+        return self._load_cell.get(axis, f"{self.namespace}/{axis}/load_cell")
+
+    def external_force(self, axis: str | None = None) -> str:
+        """An axis's estimate topic, or both axes' (``axis=None``)."""
+        return (
+            f"{self.namespace}/external_force"
+            if axis is None
+            else f"{self.namespace}/{axis}/external_force"
+        )
+
+    def spring_force(self, axis: str) -> str:
+        """An axis's spring-force topic."""
+        return f"{self.namespace}/{axis}/spring_force"
+
+    @property
+    def applied_force(self) -> str:
+        """The applied (human) force of a simulated stage."""
+        return f"{self.namespace}/applied_force"
+
+    def __repr__(self) -> str:
+        return (
+            f"Topics(namespace={self.namespace!r}, joint_states={self._joint_states!r}, "
+            f"load_cell={self._load_cell!r})"
+        )
 
 
 # -- beyond the contract: what this package adds ------------------------------------------

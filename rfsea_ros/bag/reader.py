@@ -10,14 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, Iterator
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rfsea_core.errors import SampleRejected
 
-from ..contract import APPLIED_FORCE_TOPIC, AXES, joint_states_topic, load_cell_topic
+from ..contract import AXES, Topics
 from ..messages import parse_joint_state, stamp_to_ns
 from .errors import BagError
 from .progress import Reporter, silent
@@ -125,68 +125,75 @@ def collect_axis(axis: str, messages: list[Any], sequence: list[int] | None = No
 class StageBag:
     """The parts of a stage bag the estimators need.
 
-    ``axis_order`` lists, for every message of the bag in order, which joint
-    state it is (``(axis, index)``) or None; ``references`` maps a force topic
-    (load cell, applied force) to ``{stamp_ns: force per axis}``.
+    ``types`` maps every topic of the bag to its message type; ``records``
+    holds each axis's joint states; ``references`` maps a force topic (load
+    cell, applied force) to ``{stamp_ns: force per axis}``; ``topics`` are the
+    names the bag was read with.
     """
 
     path: Path
-    topics: dict[str, str]
+    types: dict[str, str]
     records: dict[str, AxisRecord]
     references: dict[str, dict[int, dict[str, float]]]
     message_count: int
+    topics: Topics = field(default_factory=Topics)
 
 
-def stage_axes(path: str | Path) -> list[str]:
-    """The axes whose joint states a bag holds (from its metadata).
+def _joint_state_topics(
+    path: str | Path, types: Mapping[str, str], topics: Topics
+) -> dict[str, str]:
+    """{topic: axis} of the axes' joint states in a bag (``types``: topic -> message type).
 
-    Raises BagError, saying what the bag holds, when there are none (or one has the wrong type).
+    Raises BagError naming what the bag holds when there are none, or when
+    one has the wrong type.
     """
+    wanted = {topics.joint_states(a): a for a in AXES}
+    present = {t: a for t, a in wanted.items() if t in types}
+    if not present:
+        joint_states = sorted(
+            t for t, kind in types.items() if kind == "sensor_msgs/msg/JointState"
+        )
+        hint = (
+            f"; JointState topics in the bag: {', '.join(joint_states)} (name them with "
+            "--joint-states AXIS=TOPIC, or --namespace)"
+            if joint_states
+            else f"; topics in the bag: {', '.join(sorted(types)) or 'none'}"
+        )
+        raise BagError(f"{path}: no {topics.joint_states('<axis>')} topic (axis x or y){hint}")
+    for topic in present:
+        if types[topic] != "sensor_msgs/msg/JointState":
+            raise BagError(
+                f"{path}: {topic} has type {types[topic]}, expected sensor_msgs/msg/JointState"
+            )
+    return present
+
+
+def stage_axes(path: str | Path, topics: Topics | None = None) -> list[str]:
+    """The axes whose joint states a bag holds (from its metadata; BagError if none)."""
     reader = open_reader(path)
     try:
-        topics = {c.topic: c.msgtype for c in reader.connections}
+        types = {c.topic: c.msgtype for c in reader.connections}
     finally:
         reader.close()
-    axes = [a for a in AXES if joint_states_topic(a) in topics]
-    if not axes:
-        listing = ", ".join(sorted(topics)) or "none"
-        raise BagError(
-            f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); "
-            f"topics in the bag: {listing}"
-        )
-    for axis in axes:
-        topic = joint_states_topic(axis)
-        if topics[topic] != "sensor_msgs/msg/JointState":
-            raise BagError(
-                f"{path}: {topic} has type {topics[topic]}, expected sensor_msgs/msg/JointState"
-            )
-    return axes
+    return list(_joint_state_topics(path, types, topics or Topics()).values())
 
 
-def read_stage_bag(path: str | Path, *, progress: Reporter | None = None) -> StageBag:
+def read_stage_bag(
+    path: str | Path, *, topics: Topics | None = None, progress: Reporter | None = None
+) -> StageBag:
     """Read the joint states (and reference forces) of every axis present in a bag."""
+    topics = topics or Topics()
     reader = open_reader(path)
     try:
-        topics = {c.topic: c.msgtype for c in reader.connections}
-        wanted = {joint_states_topic(a): a for a in AXES}
-        present = [t for t in wanted if t in topics]
-        if not present:
-            listing = ", ".join(sorted(topics)) or "none"
-            raise BagError(
-                f"{path}: no {joint_states_topic('<axis>')} topic (axis x or y); "
-                f"topics in the bag: {listing}"
-            )
-        for topic in present:
-            if topics[topic] != "sensor_msgs/msg/JointState":
-                raise BagError(
-                    f"{path}: {topic} has type {topics[topic]}, expected sensor_msgs/msg/JointState"
-                )
-        reference_topics: dict[str, str | None] = {load_cell_topic(a): a for a in AXES}
-        reference_topics[APPLIED_FORCE_TOPIC] = None
+        types = {c.topic: c.msgtype for c in reader.connections}
+        wanted = _joint_state_topics(path, types, topics)
+        present = list(wanted)
+        reference_topics: dict[str, str | None] = {topics.load_cell(a): a for a in AXES}
+        reference_topics[topics.applied_force] = None
         reference_topics = {
             t: a
             for t, a in reference_topics.items()
-            if topics.get(t) == "geometry_msgs/msg/WrenchStamped"
+            if types.get(t) == "geometry_msgs/msg/WrenchStamped"
         }
         joint_messages: dict[str, list[Any]] = {wanted[t]: [] for t in present}
         sequences: dict[str, list[int]] = {wanted[t]: [] for t in present}
@@ -222,7 +229,7 @@ def read_stage_bag(path: str | Path, *, progress: Reporter | None = None) -> Sta
     records = {
         axis: collect_axis(axis, msgs, sequences[axis]) for axis, msgs in joint_messages.items()
     }
-    return StageBag(Path(path), topics, records, references, message_count)
+    return StageBag(Path(path), types, records, references, message_count, topics)
 
 
 def _deserialize(reader: Any, rawdata: bytes, connection: Any, path: Any) -> Any:

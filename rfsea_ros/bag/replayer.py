@@ -33,13 +33,7 @@ import rfsea_core
 from rfsea_core.errors import InputError, ParameterError
 from rfsea_ros.bag.errors import BagError
 
-from ..contract import (
-    APPLIED_FORCE_TOPIC,
-    external_force_topic,
-    joint_states_topic,
-    load_cell_topic,
-    spring_force_topic,
-)
+from ..contract import Topics
 from ..messages import force_vector, make_wrench_stamped
 from .progress import Reporter, silent
 from .reader import (
@@ -140,7 +134,7 @@ def estimate_axis(
     if valid.sum() < 2:
         reasons = ", ".join(f"{k} {v}" for k, v in sorted(record.rejected.items())) or "none"
         raise BagError(
-            f"{joint_states_topic(record.axis)}: fewer than two usable joint states "
+            f"axis {record.axis}: fewer than two usable joint states "
             f"({record.size} messages; rejected: {reasons})"
         )
     stamps = record.stamps_ns[valid]
@@ -249,11 +243,14 @@ def replay(
     settings: Mapping[str, Any] | None = None,
     overwrite: bool = False,
     storage: str = "mcap",
+    topics: Topics | None = None,
     progress: Reporter | None = None,
 ) -> ReplayReport:
     """Estimate the external force over a bag and write the result bag.
 
-    See the module docstring.
+    ``topics`` names the bag's topics where they are not the contract's
+    (:class:`rfsea_ros.contract.Topics`); the outputs are written under the
+    same namespace.  See the module docstring.
     """
     input_bag, output_bag = Path(input_bag).expanduser(), Path(output_bag).expanduser()
     if observer not in rfsea_core.OBSERVER_KINDS:
@@ -262,11 +259,11 @@ def replay(
         )
     destination = BagOutput(output_bag, overwrite=overwrite, inputs=(input_bag,))
     storage_plugin(storage)
-    axes = stage_axes(input_bag)
+    axes = stage_axes(input_bag, topics)
     params = {axis: rfsea_core.load_params(params_file, axis) for axis in axes}
     for axis in axes:  # the settings, checked with the default interval before the bag is read
         rfsea_core.make_observer(observer, params[axis], 1e-3, **dict(settings or {}))
-    bag = read_stage_bag(input_bag, progress=progress)
+    bag = read_stage_bag(input_bag, topics=topics, progress=progress)
     estimates = {
         axis: estimate_axis(record, params[axis], observer, settings)
         for axis, record in bag.records.items()
@@ -285,14 +282,15 @@ def _write_output(
     storage: str,
     progress: Reporter | None,
 ) -> list[str]:
-    produced = {external_force_topic(None)}
+    topics = bag.topics
+    produced = {topics.external_force(None)}
     for axis in estimates:
-        produced |= {external_force_topic(axis), spring_force_topic(axis)}
+        produced |= {topics.external_force(axis), topics.spring_force(axis)}
     connections, input_types = reader_connections(bag.path)
     replaced = sorted({c.topic for c in connections if c.topic in produced})
     slots = combined_slots(estimates)
     at_stamp = {axis: _estimate_at_stamp(est) for axis, est in estimates.items()}
-    joint_topics = {joint_states_topic(axis): axis for axis in estimates}
+    joint_topics = {topics.joint_states(axis): axis for axis in estimates}
     counters = {axis: 0 for axis in estimates}
     last_combined = -1
     report = (progress or silent)("writing", bag.message_count)
@@ -325,12 +323,12 @@ def _write_output(
                 continue
             stamp = int(est.record.stamps_ns[k])
             writer.write(
-                external_force_topic(axis),
+                topics.external_force(axis),
                 timestamp,
                 make_wrench_stamped(types, stamp, force_vector(axis, float(est.external_force[k]))),
             )
             writer.write(
-                spring_force_topic(axis),
+                topics.spring_force(axis),
                 timestamp,
                 make_wrench_stamped(types, stamp, force_vector(axis, float(est.spring_force[k]))),
             )
@@ -339,7 +337,7 @@ def _write_output(
                 if all(math.isfinite(v) for v in combined.values()):
                     last_combined = stamp
                     writer.write(
-                        external_force_topic(None),
+                        topics.external_force(None),
                         timestamp,
                         make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=combined)),
                     )
@@ -371,8 +369,8 @@ def reference_errors(
     out: dict[str, dict[str, tuple[float, float, int]]] = {}
     for axis, est in estimates.items():
         for topic, label in (
-            (load_cell_topic(axis), "load cell"),
-            (APPLIED_FORCE_TOPIC, "applied"),
+            (bag.topics.load_cell(axis), "load cell"),
+            (bag.topics.applied_force, "applied"),
         ):
             table = bag.references.get(topic)
             if not table:

@@ -22,6 +22,7 @@ from rfsea_core.errors import RfseaError
 from rfsea_core.evaluation import COMPARED, LABELS, compare
 from rfsea_core.scenarios import SCENARIOS, scenario
 
+from ..contract import Topics
 from .progress import STOP, progress_bar
 
 REPLAY_OBSERVERS = tuple(rfsea_core.OBSERVER_KINDS)
@@ -101,6 +102,26 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("mcap", "sqlite3"),
         default="mcap",
         help="output storage (default mcap)",
+    )
+    p.add_argument(
+        "--namespace",
+        metavar="NS",
+        default="/stage",
+        help="the namespace of the bag's topics and of the outputs (default /stage)",
+    )
+    p.add_argument(
+        "--joint-states",
+        action="append",
+        default=[],
+        metavar="AXIS=TOPIC",
+        help="an axis's joint-state topic, if not NS/AXIS/joint_states (repeat per axis)",
+    )
+    p.add_argument(
+        "--load-cell",
+        action="append",
+        default=[],
+        metavar="AXIS=TOPIC",
+        help="an axis's load-cell topic, if not NS/AXIS/load_cell (repeat per axis)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT_BAG if it exists")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
@@ -191,6 +212,27 @@ def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
     return settings
 
 
+def _topics(args: argparse.Namespace) -> Topics:
+    """The bag's topic names from --namespace, --joint-states and --load-cell."""
+
+    def mapping(option: str, values: list[str]) -> dict[str, str]:
+        pairs = {}
+        for value in values:
+            axis, equals, topic = value.partition("=")
+            if not equals:
+                raise rfsea_core.ParameterError(
+                    f"{option} takes AXIS=TOPIC (x=/robot/x/joint_states), got {value!r}"
+                )
+            pairs[axis.strip()] = topic.strip()
+        return pairs
+
+    return Topics(
+        args.namespace,
+        joint_states=mapping("--joint-states", args.joint_states),
+        load_cell=mapping("--load-cell", args.load_cell),
+    )
+
+
 def _replay(args: argparse.Namespace) -> int:
     from ..bag.replayer import replay
 
@@ -202,6 +244,7 @@ def _replay(args: argparse.Namespace) -> int:
         settings=_observer_settings(args),
         overwrite=args.overwrite,
         storage=args.storage,
+        topics=_topics(args),
         progress=progress_bar(quiet=args.quiet),
     )
     print(report.table())

@@ -283,3 +283,87 @@ def test_a_path_that_is_not_a_bag_is_a_one_line_error(tmp_path, make):
     assert result.returncode == 1
     assert result.stderr.strip().startswith("rfsea replay: error: cannot read bag")
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+
+
+def lab_bag(tmp_path, simulated, params, names):
+    """The simulated x axis under a lab's own topic names."""
+    from rfsea_ros.bag import BagWriter
+    from rfsea_ros.messages import force_vector, make_joint_state, make_wrench_stamped
+
+    sim = simulated["x"]
+    path = tmp_path / "lab"
+    with BagWriter(path) as writer:
+        writer.add_topic(names["joint_states"], "sensor_msgs/msg/JointState")
+        writer.add_topic(names["load_cell"], "geometry_msgs/msg/WrenchStamped")
+        for k, stamp in enumerate((sim.stamps_ns + 1_767_225_600 * 1_000_000_000).tolist()):
+            writer.write(
+                names["joint_states"],
+                stamp,
+                make_joint_state(
+                    writer.types,
+                    "x",
+                    stamp,
+                    float(sim.motor_angle[k]),
+                    float(sim.spring_deformation[k]),
+                    float(sim.motor_torque[k]),
+                    params.spring_stiffness,
+                    array=lambda v: np.asarray(v, float),
+                ),
+            )
+            writer.write(
+                names["load_cell"],
+                stamp,
+                make_wrench_stamped(
+                    writer.types, stamp, force_vector("x", float(sim.load_cell[k]))
+                ),
+            )
+    return path
+
+
+def test_a_labs_topic_names_are_mapped(tmp_path, simulated, params, sim_bag):
+    names = {
+        "joint_states": "/robot/rfsea_x/joint_states",
+        "load_cell": "/robot/rfsea_x/force_sensor",
+    }
+    bag = lab_bag(tmp_path, simulated, params, names)
+    refused = run_cli("replay", str(bag), "-o", str(tmp_path / "refused"))
+    assert refused.returncode == 1
+    assert "JointState topics in the bag: /robot/rfsea_x/joint_states" in refused.stderr
+    assert "--joint-states AXIS=TOPIC" in refused.stderr
+    ok = run_cli(
+        "replay",
+        str(bag),
+        "-o",
+        str(tmp_path / "out"),
+        "--namespace",
+        "/robot/stage",
+        "--joint-states",
+        f"x={names['joint_states']}",
+        "--load-cell",
+        f"x={names['load_cell']}",
+    )
+    assert ok.returncode == 0, ok.stderr
+    assert "x vs load cell" in ok.stdout
+    out = read_all(tmp_path / "out")
+    assert {
+        "/robot/stage/x/external_force",
+        "/robot/stage/x/spring_force",
+        "/robot/stage/external_force",
+    } <= set(out)
+    mapped = [m.wrench.force.x for _, m in out["/robot/stage/x/external_force"]]
+    replay(sim_bag, tmp_path / "contract")
+    reference = [
+        m.wrench.force.x for _, m in read_all(tmp_path / "contract")["/stage/x/external_force"]
+    ]
+    np.testing.assert_array_equal(mapped, reference)
+
+
+def test_bad_topic_mappings_are_one_line_errors(sim_bag, tmp_path):
+    for args, message in (
+        (("--joint-states", "x/robot/js"), "takes AXIS=TOPIC"),
+        (("--joint-states", "z=/robot/js"), "unknown axis z"),
+        (("--namespace", "robot"), "absolute topic name"),
+    ):
+        result = run_cli("replay", str(sim_bag), "-o", str(tmp_path / "out"), *args)
+        assert result.returncode == 1 and message in result.stderr, result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
