@@ -1,33 +1,83 @@
 """The simulated stage as separate processes (the graph the `stage` executable runs in one).
 
     ros2 launch rfsea_ros stage.launch.py [params_file:=...] [rate_hz:=1000.0] [profile:=thesis]
-                                          [observer:=kalman] [drive:=true]
+                                          [observer:=kalman] [drive:=true] [activate:=true]
 
 Every node reads the same parameter file (default: the installed
 config/rfsea.yaml).  Each driver estimates the external force of its axis in
-its own sampling loop (estimator:=<observer>), so no sample is lost between
-the encoders and the observer; force_estimator (source:=drivers) combines the
-two into /stage/external_force and offers the tare.  The drivers start with
-autostart (configure + activate), which suits the simulated plant; on
-hardware, start them inactive and activate them with `ros2 lifecycle set`.
+its own sampling loop (its `estimator` parameter), so no sample is lost
+between the encoders and the observer; force_estimator (source:=drivers)
+combines the two into /stage/external_force and offers the tare.
+
+The drivers are lifecycle nodes brought up by launch: configured once their
+process is up, then activated when they reach `inactive` (activate:=false
+leaves them inactive, at zero torque, for `ros2 lifecycle set` by hand, as
+on hardware).
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PythonExpression
-from launch_ros.actions import Node
-from launch_ros.parameter_descriptions import ParameterValue
-
 from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, RegisterEventHandler
+from launch.conditions import IfCondition
+from launch.events import matches_action
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from launch_ros.parameter_descriptions import ParameterValue
+from lifecycle_msgs.msg import Transition
+
+
+def lifecycle_driver(axis, params_file, observer, interval):
+    """One axis's driver and the launch actions that configure and activate it."""
+    driver = LifecycleNode(
+        package="rfsea_ros",
+        executable="actuator_driver",
+        name=f"actuator_driver_{axis}",
+        namespace="",
+        output="screen",
+        # a string on purpose: launch types values with YAML, which reads a bare y as true
+        parameters=[
+            params_file,
+            {
+                "axis": ParameterValue(axis, value_type=str),
+                "estimator": observer,
+                "sample_interval_s": interval,
+            },
+        ],
+    )
+    configure = EmitEvent(
+        event=ChangeState(
+            lifecycle_node_matcher=matches_action(driver),
+            transition_id=Transition.TRANSITION_CONFIGURE,
+        )
+    )
+    activate_when_inactive = RegisterEventHandler(
+        OnStateTransition(
+            target_lifecycle_node=driver,
+            goal_state="inactive",
+            entities=[
+                LogInfo(msg=f"actuator_driver_{axis} configured: activating"),
+                EmitEvent(
+                    event=ChangeState(
+                        lifecycle_node_matcher=matches_action(driver),
+                        transition_id=Transition.TRANSITION_ACTIVATE,
+                    )
+                ),
+            ],
+        ),
+        condition=IfCondition(LaunchConfiguration("activate")),
+    )
+    return [activate_when_inactive, driver, configure]
 
 
 def generate_launch_description() -> LaunchDescription:
-    """The launch arguments, sim_plant, a driver per axis, force_estimator and torque_profile."""
+    """The stage's graph: sim_plant, two lifecycle drivers, force_estimator, torque_profile."""
     default_params = os.path.join(get_package_share_directory("rfsea_ros"), "config", "rfsea.yaml")
     params_file = LaunchConfiguration("params_file")
+    observer = LaunchConfiguration("observer")
     rate = ParameterValue(LaunchConfiguration("rate_hz"), value_type=float)
     interval = ParameterValue(
         PythonExpression(["1.0 / ", LaunchConfiguration("rate_hz")]), value_type=float
@@ -47,12 +97,17 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument(
             "observer",
             default_value="kalman",
-            description="force observer: kalman, kalman_thesis, lfo, lfo_thesis",
+            description="the drivers' observer: kalman, kalman_thesis, lfo, lfo_thesis",
         ),
         DeclareLaunchArgument(
             "drive",
             default_value="true",
             description="drive the motors with the thesis's 2 A, 8 Hz current",
+        ),
+        DeclareLaunchArgument(
+            "activate",
+            default_value="true",
+            description="activate the drivers once configured (false: leave them inactive)",
         ),
     ]
     sim_plant = Node(
@@ -63,23 +118,9 @@ def generate_launch_description() -> LaunchDescription:
         parameters=[params_file, {"rate_hz": rate, "profile": LaunchConfiguration("profile")}],
     )
     drivers = [
-        Node(
-            package="rfsea_ros",
-            executable="actuator_driver",
-            name=f"actuator_driver_{axis}",
-            output="screen",
-            # a string on purpose: launch types values with YAML, which reads a bare y as true
-            parameters=[
-                params_file,
-                {
-                    "axis": ParameterValue(axis, value_type=str),
-                    "autostart": True,
-                    "estimator": LaunchConfiguration("observer"),
-                    "sample_interval_s": interval,
-                },
-            ],
-        )
+        action
         for axis in ("x", "y")
+        for action in lifecycle_driver(axis, params_file, observer, interval)
     ]
     estimator = Node(
         package="rfsea_ros",
