@@ -23,12 +23,10 @@ import time
 from collections import deque
 from typing import Any, NamedTuple
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..ros.executable import StopSignals, print_help, user_errors, wants_help
+from ..ros.executable import print_help, spin, wants_help
 from ..ros.parameters import axis_list, declare, number
 from .actuator_driver import ActuatorDriver
 from .backends import InProcessPlantBackend
@@ -255,62 +253,49 @@ def main(argv: list[str] | None = None) -> int:
             ],
         )
         return 0
-    from rclpy.signals import SignalHandlerOptions
+    parts: dict[str, Any] = {}
 
-    with StopSignals() as stop:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-        executor = SingleThreadedExecutor()
-        nodes: list[Node] = []
-        stage = view = None
-        try:
-            settings = StageSettings()
-            nodes.append(settings)
-            values = settings.values()
-            stage = build_stage(values)
-            # drivers first: at the end they are destroyed first, and their last act is zero current
-            nodes = [*stage.drivers, settings, *[n for n in stage.nodes if n not in stage.drivers]]
-            view = LiveView(list(values["axes"]), float(values["print_period_s"]))
-            nodes.append(view)
-            stage.plant.listeners.append(view.on_truth)
-            for driver in stage.drivers:
-                if driver.estimation is not None:
-                    driver.estimation.listeners.append(view.on_estimate)
-            for node in nodes:
-                executor.add_node(node)
-            duration = float(values["duration_s"])
-            print(
-                f"stage: axes {', '.join(values['axes'])} at {values['rate_hz']:g} Hz, "
-                f"external force '{values['profile']}', "
-                f"motor drive {'on' if values['drive'] else 'off'}, observer "
-                f"{values['observer']}; {'Ctrl-C to stop' if duration <= 0 else f'{duration:g} s'}",
-                flush=True,
-            )
-            end = time.monotonic() + duration if duration > 0 else math.inf
-            while rclpy.ok() and not stop.requested and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        except user_errors() as err:
-            print(f"stage: error: {err}", file=sys.stderr)
-            return 1
-        finally:
-            if view is not None and stage is not None:
-                estimated = {
-                    d.axis: d.estimation.stats.accepted for d in stage.drivers if d.estimation
-                }
-                print(view.summary(estimated, stage.plant.samples), flush=True)
-                simulated, wall = stage.plant.simulated_s, stage.plant.wall_s
-                print(
-                    f"simulated {simulated:.2f} s in {wall:.2f} s of wall time "
-                    f"({100 * simulated / max(wall, 1e-9):.0f} % of real time)",
-                    flush=True,
-                )
-            for node in nodes:
-                executor.remove_node(node)
-                node.destroy_node()
-            executor.shutdown()
-            rclpy.try_shutdown()
-    return 0
+    def build(nodes: list[Node]) -> None:
+        settings = StageSettings()
+        nodes.append(settings)
+        values = settings.values()
+        stage = build_stage(values)
+        # drivers first: at the end they are destroyed first, and their last act is zero current
+        nodes[:0] = stage.drivers
+        nodes.extend(n for n in stage.nodes if n not in stage.drivers)
+        view = LiveView(list(values["axes"]), float(values["print_period_s"]))
+        nodes.append(view)
+        stage.plant.listeners.append(view.on_truth)
+        for driver in stage.drivers:
+            if driver.estimation is not None:
+                driver.estimation.listeners.append(view.on_estimate)
+        duration = float(values["duration_s"])
+        parts.update(
+            stage=stage, view=view, end=time.monotonic() + duration if duration > 0 else math.inf
+        )
+        print(
+            f"stage: axes {', '.join(values['axes'])} at {values['rate_hz']:g} Hz, external force "
+            f"'{values['profile']}', motor drive {'on' if values['drive'] else 'off'}, observer "
+            f"{values['observer']}; {'Ctrl-C to stop' if duration <= 0 else f'{duration:g} s'}",
+            flush=True,
+        )
+
+    def finish() -> None:
+        stage, view = parts.get("stage"), parts.get("view")
+        if stage is None or view is None:
+            return
+        estimated = {d.axis: d.estimation.stats.accepted for d in stage.drivers if d.estimation}
+        print(view.summary(estimated, stage.plant.samples), flush=True)
+        simulated, wall = stage.plant.simulated_s, stage.plant.wall_s
+        print(
+            f"simulated {simulated:.2f} s in {wall:.2f} s of wall time "
+            f"({100 * simulated / max(wall, 1e-9):.0f} % of real time)",
+            flush=True,
+        )
+
+    return spin(
+        build, argv, until=lambda: time.monotonic() > parts.get("end", math.inf), finish=finish
+    )
 
 
 if __name__ == "__main__":

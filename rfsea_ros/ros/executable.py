@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import re
 import sys
 import time
+from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
-from rfsea_core.errors import RfseaError
+from rfsea_core.errors import ParameterError, RfseaError
 
 
 def wants_help(argv: Sequence[str]) -> bool:
@@ -24,6 +26,28 @@ def print_help(executable: str, summary: str, parameters: Iterable[tuple[str, st
     print("parameters:")
     for name, text in parameters:
         print(f"  {name:<34} {text}")
+
+
+def init_rclpy(argv: Sequence[str]) -> None:
+    """``rclpy.init`` with our signal handling; a bad command line is one ParameterError.
+
+    rcl parses ``--ros-args`` (parameter files, remaps) here; its error names
+    the argument and ends with C source locations, which are cut off.
+    """
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    arguments = list(argv)
+    ros_args = arguments[arguments.index("--ros-args") + 1 :] if "--ros-args" in arguments else []
+    for option, value in zip(ros_args, ros_args[1:]):
+        if option == "--params-file" and not Path(value).is_file():
+            raise ParameterError(f"parameter file not found: {value} (--params-file)")
+    try:
+        rclpy.init(args=arguments, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy._rclpy_pybind11.RCLError as err:  # the one type rcl's init raises
+        text = str(err).replace("failed to initialize rcl: ", "")
+        text = re.sub(r",? at /\S+:\d+", "", text).strip().rstrip(",")
+        raise ParameterError(f"bad command line: {text}") from None
 
 
 def user_errors() -> tuple[type, ...]:
@@ -76,37 +100,40 @@ class StopSignals:
             signal.signal(sig, handler)
 
 
-def spin_node(
-    make_node: Callable[[], Any],
+def spin(
+    build: Callable[[list[Any]], None],
     argv: Sequence[str] | None = None,
     *,
-    until: Callable[[Any], bool] | None = None,
+    until: Callable[[], bool] | None = None,
+    finish: Callable[[], None] | None = None,
 ) -> int:
-    """rclpy.init, build the node, spin until Ctrl-C, SIGTERM or ``until(node)``; clean up.
+    """rclpy.init, build nodes, spin until Ctrl-C, SIGTERM or ``until()``; clean up; exit status.
 
-    Returns the exit status: 0, or 1 after a user's error (reported in one line).
-
-    Ctrl-C and SIGTERM are handled here (:class:`StopSignals`), not by rclpy,
-    so that the context is still valid while the node is destroyed: a
-    driver's last act is to command zero current, which needs a working
-    publisher.  A node's data loop (:mod:`rfsea_ros.ros.dataloop`) runs on its own
-    thread and is stopped by the node's ``destroy_node``.
+    ``build(nodes)`` creates the nodes and appends each to ``nodes`` as it
+    goes, in the order they are to be destroyed (a driver first: its last act
+    is zero current); a node built before a failure is destroyed all the same.
+    ``finish()`` runs after spinning, before the nodes go (a summary).  Ctrl-C
+    and SIGTERM are handled here (:class:`StopSignals`), not by rclpy, so
+    that the context is still valid while the nodes are destroyed.  A user's
+    mistake (bad parameters, a bad command line) is one line and status 1.
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
 
     with StopSignals() as stop:
-        rclpy.init(
-            args=list(sys.argv if argv is None else argv),
-            signal_handler_options=SignalHandlerOptions.NO,
-        )
-        node = None
-        executor = SingleThreadedExecutor()
         try:
-            node = make_node()
-            executor.add_node(node)
-            while rclpy.ok() and not stop.requested and not (until is not None and until(node)):
+            init_rclpy(sys.argv if argv is None else argv)
+        except ParameterError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
+        nodes: list[Any] = []
+        executor = SingleThreadedExecutor()
+        status = 0
+        try:
+            build(nodes)
+            for node in nodes:
+                executor.add_node(node)
+            while rclpy.ok() and not stop.requested and not (until is not None and until()):
                 executor.spin_once(timeout_sec=0.05)  # returns often enough for a stop to be seen
             if until is not None and not stop.requested:
                 time.sleep(0.2)  # let the last messages leave
@@ -114,10 +141,28 @@ def spin_node(
             pass
         except user_errors() as err:
             print(f"error: {err}", file=sys.stderr)
-            return 1
+            status = 1
         finally:
+            if finish is not None:
+                finish()
             executor.shutdown(timeout_sec=2.0)
-            if node is not None:
+            for node in nodes:
                 node.destroy_node()
             rclpy.try_shutdown()
-    return 0
+    return status
+
+
+def spin_node(
+    make_node: Callable[[], Any],
+    argv: Sequence[str] | None = None,
+    *,
+    until: Callable[[Any], bool] | None = None,
+) -> int:
+    """:func:`spin` for one node (``until(node)`` ends it: ``bag_player`` at the end of its bag)."""
+    nodes: list[Any] = []
+
+    def build(created: list[Any]) -> None:
+        created.append(make_node())
+        nodes.extend(created)
+
+    return spin(build, argv, until=None if until is None else (lambda: until(nodes[0])))

@@ -203,3 +203,14 @@ def test_bad_node_parameters_end_with_a_reason_not_a_traceback(run):
     missing = run("bag_player")
     code, output = missing.popen.wait(timeout=30), missing.popen.stdout.read()
     assert code == 1 and "parameter 'bag' is required" in output
+
+
+def test_a_bad_parameter_file_path_is_one_line(run):
+    for executable in ("sim_plant", "stage"):
+        bad = run(executable, "--ros-args", "--params-file", "/nonexistent/rfsea.yaml")
+        code, output = bad.popen.wait(timeout=30), bad.popen.stdout.read()
+        assert code == 1 and "Traceback" not in output, output
+        assert (
+            output.strip()
+            == "error: parameter file not found: /nonexistent/rfsea.yaml (--params-file)"
+        )
