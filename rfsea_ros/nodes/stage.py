@@ -62,6 +62,7 @@ class LiveView(Node):
         }  # samples, sum spring err^2, sum estimate err^2
         self._first: dict[str, int | None] = {a: None for a in axes}
         self._start = time.monotonic()
+        self._printed_header = False
         self.create_timer(print_period_s, self._print_line)
 
     def on_truth(self, axis: str, stamp_ns: int, force: float) -> None:
@@ -93,22 +94,33 @@ class LiveView(Node):
             totals[1] += (spring - true) ** 2
             totals[2] += (estimate - true) ** 2
 
+    def header(self) -> str:
+        """The live view's column titles (printed once, before the first line)."""
+        groups = "".join(
+            f" | {axis}: {'true':>6}{'spring':>8}{'est':>8}{'RMS err':>13}" for axis in self.axes
+        )
+        return (
+            f"forces in N; RMS err: spring force / estimate against the true "
+            f"force, over the last {self.WINDOW_S:g} s\n{'t [s]':>6}{groups}"
+        )
+
     def _print_line(self) -> None:
-        parts = [f"t {time.monotonic() - self._start:5.1f} s"]
+        if not self._printed_header:
+            print(self.header(), flush=True)
+            self._printed_header = True
+        line = f"{time.monotonic() - self._start:6.1f}"
         for axis in self.axes:
             recent = self._recent[axis]
             if not recent:
-                parts.append(f"{axis}: waiting for data")
+                line += f" | {axis}: {'waiting for data':>35}"
                 continue
             last, true, spring, estimate = recent[-1]
             window = [r for r in recent if r[0] >= last - int(self.WINDOW_S * 1e9)]
             spring_rms = math.sqrt(sum((r[2] - r[1]) ** 2 for r in window) / len(window))
             estimate_rms = math.sqrt(sum((r[3] - r[1]) ** 2 for r in window) / len(window))
-            parts.append(
-                f"{axis} true {true:+6.1f} spring {spring:+6.1f} est {estimate:+6.1f} N "
-                f"(1 s RMS err {spring_rms:4.1f}/{estimate_rms:4.2f})"
-            )
-        print(" | ".join(parts), flush=True)
+            errors = f"{spring_rms:.1f} / {estimate_rms:.2f}"
+            line += f" | {axis}: {true:+6.1f}{spring:+8.1f}{estimate:+8.1f}{errors:>13}"
+        print(line, flush=True)
 
     def summary(self, estimated: dict[str, int], simulated: int) -> str:
         """RMS errors against the true force, and how many samples each axis estimated.

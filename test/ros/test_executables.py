@@ -103,7 +103,8 @@ def test_stage_runs_for_its_duration_and_prints_the_summary(run):
     stage = run("stage", "--ros-args", "-p", "duration_s:=2.0", "-p", "rate_hz:=250.0")
     out, _ = stage.popen.communicate(timeout=60)
     assert stage.popen.returncode == 0, out
-    assert "estimate RMS error" in out and "x true" in out
+    assert "estimate RMS error" in out and " | x: " in out
+    assert max(len(line) for line in out.splitlines() if not line.startswith("[")) <= 100, out
 
 
 def test_bag_player_plays_a_bag_into_the_graph(run, graph, tmp_path):
