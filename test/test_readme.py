@@ -44,7 +44,8 @@ if len(args) < 3 or args[0] != "run":
     sys.exit(f"ros2 {' '.join(args[:1])}: not available here (only ros2 run)")
 package, executable = args[1], args[2]
 for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-    if os.path.isfile(os.path.join(prefix, "share", "ament_index", "resource_index", "packages", package)):
+    index = os.path.join(prefix, "share", "ament_index", "resource_index", "packages")
+    if os.path.isfile(os.path.join(index, package)):
         path = os.path.join(prefix, "lib", package, executable)
         if os.access(path, os.X_OK):
             os.execv(path, [path, *args[3:]])
@@ -140,7 +141,7 @@ def run_bash(script: str, repo: Path, env: dict[str, str], timeout: float = 600)
 
 
 def write_lab_bag(path: Path) -> None:
-    """The bag the README's topic-mapping example reads: the simulated x axis under a lab's names."""
+    """The bag the README's topic-mapping example reads: the x axis under a lab's names."""
     import numpy as np
 
     import rfsea_core
