@@ -718,7 +718,7 @@ class KalmanObserver:
         self, x: list[float], interval_ns: int, y_angle: float, y_spring: float, motor_torque: float
     ) -> list[float]:
         """A Kalman step with the full covariance (after gaps, restarts, outliers)."""
-        model, fused = self._model_between(interval_ns)
+        model, fused = self.interval_model_between(interval_ns)
         covariance = self.steady.posterior if self._covariance is None else self._covariance
         predicted = fused.dot(np.array(x + [self._previous_torque, motor_torque]))
         a = model.transition.A
@@ -870,7 +870,7 @@ class KalmanObserver:
             )
         return model
 
-    def _model_between(self, interval_ns: int) -> tuple[IntervalModel, NDArray[np.float64]]:
+    def interval_model_between(self, interval_ns: int) -> tuple[IntervalModel, NDArray[np.float64]]:
         """(model of the nearest grid point, fused mean transition interpolated to the interval).
 
         The mean needs the exact interval (a few microseconds cost newtons
@@ -1094,7 +1094,7 @@ def smooth_states(forward: KalmanObserver, steps: list[Step]) -> NDArray[np.floa
         if interval_ns is None:
             continue  # a restart: segments are smoothed apart
         posterior = steps[k][4]
-        model, _ = forward._model_between(interval_ns)
+        model, _ = forward.interval_model_between(interval_ns)
         a = model.transition.A
         if prior is None and posterior is None:  # both settled: one gain per interval
             gain = gains.get(interval_ns)

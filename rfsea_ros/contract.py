@@ -11,9 +11,10 @@ from __future__ import annotations
 from typing import Literal, Mapping, NamedTuple
 
 from rfsea_core.errors import ParameterError
+from rfsea_core.params import AXES as AXIS_NAMES
 
-#: The stage's axes.
-AXES = ("x", "y")
+#: The stage's axes (defined in the core: its parameters are per axis).
+AXES = AXIS_NAMES
 
 #: Every topic lives under this namespace.
 NAMESPACE = "/stage"

@@ -38,6 +38,7 @@ from rfsea_core.plant import AxisPlant, EndStops, SensorModel
 from rfsea_core.scenarios import SCENARIOS
 
 from ..contract import (
+    split_stamp,
     APPLIED_FORCE_TOPIC,
     current_command_topic,
     encoder_names,
@@ -327,7 +328,7 @@ class SimPlant(Node):
         t = k * self.dt
         if self._publish_clock:
             clock = self._clock_msg.clock
-            clock.sec, clock.nanosec = divmod(stamp, 1_000_000_000)
+            clock.sec, clock.nanosec = split_stamp(stamp)
             self._clock_pub.publish(self._clock_msg)
         scripted = self._scripted_force(t)
         stale_before = time.monotonic() - self.current_watchdog_s

@@ -24,7 +24,7 @@ import struct
 
 from rfsea_core.errors import SampleRejected
 
-from ..contract import FRAME_ID
+from ..contract import FRAME_ID, join_stamp, split_stamp
 from ..messages import JointSample, joint_sample
 
 _LITTLE_ENDIAN_CDR = b"\x00\x01\x00\x00"
@@ -66,7 +66,7 @@ def decode_wrench_stamped(data: bytes) -> tuple[int, tuple[float, float, float]]
         force = struct.unpack_from("<3d", payload, offset)
     except (struct.error, ValueError) as err:
         raise SampleRejected("malformed", f"cannot decode WrenchStamped: {err}") from None
-    return sec * 1_000_000_000 + nanosec, force
+    return join_stamp(sec, nanosec), force
 
 
 class WrenchStampedEncoder:
@@ -81,7 +81,7 @@ class WrenchStampedEncoder:
 
     def encode(self, stamp_ns: int, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> bytes:
         """A WrenchStamped of force (x, y, z) at ``stamp_ns``, as CDR."""
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        sec, nanosec = split_stamp(stamp_ns)
         return _LITTLE_ENDIAN_CDR + self._struct.pack(
             sec, nanosec, len(self._frame), self._frame, x, y, z, 0.0, 0.0, 0.0
         )
@@ -122,7 +122,7 @@ class JointStateEncoder:
         self, stamp_ns: int, position: tuple[float, float], effort: tuple[float, float]
     ) -> bytes:
         """A JointState with these positions and efforts at ``stamp_ns``, as CDR."""
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        sec, nanosec = split_stamp(stamp_ns)
         return (
             _LITTLE_ENDIAN_CDR
             + _TIME.pack(sec, nanosec)
@@ -163,7 +163,7 @@ def _decode_joint_state(
     position, offset = _float64_sequence(payload, offset)
     _, offset = _float64_sequence(payload, offset)  # velocity, unused
     effort, offset = _float64_sequence(payload, offset)
-    return sec * 1_000_000_000 + nanosec, names, position, effort
+    return join_stamp(sec, nanosec), names, position, effort
 
 
 class JointStateDecoder:
