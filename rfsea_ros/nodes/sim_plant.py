@@ -38,12 +38,12 @@ from rfsea_core.plant import AxisPlant, EndStops, SensorModel
 from rfsea_core.scenarios import SCENARIOS
 
 from ..contract import (
-    split_stamp,
     APPLIED_FORCE_TOPIC,
     current_command_topic,
     encoder_names,
     encoders_topic,
     load_cell_topic,
+    split_stamp,
 )
 from ..ros.cdr import decode_float64
 from ..ros.dataloop import DataLoop
