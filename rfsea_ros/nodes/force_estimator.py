@@ -38,6 +38,7 @@ own thread and a companion node, ``<name>_data``, that no executor spins
 from __future__ import annotations
 
 import sys
+import threading
 from typing import Any, Mapping
 
 from rclpy.node import Node
@@ -128,6 +129,7 @@ class ForceEstimator(ValidatedParameters, Node):
         self.biases = {a: 0.0 for a in self.axes}
         self.estimations: dict[str, AxisEstimation] = {}
         self._driver_tares: dict[str, TareWindow] = {}
+        self._tare_lock = threading.Lock()
         if estimating:
             from sensor_msgs.msg import JointState
 
@@ -247,7 +249,8 @@ class ForceEstimator(ValidatedParameters, Node):
     def on_axis_estimate(self, axis: str, stamp_ns: int, force: float) -> None:
         """One driver's estimate (source drivers): combine it and keep it for the tare."""
         self._received_estimates[axis] += 1
-        self._driver_tares[axis].add(force)
+        with self._tare_lock:  # the data loop adds, the tare service reads
+            self._driver_tares[axis].add(force)
         self.combiner.add(axis, stamp_ns, force)
 
     # -- tare --------------------------------------------------------------------
@@ -256,9 +259,9 @@ class ForceEstimator(ValidatedParameters, Node):
             if self.estimations:
                 biases = {axis: e.tare_bias() for axis, e in self.estimations.items()}
             else:  # the drivers' estimates have their current bias subtracted already
-                biases = {
-                    axis: self.biases[axis] + self._driver_tares[axis].bias() for axis in self.axes
-                }
+                with self._tare_lock:
+                    windows = {axis: self._driver_tares[axis].bias() for axis in self.axes}
+                biases = {axis: self.biases[axis] + windows[axis] for axis in self.axes}
         except RfseaError as err:
             response.success, response.message = False, f"tare refused: {err}"
             return response
@@ -277,8 +280,9 @@ class ForceEstimator(ValidatedParameters, Node):
         self.biases = biases
         for axis, estimation in self.estimations.items():
             estimation.bias = biases[axis]
-        for window in self._driver_tares.values():
-            window.clear()
+        with self._tare_lock:
+            for window in self._driver_tares.values():
+                window.clear()
         self._publish_biases(self.combiner.latest_stamp_ns)
 
     def _publish_biases(self, stamp_ns: int) -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from collections import deque
 from typing import Any, NamedTuple
@@ -63,6 +64,7 @@ class LiveView(Node):
         self._first: dict[str, int | None] = {a: None for a in axes}
         self._start = time.monotonic()
         self._printed_header = False
+        self._lock = threading.Lock()
         self.create_timer(print_period_s, self._print_line)
 
     def on_truth(self, axis: str, stamp_ns: int, force: float) -> None:
@@ -76,23 +78,24 @@ class LiveView(Node):
         self._store(axis, stamp_ns, {"estimate": force, "spring": spring})
 
     def _store(self, axis: str, stamp: int, values: dict[str, float]) -> None:
-        pending = self._pending[axis]
-        row = pending.setdefault(stamp, {})
-        row.update(values)
-        if len(row) < 3:
-            if len(pending) > self.MAX_PENDING:
-                del pending[next(iter(pending))]
-            return
-        del pending[stamp]
-        true, spring, estimate = row["true"], row["spring"], row["estimate"]
-        self._recent[axis].append((stamp, true, spring, estimate))
-        if self._first[axis] is None:
-            self._first[axis] = stamp
-        if stamp >= self._first[axis] + int(self.SETTLE_S * 1e9):
-            totals = self._totals[axis]
-            totals[0] += 1
-            totals[1] += (spring - true) ** 2
-            totals[2] += (estimate - true) ** 2
+        with self._lock:  # fed by the plant's data loop, read by the executor's timer
+            pending = self._pending[axis]
+            row = pending.setdefault(stamp, {})
+            row.update(values)
+            if len(row) < 3:
+                if len(pending) > self.MAX_PENDING:
+                    del pending[next(iter(pending))]
+                return
+            del pending[stamp]
+            true, spring, estimate = row["true"], row["spring"], row["estimate"]
+            self._recent[axis].append((stamp, true, spring, estimate))
+            if self._first[axis] is None:
+                self._first[axis] = stamp
+            if stamp >= self._first[axis] + int(self.SETTLE_S * 1e9):
+                totals = self._totals[axis]
+                totals[0] += 1
+                totals[1] += (spring - true) ** 2
+                totals[2] += (estimate - true) ** 2
 
     def header(self) -> str:
         """The live view's column titles (printed once, before the first line)."""
@@ -110,7 +113,8 @@ class LiveView(Node):
             self._printed_header = True
         line = f"{time.monotonic() - self._start:6.1f}"
         for axis in self.axes:
-            recent = self._recent[axis]
+            with self._lock:
+                recent = list(self._recent[axis])
             if not recent:
                 line += f" | {axis}: {'waiting for data':>35}"
                 continue
@@ -133,8 +137,10 @@ class LiveView(Node):
             f"{'axis':<5}{'estimated samples':>22}"
             f"{'spring RMS error':>19}{'estimate RMS error':>21}",
         ]
+        with self._lock:
+            totals = {axis: list(values) for axis, values in self._totals.items()}
         for axis in self.axes:
-            count, spring, estimate = self._totals[axis]
+            count, spring, estimate = totals[axis]
             share = (
                 f"{estimated.get(axis, 0)} of {simulated} "
                 f"({100 * estimated.get(axis, 0) / max(simulated, 1):.0f} %)"
