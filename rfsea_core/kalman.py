@@ -61,12 +61,12 @@ from .errors import ParameterError, RfseaError, SampleRejected
 from .model import continuous_state_space, zoh
 from .observers import (
     RESTART,
+    BatchOfStream,
     IntervalGrid,
     ObserverRecord,
     SampleClock,
     check_observer_timing,
     check_sample,
-    run_streaming,
 )
 from .params import ActuatorParams
 from .validation import (
@@ -76,7 +76,6 @@ from .validation import (
     non_negative_values,
     positive_integer,
     positive_number,
-    validated_columns,
 )
 
 ForceModel = Literal["constant", "integrated_random_walk", "double_integrated_random_walk"]
@@ -466,7 +465,7 @@ class ObserverHealth(NamedTuple):
     bridged_gaps: int
 
 
-class KalmanObserver:
+class KalmanObserver(BatchOfStream):
     """Time-varying Kalman observer of the external force (streams and runs in batch).
 
     Parameters
@@ -922,36 +921,6 @@ class KalmanObserver:
             mix(lower.gain_angle, upper.gain_angle),
             mix(lower.gain_spring, upper.gain_spring),
         )
-
-    # -- batch -----------------------------------------------------------------------
-    def run(
-        self,
-        motor_angle: ArrayLike,
-        spring_deformation: ArrayLike,
-        motor_torque: ArrayLike,
-        stamps_ns: ArrayLike | None = None,
-    ) -> NDArray[np.float64]:
-        """Estimate over whole arrays (same step as :meth:`update`); starts afresh.
-
-        Raises :class:`InputError` on arrays of different lengths, non-finite
-        values or stamps that do not increase.  A reading the innovation gate
-        rejects repeats the previous estimate (see :meth:`run_detailed`).
-        """
-        return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
-
-    def run_detailed(
-        self,
-        motor_angle: ArrayLike,
-        spring_deformation: ArrayLike,
-        motor_torque: ArrayLike,
-        stamps_ns: ArrayLike | None = None,
-    ) -> ObserverRecord:
-        """As :meth:`run`, with the std and the rejected samples (an ObserverRecord)."""
-        columns, stamps = validated_columns(
-            motor_angle, spring_deformation, motor_torque, stamps_ns
-        )
-        self.reset()
-        return run_streaming(self.update, columns, stamps, lambda: self.estimate_std)
 
 
 def kalman_observer(

@@ -38,6 +38,7 @@ well and have a step of their own.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from operator import mul
 from typing import Callable, NamedTuple, Protocol
 
@@ -291,6 +292,64 @@ class Streaming(Protocol):
         """Use one sample; the external-force estimate at it, N."""
 
 
+class BatchOfStream(ABC):
+    """``run`` and ``run_detailed`` of a streaming observer: a loop over its own ``update``.
+
+    What makes batch and streaming one: the arrays are checked, the observer
+    starts afresh and every sample goes through :meth:`update`, so chunked
+    streaming equals a batch run exactly.
+    """
+
+    @property
+    @abstractmethod
+    def estimate_std(self) -> float:
+        """Standard deviation of the last estimate, N (NaN if unknown)."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Forget all samples; the next one initializes the observer."""
+
+    @abstractmethod
+    def update(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        motor_torque: float,
+        stamp_ns: int | None = None,
+    ) -> float:
+        """Use one sample; the external-force estimate at it, N."""
+
+    def run(
+        self,
+        motor_angle: ArrayLike,
+        spring_deformation: ArrayLike,
+        motor_torque: ArrayLike,
+        stamps_ns: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
+        """Estimate over whole arrays (same step as :meth:`update`); starts afresh.
+
+        Raises :class:`InputError` on arrays of different lengths, non-finite
+        values or stamps that do not increase.  A sample the observer rejects
+        (a reading the Kalman observers' gate refuses) repeats the previous
+        estimate (see :meth:`run_detailed`).
+        """
+        return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
+
+    def run_detailed(
+        self,
+        motor_angle: ArrayLike,
+        spring_deformation: ArrayLike,
+        motor_torque: ArrayLike,
+        stamps_ns: ArrayLike | None = None,
+    ) -> ObserverRecord:
+        """As :meth:`run`, with the std and the rejected samples (an ObserverRecord)."""
+        columns, stamps = validated_columns(
+            motor_angle, spring_deformation, motor_torque, stamps_ns
+        )
+        self.reset()
+        return run_streaming(self.update, columns, stamps, lambda: self.estimate_std)
+
+
 class Discretization(NamedTuple):
     """Matrices of a linear observer for one sample interval (see module docstring).
 
@@ -304,7 +363,7 @@ class Discretization(NamedTuple):
     D: NDArray[np.float64]
 
 
-class LinearObserver:
+class LinearObserver(BatchOfStream):
     """Streaming and batch external-force estimation by a fixed linear filter, one shared step.
 
     Parameters
@@ -431,35 +490,6 @@ class LinearObserver:
                 self._discretize(self.grid.seconds(key, self.dt))
             )
         return rows
-
-    # -- batch -----------------------------------------------------------
-    def run(
-        self,
-        motor_angle: ArrayLike,
-        spring_deformation: ArrayLike,
-        motor_torque: ArrayLike,
-        stamps_ns: ArrayLike | None = None,
-    ) -> NDArray[np.float64]:
-        """Estimate over whole arrays (same step as :meth:`update`); starts afresh.
-
-        Raises :class:`InputError` on arrays of different lengths, non-finite
-        values or stamps that do not increase.
-        """
-        return self.run_detailed(motor_angle, spring_deformation, motor_torque, stamps_ns).force
-
-    def run_detailed(
-        self,
-        motor_angle: ArrayLike,
-        spring_deformation: ArrayLike,
-        motor_torque: ArrayLike,
-        stamps_ns: ArrayLike | None = None,
-    ) -> ObserverRecord:
-        """As :meth:`run`, with the std and the rejected samples (an ObserverRecord)."""
-        columns, stamps = validated_columns(
-            motor_angle, spring_deformation, motor_torque, stamps_ns
-        )
-        self.reset()
-        return run_streaming(self.update, columns, stamps, lambda: math.nan)
 
 
 def _fused_rows(d: Discretization) -> tuple[tuple[float, ...], ...]:

@@ -81,34 +81,19 @@ def declare_axis_parameters(
 
     Read-only unless the node applies changes at run time (the estimator does).
     """
-    defaults = ActuatorParams()
-    for name, text in PARAMETER_DOCS.items():
-        declare(
-            node,
-            f"{axis}.{name}",
-            getattr(defaults, name),
-            f"axis {axis}: {text}",
-            read_only=read_only,
-        )
+    blocks = [("", PARAMETER_DOCS, ActuatorParams(), read_only)]
     if encoder:
-        geometry = EncoderGeometry()
-        for name, text in ENCODER_DOCS.items():
-            declare(
-                node,
-                f"{axis}.encoder.{name}",
-                getattr(geometry, name),
-                f"axis {axis}: {text}",
-                read_only=True,
-            )
+        blocks.append(("encoder.", ENCODER_DOCS, EncoderGeometry(), True))
     if limits:
-        drive = DriveLimits()
-        for name, text in LIMIT_DOCS.items():
+        blocks.append(("limits.", LIMIT_DOCS, DriveLimits(), True))
+    for prefix, docs, defaults, fixed in blocks:
+        for name, text in docs.items():
             declare(
                 node,
-                f"{axis}.limits.{name}",
-                getattr(drive, name),
+                f"{axis}.{prefix}{name}",
+                getattr(defaults, name),
                 f"axis {axis}: {text}",
-                read_only=True,
+                read_only=fixed,
             )
 
 
