@@ -26,10 +26,11 @@ setup(
         # with /opt/ros/jazzy sourced, leave this extra out.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "test": [
-            "ruff",
-            "mypy",
-            "types-PyYAML",
-            "scipy-stubs",
+            # the gates, pinned: a new release must not fail CI on code that did not change
+            "ruff==0.17.7",
+            "mypy==2.4.1",
+            "types-PyYAML==6.0.12.20261206",
+            "scipy-stubs==1.17.1.5",
             "pytest",
             "filterpy",
             "colcon-core",
