@@ -312,6 +312,8 @@ def main() -> None:
 
         seconds = 4.0
         rate_before = float(recorder.status("rfsea actuator x").get("reading_rate_hz", 0))
+        commands_before = len(recorder.currents["x"])
+        plant_before = int(recorder.status("rfsea sim_plant").get("samples", 0))
         flooder = subprocess.Popen(
             [sys.executable, "-c", FLOOD, str(seconds)], env=env, stdout=subprocess.PIPE, text=True
         )
@@ -320,18 +322,32 @@ def main() -> None:
         landed = recorder.first_after(
             recorder.currents["x"], switched, lambda v: abs(v - 0.005 / kt) < 1e-9
         )
-        rate_during = float(recorder.status("rfsea actuator x").get("reading_rate_hz", 0))
+        time.sleep(1.2)
+        plant_samples = int(recorder.status("rfsea sim_plant").get("samples", 0)) - plant_before
+        # the driver writes a current command for every reading it handles (and every 50 ms)
+        driver_commands = len(recorder.currents["x"]) - commands_before
         dropped = recorder.status("rfsea actuator x").get("stale_commands_dropped")
         print(
-            f"3. command flood: {sent / seconds:.0f} commands/s for {seconds:g} s; driver x read "
-            f"{rate_during:.0f} samples/s meanwhile ({rate_before:.0f} before); a changed command "
-            f"applied after {'never' if landed is None else f'{landed * 1e3:.0f} ms'}; "
-            f"{dropped} stale commands dropped"
+            f"3. command flood: {sent / seconds:.0f} commands/s for {seconds:g} s; the plant "
+            f"simulated {plant_samples} samples meanwhile, driver x wrote {driver_commands} current "
+            f"commands (one per reading it handled, and one each 50 ms; {rate_before:.0f} readings/s "
+            f"before); a changed command applied after "
+            f"{'never' if landed is None else f'{landed * 1e3:.0f} ms'}; {dropped} stale commands dropped"
         )
         time.sleep(0.5)
 
         graph.start("torque_profile")
-        time.sleep(2.0)
+        restarted = time.monotonic()
+        deadline = restarted + 20
+        while (
+            time.monotonic() < deadline
+            and recorder.first_after(
+                recorder.applied["x"], restarted + 0.5, lambda v: abs(v) > 0.05
+            )
+            is None
+        ):
+            time.sleep(0.1)  # until the plant applies a current again
+        time.sleep(0.5)
         killed = time.monotonic()
         graph.kill("driver_x")
         time.sleep(1.5)
