@@ -327,12 +327,13 @@ def main() -> None:
         # the driver writes a current command for every reading it handles (and every 50 ms)
         driver_commands = len(recorder.currents["x"]) - commands_before
         dropped = recorder.status("rfsea actuator x").get("stale_commands_dropped")
+        applied = "never" if landed is None else f"{landed * 1e3:.0f} ms"
         print(
             f"3. command flood: {sent / seconds:.0f} commands/s for {seconds:g} s; the plant "
-            f"simulated {plant_samples} samples meanwhile, driver x wrote {driver_commands} current "
-            f"commands (one per reading it handled, and one each 50 ms; {rate_before:.0f} readings/s "
-            f"before); a changed command applied after "
-            f"{'never' if landed is None else f'{landed * 1e3:.0f} ms'}; {dropped} stale commands dropped"
+            f"simulated {plant_samples} samples meanwhile, driver x wrote {driver_commands} "
+            f"current commands (one per reading it handled, and one each 50 ms; "
+            f"{rate_before:.0f} readings/s before); a changed command applied after {applied}; "
+            f"{dropped} stale commands dropped"
         )
         time.sleep(0.5)
 
