@@ -5,7 +5,7 @@
 
 Every node reads the same parameter file (default: the installed
 config/rfsea.yaml).  Each driver estimates the external force of its axis in
-its own sampling loop (its `estimator` parameter), so no sample is lost
+its own sampling loop (its `observer` parameter), so no sample is lost
 between the encoders and the observer; force_estimator (source:=drivers)
 combines the two into /stage/external_force and offers the tare.
 
@@ -43,7 +43,7 @@ def lifecycle_driver(axis, params_file, observer, interval):
             params_file,
             {
                 "axis": ParameterValue(axis, value_type=str),
-                "estimator": observer,
+                "observer": observer,
                 "sample_interval_s": interval,
             },
         ],

@@ -2,8 +2,8 @@
 
 A lifecycle node.  Configured (inactive or active) it publishes
 ``/stage/<a>/joint_states`` for every hardware sample: position
-``[theta_m rad, x_s m]`` from the counts, effort ``[tau_m, Ks x_s]`` with
-tau_m = Kt x actual current.  Only when active does it apply
+``[theta_m rad, x_s m]`` from the counts, effort ``[tau_m, Ks * x_s]`` with
+tau_m = Kt * actual current.  Only when active does it apply
 ``/stage/<a>/torque_command`` (N m) to the motor, within the torque and
 current limits, behind a command watchdog on the steady clock and a travel
 check on the load position; inactive, the current command is zero.
@@ -11,7 +11,7 @@ Commands are kept one deep and a command published longer ago than the
 watchdog timeout (its source stalled, a flooded transport held it, or this
 node stalled) is dropped, never applied late.
 
-With ``estimator`` set to an observer (``kalman``, ``lfo``, ...) it also
+With ``observer`` set to an observer (``kalman``, ``lfo``, ...) it also
 estimates the external force in its sampling loop, where every sample and
 the torque applied over it are known, and publishes
 ``/stage/<a>/external_force``, ``/stage/<a>/spring_force`` and
@@ -24,14 +24,16 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
 
 from rfsea_core.command_guard import CommandGuard, GuardedCommand
-from rfsea_core.errors import ParameterError, RfseaError
+from rfsea_core.encoders import EncoderGeometry
+from rfsea_core.errors import RfseaError
+from rfsea_core.params import ActuatorParams
 
 from ..contract import (
     FRAME_ID,
@@ -45,28 +47,67 @@ from ..ros.cdr import decode_float64
 from ..ros.dataloop import DataLoop
 from ..ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, diagnostic_status
 from ..ros.estimation import (
-    ESTIMATOR_PARAMETERS,
+    OFFLINE_ONLY,
     STREAMING_OBSERVERS,
     AxisEstimation,
-    declare_estimator_parameters,
+    EstimatorSettings,
+    estimator_setting_table,
     estimator_settings,
 )
 from ..ros.executable import print_help, spin_node, wants_help
 from ..ros.parameters import (
+    Setting,
+    axis_help_rows,
     axis_name,
     axis_params,
     current_values,
-    declare,
     declare_axis_parameters,
+    declare_settings,
     drive_limits,
     encoder_geometry,
+    help_rows,
     number,
+    reject_unknown_overrides,
 )
 from ..ros.transport import JointStatePublisher, command_qos, latched_qos, sensor_qos
-from .backends import ActuatorBackend, EncoderReading, make_backend
+from . import parameter_names
+from .backends import ActuatorBackend, EncoderReading, backend_class, make_backend
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
+
+#: The driver's own parameters (the per-axis blocks come on top: Table 1, encoder, limits).
+SETTINGS = (
+    Setting(
+        "axis",
+        "x",
+        "axis this driver runs, x or y; -p axis:=y also names the node actuator_driver_y "
+        "(with the axis only in a parameter file, name it too: -r __node:=actuator_driver_y)",
+        dynamic_typing=True,
+    ),
+    Setting("backend", "sim", "hardware backend: sim, or package.module:ClassName"),
+    Setting("autostart", False, "configure and activate on start (simulation; not for hardware)"),
+    Setting("diagnostics_period_s", 1.0, "diagnostics period, s"),
+    Setting(
+        "observer",
+        "none",
+        "estimate the external force in the sampling loop with this observer (none: do not)",
+        choices=("none", *STREAMING_OBSERVERS),
+        note=OFFLINE_ONLY,
+    ),
+    *estimator_setting_table(read_only=True),
+)
+
 _NO_COMMAND = GuardedCommand(0.0, 0.0, False, False, False)
+
+
+class _Configuration(NamedTuple):
+    """What configuring needs, validated from the parameters."""
+
+    params: ActuatorParams
+    geometry: EncoderGeometry
+    guard: CommandGuard
+    diagnostics_period_s: float
+    estimation: EstimatorSettings | None
 
 
 class ActuatorDriver(LifecycleNode):
@@ -86,45 +127,13 @@ class ActuatorDriver(LifecycleNode):
         **kwargs: Any,
     ) -> None:
         super().__init__(node_name or "actuator_driver", **kwargs)
-        declare(
-            self,
-            "axis",
-            axis or "x",
-            "axis this driver runs: x or y",
-            read_only=True,
-            dynamic_typing=True,
-        )
+        declare_settings(self, SETTINGS, defaults={"axis": axis or "x"})
         self.axis = axis_name(self.get_parameter("axis").value)
-        declare(
-            self,
-            "backend",
-            "sim",
-            "hardware backend: 'sim' or 'package.module:ClassName'",
-            read_only=True,
-        )
-        declare(
-            self,
-            "autostart",
-            False,
-            "configure and activate on start (simulation; not for hardware)",
-            read_only=True,
-        )
-        declare(self, "diagnostics_period_s", 1.0, "diagnostics period, s", read_only=True)
-        declare(
-            self,
-            "estimator",
-            "none",
-            "estimate the external force in the sampling loop: none or "
-            f"{', '.join(STREAMING_OBSERVERS)}",
-            read_only=True,
-        )
-        declare_estimator_parameters(
-            self,
-            observer_default="kalman",
-            observer_text="(the estimator parameter selects the observer)",
-            read_only=True,
-        )
         declare_axis_parameters(self, self.axis, encoder=True, limits=True)
+        reject_unknown_overrides(self, parameter_names())
+        if backend is None:
+            backend_class(self.get_parameter("backend").value)  # a bad name fails here, at start
+        self._validated(current_values(self))  # and so does a bad parameter (all are read-only)
         self._backend_object = backend
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._backend: ActuatorBackend | None = None
@@ -142,20 +151,17 @@ class ActuatorDriver(LifecycleNode):
             self.trigger_activate()
 
     # -- lifecycle -----------------------------------------------------------
-    def build_settings(self, values: dict[str, Any]) -> Any:
-        """The estimator's settings, validated (None without an estimator).
-
-        They are read-only: for run-time changes, use force_estimator (source joint_states).
-        """
-        estimator = values["estimator"]
-        if estimator == "none":
-            return None
-        if estimator not in STREAMING_OBSERVERS:
-            raise ParameterError(
-                f"parameter 'estimator' must be none or one of {', '.join(STREAMING_OBSERVERS)}, "
-                f"got {estimator!r}"
-            )
-        return estimator_settings({**values, "observer": estimator}, axis_params(values, self.axis))
+    def _validated(self, values: dict[str, Any]) -> "_Configuration":
+        """The driver's configuration from parameter values; ParameterError naming a bad one."""
+        params = axis_params(values, self.axis)
+        observer = values["observer"]
+        return _Configuration(
+            params,
+            encoder_geometry(values, self.axis),
+            CommandGuard(drive_limits(values, self.axis), params.torque_constant),
+            number(values["diagnostics_period_s"], "diagnostics_period_s", positive=True),
+            None if observer == "none" else estimator_settings(values, params),
+        )
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         """Check the parameters, then open the hardware, the publishers and the data loop.
@@ -164,15 +170,13 @@ class ActuatorDriver(LifecycleNode):
         """
         values = current_values(self)
         try:
-            self.params = axis_params(values, self.axis)
-            self.geometry = encoder_geometry(values, self.axis)
-            self.guard = CommandGuard(drive_limits(values, self.axis), self.params.torque_constant)
-            period = number(values["diagnostics_period_s"], "diagnostics_period_s", positive=True)
-            estimator_settings_ = self.build_settings(values)
+            config = self._validated(values)
             backend = self._backend_object or make_backend(values["backend"])
         except RfseaError as err:
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE
+        self.params, self.geometry, self.guard = config.params, config.geometry, config.guard
+        period, estimator_settings_ = config.diagnostics_period_s, config.estimation
         if not self.geometry.matches(self.params):
             self.get_logger().warning(
                 f"encoder geometry gives {self.geometry.motor_angle_per_count:.6g} rad and "
@@ -217,8 +221,8 @@ class ActuatorDriver(LifecycleNode):
         self._loop = loop
         loop.start()
         self._diag_timer = self.create_timer(period, self._publish_diagnostics, clock=self._steady)
-        estimating = f", estimator {estimator_settings_.observer}" if estimator_settings_ else ""
-        source = values["backend"] if self._backend_object is None else type(backend).__name__
+        estimating = f", observer {estimator_settings_.observer}" if estimator_settings_ else ""
+        source = values["backend"] if backend.description == "custom" else backend.description
         self.get_logger().info(f"axis {self.axis} configured (backend {source}{estimating})")
         return TransitionCallbackReturn.SUCCESS
 
@@ -457,27 +461,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        from rfsea_core.command_guard import LIMIT_DOCS
-        from rfsea_core.encoders import ENCODER_DOCS
-        from rfsea_core.params import PARAMETER_DOCS
-
-        rows = [
-            (
-                "axis",
-                "x or y (default x); the node is named actuator_driver_<axis> from -p axis:=...; "
-                "with the axis only in a params file, name it too: -r __node:=actuator_driver_y",
-            ),
-            ("backend", "sim, or package.module:ClassName"),
-            ("autostart", "configure + activate at start (default false)"),
-            ("estimator", "none (default), or an observer: " + ", ".join(STREAMING_OBSERVERS)),
-        ]
-        rows += [
-            (name, f"{text} (default {default})")
-            for name, (default, text) in ESTIMATOR_PARAMETERS.items()
-        ]
-        rows += [(f"<axis>.{k}", v) for k, v in PARAMETER_DOCS.items()]
-        rows += [(f"<axis>.encoder.{k}", v) for k, v in ENCODER_DOCS.items()]
-        rows += [(f"<axis>.limits.{k}", v) for k, v in LIMIT_DOCS.items()]
+        rows = help_rows(SETTINGS) + axis_help_rows(encoder=True, limits=True)
         print_help("actuator_driver", SUMMARY, rows)
         return 0
     axis = axis_from_arguments(argv)

@@ -57,6 +57,9 @@ class EncoderReading(NamedTuple):
 class ActuatorBackend(ABC):
     """Hardware access of one axis, driven from the driver's data loop."""
 
+    #: How the driver's log names this backend.
+    description = "custom"
+
     @abstractmethod
     def open(self, loop: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
         """Start delivering readings to ``on_reading`` (one call per hardware sample).
@@ -76,6 +79,8 @@ class ActuatorBackend(ABC):
 
 class SimulatedBackend(ActuatorBackend):
     """The simulated plant (node ``sim_plant``), reached over its ``/stage/<a>/hw/`` topics."""
+
+    description = "sim (sim_plant over /stage/<a>/hw/)"
 
     def __init__(self) -> None:
         self._publisher: Any = None
@@ -135,6 +140,8 @@ class InProcessPlantBackend(ActuatorBackend):
     no DDS hop in between (as a fieldbus master and its drives).
     """
 
+    description = "sim (sim_plant in this process)"
+
     def __init__(self, plant: Any) -> None:
         self._plant = plant
         self._axis: str | None = None
@@ -162,8 +169,16 @@ BACKENDS: dict[str, type[ActuatorBackend]] = {"sim": SimulatedBackend}
 
 def make_backend(name: str) -> ActuatorBackend:
     """A backend by registered name or ``"package.module:ClassName"``."""
+    return backend_class(name)()
+
+
+def backend_class(name: str) -> type[ActuatorBackend]:
+    """The backend class of a registered name or ``"package.module:ClassName"``.
+
+    ParameterError (naming the ``backend`` parameter) if there is none such.
+    """
     if name in BACKENDS:
-        return BACKENDS[name]()
+        return BACKENDS[name]
     module_name, _, class_name = name.partition(":")
     if not class_name:
         raise ParameterError(
@@ -176,4 +191,4 @@ def make_backend(name: str) -> ActuatorBackend:
         raise ParameterError(f"parameter 'backend': cannot load {name!r}: {err}") from None
     if not (isinstance(cls, type) and issubclass(cls, ActuatorBackend)):
         raise ParameterError(f"parameter 'backend': {name!r} is not an ActuatorBackend")
-    return cls()
+    return cls

@@ -21,10 +21,27 @@ from rfsea_ros.bag.errors import BagError
 
 from ..bag.reader import open_reader
 from ..ros.executable import print_help, spin_node, wants_help
-from ..ros.parameters import declare, number
+from ..ros.parameters import Setting, declare_settings, help_rows, number, reject_unknown_overrides
 from ..ros.transport import data_publisher, latched_qos, sensor_qos
+from . import parameter_names
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
+
+#: The player's parameters.
+SETTINGS = (
+    Setting("bag", "", "bag to play, the directory of a rosbag2 bag (required)"),
+    Setting("rate", 1.0, "playback speed, times the recorded pace"),
+    Setting("loop", False, "start again at the end"),
+    Setting("publish_clock", True, "publish /clock with the bag's time"),
+    Setting("topics", [""], "topics to play (empty: all)", dynamic_typing=True),
+    Setting(
+        "wait_for_subscribers",
+        0,
+        "before playing, wait until every joint_states topic played (every topic if none) "
+        "has this many subscribers (0: start at once)",
+    ),
+    Setting("wait_timeout_s", 10.0, "longest wait for subscribers, s"),
+)
 
 
 def message_class(msgtype: str) -> Any:
@@ -41,23 +58,8 @@ class BagPlayer(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bag_player", **kwargs)
-        declare(self, "bag", "", "bag to play (directory of a rosbag2 bag)", read_only=True)
-        declare(self, "rate", 1.0, "playback speed factor", read_only=True)
-        declare(self, "loop", False, "start again at the end", read_only=True)
-        declare(self, "publish_clock", True, "publish /clock with the bag's time", read_only=True)
-        declare(
-            self, "topics", [""], "topics to play (empty: all)", read_only=True, dynamic_typing=True
-        )
-        declare(
-            self,
-            "wait_for_subscribers",
-            0,
-            "before playing, wait until every joint_states topic played "
-            "(every topic if none) has this many subscribers (0: start "
-            "at once)",
-            read_only=True,
-        )
-        declare(self, "wait_timeout_s", 10.0, "longest wait for subscribers, s", read_only=True)
+        declare_settings(self, SETTINGS)
+        reject_unknown_overrides(self, parameter_names())
         path = self.get_parameter("bag").value
         self.rate = number(self.get_parameter("rate").value, "rate", positive=True)
         if not path:
@@ -102,8 +104,14 @@ class BagPlayer(Node):
             self._clock_msg = Clock()
         self.played = 0
         self.finished = False
-        self._wanted_subscribers = int(self.get_parameter("wait_for_subscribers").value)
-        self._wait_deadline = time.monotonic() + float(self.get_parameter("wait_timeout_s").value)
+        wanted_subscribers = self.get_parameter("wait_for_subscribers").value
+        if wanted_subscribers < 0:
+            raise ParameterError(
+                f"parameter 'wait_for_subscribers' must be >= 0, got {wanted_subscribers}"
+            )
+        self._wanted_subscribers = wanted_subscribers
+        timeout = number(self.get_parameter("wait_timeout_s").value, "wait_timeout_s", minimum=0.0)
+        self._wait_deadline = time.monotonic() + timeout
         self._playing = False
         self.create_timer(0.001, self._tick)
         self.get_logger().info(
@@ -168,17 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print_help(
-            "bag_player",
-            SUMMARY,
-            [
-                ("bag", "path (required)"),
-                ("rate", "1.0"),
-                ("loop", "false"),
-                ("publish_clock", "true"),
-                ("topics", "[] (all)"),
-            ],
-        )
+        print_help("bag_player", SUMMARY, help_rows(SETTINGS))
         return 0
     return spin_node(BagPlayer, argv, until=lambda node: node.finished)
 

@@ -3,14 +3,14 @@
 With ``source:=joint_states`` (the default) it subscribes
 ``/stage/<a>/joint_states`` and publishes, for every accepted sample and
 stamped with its stamp, ``/stage/<a>/external_force`` (the estimate minus
-the tare bias), ``/stage/<a>/spring_force`` (Ks x_s, for comparison) and
+the tare bias), ``/stage/<a>/spring_force`` (Ks * x_s, for comparison) and
 ``/stage/<a>/external_force_std`` (the estimate's standard deviation, N:
 published when it changes by 5 % and once per diagnostics period; it grows
 after lost samples and when the readings disagree with the model).  This is
 the mode for recorded bags (``bag_player``) and for drivers of other makes.
 
 With ``source:=drivers`` the drivers estimate in their own sampling loop
-(``actuator_driver -p estimator:=kalman``: no sample is lost between the
+(``actuator_driver -p observer:=kalman``: no sample is lost between the
 encoders and the observer); this node then only combines their estimates
 and offers the tare services.
 
@@ -43,7 +43,7 @@ from typing import Any, Mapping
 
 from rclpy.node import Node
 
-from rfsea_core.errors import ParameterError, RfseaError, SampleRejected
+from rfsea_core.errors import RfseaError, SampleRejected
 from rfsea_core.tare import TareWindow
 
 from ..contract import external_force_topic, force_bias_topic, joint_states_topic
@@ -51,28 +51,55 @@ from ..ros.cdr import JointStateDecoder, decode_wrench_stamped
 from ..ros.dataloop import DataLoop
 from ..ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, diagnostic_status
 from ..ros.estimation import (
-    ESTIMATOR_PARAMETERS,
+    OFFLINE_ONLY,
     STREAMING_OBSERVERS,
     AxisEstimation,
     Combiner,
     EstimatorSettings,
-    declare_estimator_parameters,
+    estimator_setting_table,
     estimator_settings,
 )
 from ..ros.executable import print_help, spin_node, wants_help
 from ..ros.parameters import (
+    Setting,
     ValidatedParameters,
+    axis_help_rows,
     axis_list,
     axis_params,
     current_values,
-    declare,
     declare_axis_parameters,
+    declare_settings,
+    help_rows,
     number,
+    reject_unknown_overrides,
 )
 from ..ros.transport import WrenchPublisher, latched_qos, sensor_qos
+from . import parameter_names
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 SOURCES = ("joint_states", "drivers")
+
+#: The node's parameters (with source joint_states, the per-axis Table 1 blocks come on top).
+SETTINGS = (
+    Setting("axes", ["x", "y"], "axes to estimate", dynamic_typing=True),
+    Setting(
+        "source",
+        "joint_states",
+        "joint_states: estimate from /stage/<a>/joint_states; drivers: the drivers estimate, "
+        "this node combines and tares",
+        choices=SOURCES,
+    ),
+    Setting(
+        "observer",
+        "kalman",
+        "observer (changeable at run time)",
+        read_only=False,
+        choices=STREAMING_OBSERVERS,
+        note=OFFLINE_ONLY,
+    ),
+    *estimator_setting_table(read_only=False),
+    Setting("diagnostics_period_s", 1.0, "diagnostics period, s"),
+)
 
 
 class ForceEstimator(ValidatedParameters, Node):
@@ -84,33 +111,14 @@ class ForceEstimator(ValidatedParameters, Node):
 
     def __init__(self, *, subscribe: bool = True, **kwargs: Any) -> None:
         super().__init__("force_estimator", **kwargs)
-        declare(self, "axes", ["x", "y"], "axes to estimate", read_only=True, dynamic_typing=True)
-        declare(
-            self,
-            "source",
-            "joint_states",
-            "joint_states: estimate from /stage/<a>/joint_states; drivers: "
-            "the drivers estimate, this node combines and tares",
-            read_only=True,
-        )
-        declare_estimator_parameters(
-            self,
-            observer_default="kalman",
-            observer_text=f"observer: {', '.join(STREAMING_OBSERVERS)}",
-        )
-        declare(self, "diagnostics_period_s", 1.0, "diagnostics period, s", read_only=True)
+        declare_settings(self, SETTINGS)
         self.axes = axis_list(self.get_parameter("axes").value)
         self.source = self.get_parameter("source").value
-        if self.source not in SOURCES:
-            raise ParameterError(
-                f"parameter 'source' must be one of {', '.join(SOURCES)}, got {self.source!r}"
-            )
         estimating = self.source == "joint_states"
         if estimating:
             for axis in self.axes:
-                declare_axis_parameters(
-                    self, axis, read_only=False
-                )  # applied at run time, validated
+                declare_axis_parameters(self, axis, read_only=False)  # validated at run time
+        reject_unknown_overrides(self, parameter_names())
         self.settings = self.build_settings(current_values(self))
         self.enable_parameter_validation()
 
@@ -350,16 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        rows = [
-            ("axes", "['x', 'y']"),
-            ("source", "joint_states (default) or drivers"),
-            ("observer", ", ".join(STREAMING_OBSERVERS) + " (default kalman)"),
-        ]
-        rows += [
-            (name, f"{text} (default {default})")
-            for name, (default, text) in ESTIMATOR_PARAMETERS.items()
-        ]
-        rows += [("<axis>.<actuator parameter>", "Table 1, see config/rfsea.yaml")]
+        rows = help_rows(SETTINGS) + axis_help_rows()
         print_help("force_estimator", SUMMARY, rows)
         return 0
     return spin_node(ForceEstimator, argv)

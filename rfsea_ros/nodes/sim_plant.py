@@ -50,13 +50,17 @@ from ..ros.dataloop import DataLoop
 from ..ros.diagnostics import OK, WARN, DiagnosticsPublisher, diagnostic_status
 from ..ros.executable import print_help, spin_node, wants_help
 from ..ros.parameters import (
+    Setting,
+    axis_help_rows,
     axis_list,
     axis_params,
     current_values,
-    declare,
     declare_axis_parameters,
+    declare_settings,
     encoder_geometry,
+    help_rows,
     number,
+    reject_unknown_overrides,
 )
 from ..ros.transport import (
     JointStatePublisher,
@@ -65,6 +69,7 @@ from ..ros.transport import (
     data_subscription,
     sensor_qos,
 )
+from . import parameter_names
 from .backends import EncoderReading
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
@@ -78,6 +83,29 @@ PROFILES = {
     "chirp": SCENARIOS["chirp"].external_force,
 }
 
+#: The plant's parameters (the per-axis Table 1 and encoder blocks come on top).
+SETTINGS = (
+    Setting("axes", ["x", "y"], "axes to simulate", dynamic_typing=True),
+    Setting("rate_hz", 1000.0, "sample rate, Hz"),
+    Setting(
+        "real_time_factor",
+        1.0,
+        "simulated seconds per wall second (other than 1 needs publish_clock)",
+    ),
+    Setting("publish_clock", False, "publish /clock with the simulation time"),
+    Setting("profile", "none", "scripted external force, N", choices=tuple(PROFILES)),
+    Setting("profile_period_s", 0.0, "repeat the profile with this period, s (0: once)"),
+    Setting("quantize", True, "round the encoders to whole counts"),
+    Setting("motor_angle_noise_std", 0.0, "motor angle noise before quantization, rad"),
+    Setting("spring_deformation_noise_std", 0.0, "spring deformation noise, m"),
+    Setting("load_cell_noise_std", 0.0, "load cell noise, N"),
+    Setting("seed", 0, "noise seed, an integer >= 0"),
+    Setting("current_watchdog_s", 0.1, "a current command older than this is replaced by zero, s"),
+    Setting(
+        "end_stop_m", 0.1, "hard end stops this far either side of the start position, m (0: none)"
+    ),
+)
+
 
 class SimPlant(Node):
     """Simulated stage; see the module docstring for topics and parameters.
@@ -88,62 +116,11 @@ class SimPlant(Node):
 
     def __init__(self, *, start: bool = True, **kwargs: Any) -> None:
         super().__init__("sim_plant", **kwargs)
-        declare(self, "axes", ["x", "y"], "axes to simulate", read_only=True, dynamic_typing=True)
-        declare(self, "rate_hz", 1000.0, "sample rate, Hz", read_only=True)
-        declare(
-            self,
-            "real_time_factor",
-            1.0,
-            "simulated seconds per wall second (needs publish_clock if != 1)",
-            read_only=True,
-        )
-        declare(
-            self, "publish_clock", False, "publish /clock with the simulation time", read_only=True
-        )
-        declare(
-            self,
-            "profile",
-            "none",
-            f"scripted external force: {', '.join(PROFILES)}",
-            read_only=True,
-        )
-        declare(
-            self,
-            "profile_period_s",
-            0.0,
-            "repeat the profile with this period, s (0: once)",
-            read_only=True,
-        )
-        declare(self, "quantize", True, "round encoders to whole counts", read_only=True)
-        declare(
-            self,
-            "motor_angle_noise_std",
-            0.0,
-            "motor angle noise before quantization, rad",
-            read_only=True,
-        )
-        declare(
-            self, "spring_deformation_noise_std", 0.0, "spring deformation noise, m", read_only=True
-        )
-        declare(self, "load_cell_noise_std", 0.0, "load cell noise, N", read_only=True)
-        declare(self, "seed", 0, "noise seed", read_only=True)
-        declare(
-            self,
-            "current_watchdog_s",
-            0.1,
-            "a current command older than this is replaced by zero, s",
-            read_only=True,
-        )
-        declare(
-            self,
-            "end_stop_m",
-            0.1,
-            "hard end stops this far either side of the start position, m (0: none)",
-            read_only=True,
-        )
+        declare_settings(self, SETTINGS)
         axes = axis_list(self.get_parameter("axes").value)
         for axis in axes:
             declare_axis_parameters(self, axis, encoder=True)
+        reject_unknown_overrides(self, parameter_names())
         values = current_values(self)
         self.axes = axes
         rate = number(values["rate_hz"], "rate_hz", positive=True)
@@ -156,14 +133,9 @@ class SimPlant(Node):
                 "parameter 'real_time_factor' other than 1 needs publish_clock:=true "
                 "(and use_sim_time:=true on the other nodes)"
             )
-        if values["profile"] not in PROFILES:
-            raise ParameterError(
-                f"parameter 'profile' must be one of {', '.join(PROFILES)}, "
-                f"got {values['profile']!r}"
-            )
         self.dt = 1.0 / rate
         self._profile = PROFILES[values["profile"]]
-        self._profile_period = float(values["profile_period_s"])
+        self._profile_period = number(values["profile_period_s"], "profile_period_s", minimum=0.0)
         sensors = SensorModel(
             quantize=False,
             motor_angle_noise_std=values["motor_angle_noise_std"],
@@ -422,20 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        rows = [
-            ("axes", "['x', 'y']"),
-            ("rate_hz", "1000"),
-            ("real_time_factor", "1.0"),
-            ("publish_clock", "false"),
-            ("profile", ", ".join(PROFILES)),
-            ("profile_period_s", "0"),
-            ("quantize", "true"),
-            ("*_noise_std", "sensor noise"),
-            ("current_watchdog_s", "0.1: a current command older than this is replaced by zero"),
-            ("end_stop_m", "0.1: hard end stops either side of the start (0: none)"),
-            ("<axis>.<actuator parameter>", "Table 1, see config/rfsea.yaml"),
-            ("<axis>.encoder.<name>", "encoder geometry"),
-        ]
+        rows = help_rows(SETTINGS) + axis_help_rows(encoder=True)
         print_help("sim_plant", SUMMARY, rows)
         return 0
     return spin_node(SimPlant, argv)

@@ -27,8 +27,17 @@ from typing import Any, NamedTuple
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..ros.estimation import OFFLINE_ONLY, STREAMING_OBSERVERS
 from ..ros.executable import print_help, spin, wants_help
-from ..ros.parameters import axis_list, declare, number
+from ..ros.parameters import (
+    Setting,
+    axis_list,
+    declare_settings,
+    help_rows,
+    number,
+    reject_unknown_overrides,
+)
+from . import parameter_names
 from .actuator_driver import ActuatorDriver
 from .backends import InProcessPlantBackend
 from .force_estimator import ForceEstimator
@@ -192,7 +201,7 @@ def build_stage(values: dict[str, Any]) -> Stage:
             backend=InProcessPlantBackend(plant),
             parameter_overrides=[
                 Parameter("autostart", value=True),
-                Parameter("estimator", value=values["observer"]),
+                Parameter("observer", value=values["observer"]),
                 Parameter("sample_interval_s", value=1.0 / rate),
             ],
         )
@@ -222,19 +231,32 @@ def build_stage(values: dict[str, Any]) -> Stage:
     return Stage(plant, drivers, estimator, torque)
 
 
+#: The stage's own parameters (a parameter file given to the process reaches every node).
+SETTINGS = (
+    Setting("axes", ["x", "y"], "axes", dynamic_typing=True),
+    Setting("rate_hz", 1000.0, "sample rate of the whole stage, Hz"),
+    Setting("duration_s", 10.0, "run time, s (0: until Ctrl-C)"),
+    Setting("profile", "thesis", "scripted external force", choices=tuple(PROFILES)),
+    Setting("profile_period_s", 0.0, "repeat the profile with this period, s (0: once)"),
+    Setting(
+        "observer",
+        "kalman",
+        "observer the drivers estimate with",
+        choices=STREAMING_OBSERVERS,
+        note=OFFLINE_ONLY,
+    ),
+    Setting("drive", True, "drive the motors (the thesis's 2 A at 8 Hz)"),
+    Setting("print_period_s", 0.75, "live view period, s"),
+)
+
+
 class StageSettings(Node):
     """Holds the stage executable's own parameters (so --ros-args -p works for them)."""
 
     def __init__(self) -> None:
         super().__init__("stage")
-        declare(self, "axes", ["x", "y"], "axes", read_only=True, dynamic_typing=True)
-        declare(self, "rate_hz", 1000.0, "sample rate of the whole stage, Hz", read_only=True)
-        declare(self, "duration_s", 10.0, "run time, s (0: until Ctrl-C)", read_only=True)
-        declare(self, "profile", "thesis", f"external force: {', '.join(PROFILES)}", read_only=True)
-        declare(self, "profile_period_s", 0.0, "repeat the profile, s (0: once)", read_only=True)
-        declare(self, "observer", "kalman", "observer the drivers estimate with", read_only=True)
-        declare(self, "drive", True, "drive the motors (thesis 2 A, 8 Hz)", read_only=True)
-        declare(self, "print_period_s", 0.75, "live view period, s", read_only=True)
+        declare_settings(self, SETTINGS)
+        reject_unknown_overrides(self, parameter_names())
 
     def values(self) -> dict[str, Any]:
         """The parameter values, checked (axes, rate, print period and durations)."""
@@ -256,20 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print_help(
-            "stage",
-            SUMMARY,
-            [
-                ("axes", "['x', 'y']"),
-                ("rate_hz", "1000"),
-                ("duration_s", "10 (0: forever)"),
-                ("profile", ", ".join(PROFILES) + " (default thesis)"),
-                ("profile_period_s", "0"),
-                ("observer", "kalman"),
-                ("drive", "true"),
-                ("print_period_s", "0.75"),
-            ],
-        )
+        print_help("stage", SUMMARY, help_rows(SETTINGS))
         return 0
     parts: dict[str, Any] = {}
 

@@ -15,21 +15,36 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
+from rfsea_core.errors import ParameterError
+
 from ..contract import torque_command_topic
 from ..ros.cdr import encode_float64
 from ..ros.dataloop import DataLoop
 from ..ros.executable import print_help, spin_node, wants_help
 from ..ros.parameters import (
+    Setting,
+    axis_help_rows,
     axis_list,
     axis_params,
     current_values,
-    declare,
     declare_axis_parameters,
+    declare_settings,
+    help_rows,
     number,
+    reject_unknown_overrides,
 )
 from ..ros.transport import command_qos
+from . import parameter_names
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
+
+#: The node's parameters (with the per-axis Table 1 blocks, for the torque constant).
+SETTINGS = (
+    Setting("axes", ["x", "y"], "axes to drive", dynamic_typing=True),
+    Setting("rate_hz", 1000.0, "command rate, Hz"),
+    Setting("current_amplitude_a", 2.0, "motor current amplitude, A (torque = Kt * current)"),
+    Setting("frequency_hz", 8.0, "drive frequency, Hz"),
+)
 
 
 class TorqueProfile(Node):
@@ -37,20 +52,22 @@ class TorqueProfile(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("torque_profile", **kwargs)
-        declare(self, "axes", ["x", "y"], "axes to drive", read_only=True, dynamic_typing=True)
-        declare(self, "rate_hz", 1000.0, "command rate, Hz", read_only=True)
-        declare(self, "current_amplitude_a", 2.0, "motor current amplitude, A", read_only=True)
-        declare(self, "frequency_hz", 8.0, "drive frequency, Hz", read_only=True)
+        declare_settings(self, SETTINGS)
         self.axes = axis_list(self.get_parameter("axes").value)
         for axis in self.axes:
             declare_axis_parameters(self, axis)
+        reject_unknown_overrides(self, parameter_names())
         values = current_values(self)
         rate = number(values["rate_hz"], "rate_hz", positive=True)
-        self._amplitude = {
-            a: float(values["current_amplitude_a"]) * axis_params(values, a).torque_constant
-            for a in self.axes
-        }
-        self._omega = 2.0 * math.pi * float(values["frequency_hz"])
+        current = number(values["current_amplitude_a"], "current_amplitude_a", minimum=0.0)
+        frequency = number(values["frequency_hz"], "frequency_hz", minimum=0.0)
+        if frequency >= 0.5 * rate:
+            raise ParameterError(
+                f"parameter 'frequency_hz' ({frequency:g} Hz) must be below half of rate_hz "
+                f"({rate:g} Hz)"
+            )
+        self._amplitude = {a: current * axis_params(values, a).torque_constant for a in self.axes}
+        self._omega = 2.0 * math.pi * frequency
         self.loop = DataLoop(self)
         self._pubs = {
             a: self.loop.publisher(Float64, torque_command_topic(a), command_qos())
@@ -79,16 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print_help(
-            "torque_profile",
-            SUMMARY,
-            [
-                ("axes", "['x', 'y']"),
-                ("rate_hz", "1000"),
-                ("current_amplitude_a", "2.0"),
-                ("frequency_hz", "8.0"),
-            ],
-        )
+        print_help("torque_profile", SUMMARY, help_rows(SETTINGS) + axis_help_rows())
         return 0
     return spin_node(TorqueProfile, argv)
 

@@ -2,7 +2,7 @@
 
 One :class:`AxisEstimation` runs wherever the samples are:
 
-- in ``actuator_driver``'s sampling loop (``-p estimator:=kalman``), where
+- in ``actuator_driver``'s sampling loop (``-p observer:=kalman``), where
   every hardware sample and the torque applied over it are known and nothing
   is lost between the encoders and the observer (as ros2_control runs its
   broadcasters in the control loop);
@@ -35,28 +35,32 @@ from rfsea_core.tare import TareWindow
 from ..contract import external_force_topic, spring_force_topic
 from ..messages import JointSample
 from .diagnostics import ERROR, OK, WARN
-from .parameters import declare, number
+from .parameters import Setting, number
 from .transport import WrenchPublisher, sensor_qos
 
 #: Observers that stream (the smoother needs a whole record: rfsea replay).
 STREAMING_OBSERVERS = ("kalman", "kalman_thesis", "lfo", "lfo_thesis")
 
+#: Why the smoother is not among them, for the error of a node given it.
+OFFLINE_ONLY = "the smoother is offline only: rfsea replay --observer smoother"
+
 #: How much of the stream a new observer is warmed on when settings change, s.
 WARM_START_S = 0.5
 
-#: The estimation parameters every estimating node declares: name -> (default, description).
-ESTIMATOR_PARAMETERS: dict[str, tuple[Any, str]] = {
-    "sample_interval_s": (
+#: The estimation parameters every estimating node declares (besides ``observer``).
+ESTIMATOR_SETTINGS = (
+    Setting(
+        "sample_interval_s",
         1e-3,
         "nominal sample interval, s (other intervals are handled exactly, per sample)",
     ),
-    "force_bandwidth_hz": (20.0, "kalman: force bandwidth, Hz"),
-    "cutoff_hz": (50.0, "lfo: Q-filter cut-off, Hz"),
-    "tare_window_s": (0.5, "tare: averaging window, s"),
-    "tare_max_std": (0.5, "tare: largest std of the estimate over the window at rest, N"),
-    "std_warn_n": (2.0, "diagnostics WARN when the estimate's std exceeds this, N"),
-    "std_error_n": (10.0, "diagnostics ERROR when the estimate's std exceeds this, N"),
-}
+    Setting("force_bandwidth_hz", 20.0, "kalman: force bandwidth, Hz"),
+    Setting("cutoff_hz", 50.0, "lfo: Q-filter cut-off, Hz"),
+    Setting("tare_window_s", 0.5, "tare: averaging window, s"),
+    Setting("tare_max_std", 0.5, "tare: largest std of the estimate over the window at rest, N"),
+    Setting("std_warn_n", 2.0, "diagnostics WARN when the estimate's std exceeds this, N"),
+    Setting("std_error_n", 10.0, "diagnostics ERROR when the estimate's std exceeds this, N"),
+)
 
 
 def force_std_topic(axis: str) -> str:
@@ -98,13 +102,9 @@ class EstimatorSettings:
         ) == (other.observer, other.sample_interval_s, dict(other.observer_options), other.params)
 
 
-def declare_estimator_parameters(
-    node: Any, *, observer_default: str, observer_text: str, read_only: bool = False
-) -> None:
-    """Declare ``observer`` and :data:`ESTIMATOR_PARAMETERS` on a node."""
-    declare(node, "observer", observer_default, observer_text, read_only=read_only)
-    for name, (default, text) in ESTIMATOR_PARAMETERS.items():
-        declare(node, name, default, text, read_only=read_only)
+def estimator_setting_table(*, read_only: bool) -> tuple[Setting, ...]:
+    """:data:`ESTIMATOR_SETTINGS`, read-only or changeable at run time."""
+    return tuple(setting._replace(read_only=read_only) for setting in ESTIMATOR_SETTINGS)
 
 
 def estimator_settings(values: Mapping[str, Any], params: ActuatorParams) -> EstimatorSettings:
@@ -117,7 +117,7 @@ def estimator_settings(values: Mapping[str, Any], params: ActuatorParams) -> Est
     if observer not in STREAMING_OBSERVERS:
         raise ParameterError(
             f"parameter 'observer' must be one of {', '.join(STREAMING_OBSERVERS)} "
-            f"(the smoother is offline only: rfsea replay), got {observer!r}"
+            f"({OFFLINE_ONLY}), got {observer!r}"
         )
     dt = number(values["sample_interval_s"], "sample_interval_s", minimum=1e-5)
     nyquist = 0.5 / dt

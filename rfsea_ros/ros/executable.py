@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import sys
+import textwrap
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
@@ -17,15 +18,48 @@ def wants_help(argv: Sequence[str]) -> bool:
     return "--help" in before_ros or "-h" in before_ros
 
 
+#: Width of ``--help``.
+HELP_WIDTH = 100
+_NAME_COLUMN = 30
+
+
 def print_help(executable: str, summary: str, parameters: Iterable[tuple[str, str]]) -> None:
-    """Print an executable's ``--help``: usage, summary and one line per parameter."""
-    print(
-        f"usage: ros2 run rfsea_ros {executable} [--ros-args -p NAME:=VALUE | --params-file FILE]\n"
-    )
-    print(summary.strip() + "\n")
+    """Print an executable's ``--help``: usage, summary and the parameters, within 100 columns."""
+    ros_args = "[--ros-args [-p NAME:=VALUE] [--params-file FILE]]"
+    print(f"usage: ros2 run rfsea_ros {executable} {ros_args}\n")
+    for paragraph in plain_text(summary).strip().split("\n\n"):
+        print(textwrap.fill(" ".join(paragraph.split()), HELP_WIDTH) + "\n")
     print("parameters:")
+    indent = " " * (_NAME_COLUMN + 2)
     for name, text in parameters:
-        print(f"  {name:<34} {text}")
+        first = f"  {name:<{_NAME_COLUMN - 1}} " if len(name) < _NAME_COLUMN - 1 else None
+        if first is None:  # a long name has its text on the next line
+            print(f"  {name}")
+        lines = textwrap.wrap(text, HELP_WIDTH - len(indent))
+        for number, line in enumerate(lines):
+            print((first if number == 0 and first is not None else indent) + line)
+
+
+def plain_text(text: str) -> str:
+    """A docstring's reStructuredText markup as plain text (``name``, :class:`~a.b.Name`)."""
+    text = re.sub(r":\w+:`~?(?:[\w.]+\.)?([^`.]+)`", r"\1", text)  # roles: the last name
+    return re.sub(r"``([^`]+)``", r"\1", text)
+
+
+def reject_other_arguments(argv: Sequence[str]) -> None:
+    """ParameterError for arguments outside ``--ros-args`` (our executables take none).
+
+    ``-p duration_s:=1`` without ``--ros-args`` would otherwise be ignored
+    silently (rcl reads only what follows ``--ros-args``).
+    """
+    from rclpy.utilities import remove_ros_args
+
+    others = remove_ros_args(list(argv))[1:]
+    if others:
+        raise ParameterError(
+            f"unexpected argument {others[0]!r}: parameters go after --ros-args "
+            "(--ros-args -p NAME:=VALUE); --help lists them"
+        )
 
 
 def init_rclpy(argv: Sequence[str]) -> None:
@@ -48,6 +82,11 @@ def init_rclpy(argv: Sequence[str]) -> None:
         text = str(err).replace("failed to initialize rcl: ", "")
         text = re.sub(r",? at /\S+:\d+", "", text).strip().rstrip(",")
         raise ParameterError(f"bad command line: {text}") from None
+    try:
+        reject_other_arguments(arguments)
+    except ParameterError:
+        rclpy.try_shutdown()
+        raise
 
 
 def user_errors() -> tuple[type, ...]:

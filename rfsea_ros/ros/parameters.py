@@ -10,7 +10,8 @@ Numbers go through :mod:`rfsea_core.validation` like every other setting.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping, Sequence
+import difflib
+from typing import Any, Iterable, Mapping, NamedTuple, Sequence
 
 from rfsea_core.command_guard import LIMIT_DOCS, DriveLimits
 from rfsea_core.encoders import ENCODER_DOCS, EncoderGeometry
@@ -44,6 +45,80 @@ def declare(
     node.declare_parameter(
         name, default, _descriptor(text, read_only=read_only, dynamic_typing=dynamic)
     )
+
+
+class Setting(NamedTuple):
+    """One node parameter: its name, default, description (with the unit) and constraints.
+
+    Every node lists its parameters as a tuple of these; the same tuple
+    declares them (:func:`declare_settings`) and prints ``--help``
+    (:func:`help_rows`), so the two cannot disagree.
+    """
+
+    name: str
+    default: Any
+    text: str
+    read_only: bool = True
+    dynamic_typing: bool = False
+    choices: tuple[str, ...] = ()
+    note: str = ""  # added to the error for a value outside the choices
+
+
+def declare_settings(
+    node: Any, settings: Iterable[Setting], *, defaults: Mapping[str, Any] | None = None
+) -> None:
+    """Declare every setting (``defaults`` overriding some defaults); check the choices.
+
+    A value outside a setting's ``choices`` is a ParameterError naming the
+    parameter, raised here, when the node starts, not later at configure time.
+    """
+    for setting in settings:
+        default = (defaults or {}).get(setting.name, setting.default)
+        declare(
+            node,
+            setting.name,
+            default,
+            setting.text,
+            read_only=setting.read_only,
+            dynamic_typing=setting.dynamic_typing,
+        )
+        if setting.choices:
+            value = node.get_parameter(setting.name).value
+            choice(value, setting.name, setting.choices, note=setting.note)
+
+
+def choice(value: Any, name: str, choices: Sequence[str], *, note: str = "") -> str:
+    """``value`` if it is one of ``choices``, else ParameterError naming the parameter."""
+    if value not in choices:
+        raise ParameterError(
+            f"parameter '{name}' must be one of {', '.join(choices)}, got {value!r}"
+            + (f" ({note})" if note else "")
+        )
+    return str(value)
+
+
+def help_rows(settings: Iterable[Setting]) -> list[tuple[str, str]]:
+    """``--help`` lines of settings: the name, then the description and the default."""
+    return [(s.name, f"{s.text} (default {_shown(s.default)})") for s in settings]
+
+
+def axis_help_rows(*, encoder: bool = False, limits: bool = False) -> list[tuple[str, str]]:
+    """``--help`` lines of the per-axis blocks a node declares (``<axis>.<name>``)."""
+    return [
+        (f"<axis>.{prefix}{name}", f"{text} (default {_shown(getattr(defaults, name))})")
+        for prefix, docs, defaults in _axis_blocks(encoder, limits)
+        for name, text in docs.items()
+    ]
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(str(v) for v in value if v != "") + "]"
+    if isinstance(value, str):
+        return repr(value) if value else "''"
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def number(value: Any, name: str, *, minimum: float | None = None, positive: bool = False) -> float:
@@ -81,20 +156,65 @@ def declare_axis_parameters(
 
     Read-only unless the node applies changes at run time (the estimator does).
     """
-    blocks = [("", PARAMETER_DOCS, ActuatorParams(), read_only)]
-    if encoder:
-        blocks.append(("encoder.", ENCODER_DOCS, EncoderGeometry(), True))
-    if limits:
-        blocks.append(("limits.", LIMIT_DOCS, DriveLimits(), True))
-    for prefix, docs, defaults, fixed in blocks:
+    for prefix, docs, defaults in _axis_blocks(encoder, limits):
         for name, text in docs.items():
             declare(
                 node,
                 f"{axis}.{prefix}{name}",
                 getattr(defaults, name),
                 f"axis {axis}: {text}",
-                read_only=fixed,
+                read_only=read_only or bool(prefix),
             )
+
+
+def _axis_blocks(encoder: bool, limits: bool) -> list[tuple[str, Mapping[str, str], Any]]:
+    """The per-axis parameter blocks: prefix, descriptions, defaults."""
+    blocks: list[tuple[str, Mapping[str, str], Any]] = [("", PARAMETER_DOCS, ActuatorParams())]
+    if encoder:
+        blocks.append(("encoder.", ENCODER_DOCS, EncoderGeometry()))
+    if limits:
+        blocks.append(("limits.", LIMIT_DOCS, DriveLimits()))
+    return blocks
+
+
+#: Parameters rclpy itself may be given (``use_sim_time``, QoS overrides, ...).
+ROS_OWN = ("use_sim_time", "start_type_description_service", "qos_overrides.")
+
+#: Parameters that were renamed: an old name gets the new one in its error.
+RENAMED = {"estimator": "observer"}
+
+
+def reject_unknown_overrides(node: Any, known: Iterable[str]) -> None:
+    """ParameterError if ``-p`` or ``--params-file`` set a parameter no rfsea_ros node has.
+
+    ``known`` is every parameter name of the package's nodes: a parameter
+    file shared by all nodes (``/**:``) holds blocks for several of them, so
+    only a name none of them has is a mistake (a typo such as
+    ``x.spring_stifness``, which would otherwise run on the default).
+    """
+    known = set(known)
+    given = getattr(node, "_parameter_overrides", {})  # what rcl parsed for this node
+    for name in sorted(given):
+        if name in known or name.startswith(ROS_OWN):
+            continue
+        if name in RENAMED:
+            hint = f"; it is now '{RENAMED[name]}'"
+        else:
+            close = difflib.get_close_matches(name, known, n=1, cutoff=0.75)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise ParameterError(
+            f"unknown parameter '{name}' (from -p or a parameter file) for node "
+            f"'{node.get_name()}'{hint} (--help lists the parameters)"
+        )
+
+
+def axis_parameter_names(axis: str, *, encoder: bool = True, limits: bool = True) -> list[str]:
+    """Every ``<axis>.<name>`` parameter of the per-axis blocks."""
+    return [
+        f"{axis}.{prefix}{name}"
+        for prefix, docs, _ in _axis_blocks(encoder, limits)
+        for name in docs
+    ]
 
 
 def current_values(node: Any) -> dict[str, Any]:

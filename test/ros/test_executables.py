@@ -6,8 +6,10 @@ over real DDS and shuts down cleanly on Ctrl-C.
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -150,7 +152,7 @@ SIGNALLED = {
         "-p",
         "autostart:=true",
         "-p",
-        "estimator:=kalman",
+        "observer:=kalman",
         "-p",
         "sample_interval_s:=0.005",
     ),
@@ -215,3 +217,127 @@ def test_a_bad_parameter_file_path_is_one_line(run):
             output.strip()
             == "error: parameter file not found: /nonexistent/rfsea.yaml (--params-file)"
         )
+
+
+TYPO_FILE = "/**:\n  ros__parameters:\n    x:\n      spring_stifness: 1000.0\n"
+
+#: A user's mistakes and the reason each must be told in one line (exit status 1).
+MISTAKES = {
+    "a word for a number": (
+        "torque_profile",
+        ("--ros-args", "-p", "frequency_hz:=eight"),
+        "error: parameter 'frequency_hz' must be a number, got 'eight'",
+    ),
+    "a negative frequency": (
+        "torque_profile",
+        ("--ros-args", "-p", "frequency_hz:=-8.0"),
+        "error: parameter 'frequency_hz' must be >= 0",
+    ),
+    "a misspelled observer": (
+        "stage",
+        ("--ros-args", "-p", "observer:=kalmn"),
+        "error: parameter 'observer' must be one of kalman,",
+    ),
+    "the offline smoother live": (
+        "actuator_driver",
+        ("--ros-args", "-p", "observer:=smoother"),
+        "offline only",
+    ),
+    "a backend that does not exist": (
+        "actuator_driver",
+        ("--ros-args", "-p", "backend:=no_such_module:Backend"),
+        "error: parameter 'backend': cannot load 'no_such_module:Backend'",
+    ),
+    "a parameter of the last release": (
+        "actuator_driver",
+        ("--ros-args", "-p", "estimator:=kalman"),
+        "it is now 'observer'",
+    ),
+    "a misspelled parameter": (
+        "stage",
+        ("--ros-args", "-p", "duraton_s:=1.0"),
+        "error: unknown parameter 'duraton_s'",
+    ),
+    "a misspelled key in a parameter file": (
+        "sim_plant",
+        ("--ros-args", "--params-file", "{typo_file}"),
+        "did you mean 'x.spring_stiffness'?",
+    ),
+    "parameters without --ros-args": (
+        "stage",
+        ("-p", "duration_s:=1.0"),
+        "error: unexpected argument '-p': parameters go after --ros-args",
+    ),
+}
+
+
+@pytest.mark.parametrize("mistake", list(MISTAKES))
+def test_a_users_mistake_is_one_line_naming_it(run, tmp_path, mistake):
+    """Nothing starts on a bad parameter: one line says what is wrong, exit status 1."""
+    executable, args, expected = MISTAKES[mistake]
+    typo_file = tmp_path / "typo.yaml"
+    typo_file.write_text(TYPO_FILE)
+    process = run(executable, *(a.format(typo_file=typo_file) for a in args))
+    code, output = process.popen.wait(timeout=30), process.popen.stdout.read()
+    assert code == 1, output
+    assert len(output.strip().splitlines()) == 1 and expected in output, output
+
+
+def test_the_shared_parameter_file_suits_every_node(run, workspace):
+    """config/rfsea.yaml (axis blocks for every node) is no unknown parameter to any of them."""
+    config = workspace / "install" / "rfsea_ros" / "share" / "rfsea_ros" / "config" / "rfsea.yaml"
+    for executable in ("sim_plant", "torque_profile", "force_estimator", "stage"):
+        process = run(executable, "--ros-args", "--params-file", str(config))
+        time.sleep(2.0)
+        assert process.popen.poll() is None, process.popen.stdout.read()
+        stopped_cleanly(process)
+
+
+def _declared(node) -> set[str]:
+    names = set(node._parameters) - {"use_sim_time", "start_type_description_service"}
+    return {re.sub(r"^[xy]\.", "<axis>.", name) for name in names}
+
+
+def test_help_lists_every_declared_parameter_within_100_columns(graph):
+    """Each executable's --help names exactly the parameters its node declares."""
+    from rfsea_ros.nodes import (
+        actuator_driver,
+        bag_player,
+        force_estimator,
+        sim_plant,
+        stage,
+        torque_profile,
+    )
+
+    nodes = {
+        sim_plant: lambda: sim_plant.SimPlant(start=False),
+        actuator_driver: lambda: actuator_driver.ActuatorDriver(axis="x"),
+        force_estimator: lambda: force_estimator.ForceEstimator(),
+        torque_profile: lambda: torque_profile.TorqueProfile(),
+        stage: lambda: stage.StageSettings(),
+    }
+    for module, make in nodes.items():
+        executable = module.__name__.rsplit(".", 1)[1]
+        node = make()
+        try:
+            declared = _declared(node)
+        finally:
+            node.destroy_node()
+        result = subprocess.run(
+            [sys.executable, "-m", module.__name__, "--help"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert result.returncode == 0, result.stderr
+        lines = result.stdout.splitlines()
+        assert max(len(line) for line in lines) <= 100, executable
+        listed = lines[lines.index("parameters:") + 1 :]
+        names = {line.split()[0] for line in listed if line.startswith("  ") and line[2] != " "}
+        assert names == declared, executable
+        assert "``" not in result.stdout and ":class:" not in result.stdout, executable
+    # bag_player needs a bag to start; its help lists its table all the same
+    result = subprocess.run(
+        [sys.executable, "-m", bag_player.__name__, "--help"], capture_output=True, text=True
+    )
+    assert {s.name for s in bag_player.SETTINGS} <= set(result.stdout.split())
