@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Mapping, NamedTuple
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -69,3 +69,18 @@ def compare(
     return Comparison(
         estimates, {k: rms_error(v, result.external_force, dt) for k, v in estimates.items()}
     )
+
+
+def rms_table(title: str, rows: Sequence[tuple[str, Mapping[str, float]]]) -> str:
+    """RMS errors as a plain-text table: one row per case, one column per :data:`COMPARED`.
+
+    ``title`` heads the first column; the columns fit 100 characters for
+    case names up to 15 characters.
+    """
+    column = max(len(k) for k in COMPARED) + 1
+    first = max([len(title), *(len(label) for label, _ in rows)]) + 1
+    header = f"{title:<{first}}" + "".join(f"{k:>{column}}" for k in COMPARED)
+    lines = [header, "-" * len(header)]
+    for label, rms in rows:
+        lines.append(f"{label:<{first}}" + "".join(f"{rms[k]:>{column}.3f}" for k in COMPARED))
+    return "\n".join(lines)

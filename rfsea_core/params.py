@@ -218,6 +218,11 @@ def _collect_sections(
     """Append (name, parameters) of every ``ros__parameters`` section under ``node``."""
     for name, body in node.items():
         full = f"{prefix}/{str(name).strip('/')}" if prefix else str(name)
+        if name == "ros__parameters":
+            raise ParameterError(
+                f"{path}: 'ros__parameters:' must be under '/**:' or a node name "
+                "(ROS 2 parameter-file layout)"
+            )
         if isinstance(body, Mapping) and "ros__parameters" in body:
             out.append((full, body["ros__parameters"] or {}))
         elif (
@@ -229,8 +234,8 @@ def _collect_sections(
             _collect_sections(body, full, out, path)  # a namespace holding node sections
         else:
             raise ParameterError(
-                f"{path}: section '{full}' has no 'ros__parameters' "
-                "(ROS 2 parameter-file layout expected)"
+                f"{path}: section '{full}' has no 'ros__parameters'; the ROS 2 layout is "
+                "'/**:' (or a node name), then 'ros__parameters:', then 'x:' and 'y:' blocks"
             )
 
 
@@ -288,7 +293,14 @@ def load_params(path: str | Path | None = None, axis: str = "x") -> ActuatorPara
 
 
 def _merge(target: dict[str, Any], source: Mapping[str, Any]) -> None:
-    for key, value in source.items():
+    """Merge parameters into ``target``, nested.
+
+    ``x.load_mass: 27`` counts as ``x: {load_mass: 27}``: rcl accepts both spellings.
+    """
+    for raw_key, value in source.items():
+        key, dot, rest = str(raw_key).partition(".")
+        if dot and rest:
+            value = {rest: value}
         if isinstance(value, Mapping) and isinstance(target.get(key), dict):
             _merge(target[key], value)
         elif isinstance(value, Mapping):

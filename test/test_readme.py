@@ -7,7 +7,6 @@ comment ``<!-- readme-test: ... -->`` right before a block says what is special 
 - ``runs make demo; not make test, ...``: ``make test`` is what runs this test;
 - ``together``: the lines are separate terminals: started at once, left running, stopped with
   Ctrl-C; each must exit cleanly;
-- ``writes my_run, ...``: the test first writes the bag the block's command reads;
 - ``skip, <reason>``: the command needs what no registry here offers (``ros2 launch``); the
   test checks what it can instead (the installed launch file declares every argument used).
 
@@ -22,7 +21,6 @@ import ast
 import os
 import random
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -34,7 +32,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 DIRECTIVE = re.compile(r"<!-- readme-test: (.*?) -->")
-KNOWN = ("runs make demo", "together", "writes my_run", "skip,")
+KNOWN = ("runs make demo", "together", "skip,")
 
 ROS2_STAND_IN = '''#!/usr/bin/env python3
 """`ros2 run PKG EXE ARGS`, resolved as ros2run does; no other verb."""
@@ -140,45 +138,6 @@ def run_bash(script: str, repo: Path, env: dict[str, str], timeout: float = 600)
     return output
 
 
-def write_lab_bag(path: Path) -> None:
-    """The bag the README's topic-mapping example reads: the x axis under a lab's names."""
-    import numpy as np
-
-    import rfsea_core
-    from rfsea_core.scenarios import scenario
-    from rfsea_ros.bag import BagWriter
-    from rfsea_ros.messages import force_vector, make_joint_state, make_wrench_stamped
-
-    params = rfsea_core.ActuatorParams()
-    sim = scenario("fast_push").run(params)
-    joint_states, force_sensor = "/robot/rfsea_x/joint_states", "/robot/rfsea_x/force_sensor"
-    with BagWriter(path) as writer:
-        writer.add_topic(joint_states, "sensor_msgs/msg/JointState")
-        writer.add_topic(force_sensor, "geometry_msgs/msg/WrenchStamped")
-        for k, stamp in enumerate((sim.stamps_ns + 1_767_225_600_000_000_000).tolist()):
-            writer.write(
-                joint_states,
-                stamp,
-                make_joint_state(
-                    writer.types,
-                    "x",
-                    stamp,
-                    float(sim.motor_angle[k]),
-                    float(sim.spring_deformation[k]),
-                    float(sim.motor_torque[k]),
-                    params.spring_stiffness,
-                    array=lambda v: np.asarray(v, dtype=np.float64),
-                ),
-            )
-            writer.write(
-                force_sensor,
-                stamp,
-                make_wrench_stamped(
-                    writer.types, stamp, force_vector("x", float(sim.load_cell[k]))
-                ),
-            )
-
-
 def run_together(block: Block, repo: Path, env: dict[str, str], seconds: float = 10.0) -> None:
     """The block's lines as separate terminals in the workspace: all up, then Ctrl-C each."""
     workspace = Path(env["HOME"]) / "rfsea_ws"
@@ -254,7 +213,4 @@ def test_readme_block_runs_as_written(block, clone):
         script = "\n".join(line for line in script.splitlines() if not line.startswith("make test"))
         # the venv is installed already: make must not reinstall it from this clone
         (repo / ".venv" / ".rfsea-installed").touch()
-    if block.directive.startswith("writes my_run"):
-        shutil.rmtree(repo / "my_run", ignore_errors=True)
-        write_lab_bag(repo / "my_run")
     run_bash(script, repo, env)

@@ -159,7 +159,8 @@ def _joint_state_topics(
             if joint_states
             else f"; topics in the bag: {', '.join(sorted(types)) or 'none'}"
         )
-        raise BagError(f"{path}: no {topics.joint_states('<axis>')} topic (axis x or y){hint}")
+        looked_for = " or ".join(f"{topic} ({axis})" for topic, axis in wanted.items())
+        raise BagError(f"{path}: no joint-state topic {looked_for}{hint}")
     for topic in present:
         if types[topic] != "sensor_msgs/msg/JointState":
             raise BagError(

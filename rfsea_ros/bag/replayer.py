@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 import rfsea_core
 from rfsea_core.errors import InputError, ParameterError
+from rfsea_core.evaluation import SETTLE_S
 from rfsea_ros.bag.errors import BagError
 
 from ..contract import Topics
@@ -98,16 +99,21 @@ class ReplayReport:
                 lines.append(f"      rejected: {reasons} (outputs repeat the last good estimate)")
             for jump in est.jumps:
                 lines.append(f"      {jump}")
-        rows = [
-            (axis, ref, values)
-            for axis, per_axis in self.errors_against.items()
-            for ref, values in sorted(per_axis.items())
-        ]
+        rows = []
+        for axis, per_axis in self.errors_against.items():
+            shared: dict[tuple[float, float, int], list[str]] = {}
+            for ref, values in sorted(per_axis.items()):
+                shared.setdefault(values, []).append(ref)  # equal figures (a noiseless load
+            for values, refs in shared.items():  # cell is the applied force): one row
+                rows.append((axis, " = ".join(refs), values))
         if rows:
-            lines.append(f"{'RMS error [N]':<24}{'spring force':>14}{'estimate':>11}{'samples':>9}")
+            lines.append(
+                f"{'RMS error [N], after ' + format(SETTLE_S, 'g') + ' s':<30}"
+                f"{'spring force':>14}{'estimate':>11}{'samples':>9}"
+            )
             for axis, ref, (spring_rms, estimate_rms, count) in rows:
                 lines.append(
-                    f"{axis + ' vs ' + ref:<24}{spring_rms:>14.3f}{estimate_rms:>11.3f}{count:>9}"
+                    f"{axis + ' vs ' + ref:<30}{spring_rms:>14.3f}{estimate_rms:>11.3f}{count:>9}"
                 )
         if self.replaced_topics:
             lines.append("replaced topics already in the input: " + ", ".join(self.replaced_topics))
@@ -364,10 +370,13 @@ def reference_errors(
     """RMS of (spring force - reference) and (estimate - reference) per axis.
 
     References are the load cell (``/stage/<a>/load_cell``) and, in simulated
-    bags, the applied force (``/stage/applied_force``), matched by stamp.
+    bags, the applied force (``/stage/applied_force``), matched by stamp.  The
+    first :data:`~rfsea_core.evaluation.SETTLE_S` of each axis (the observer's
+    start-up) is left out, as in every RMS figure of the package.
     """
     out: dict[str, dict[str, tuple[float, float, int]]] = {}
     for axis, est in estimates.items():
+        settled_from = int(est.record.stamps_ns[0]) + int(SETTLE_S * 1e9)
         for topic, label in (
             (bag.topics.load_cell(axis), "load cell"),
             (bag.topics.applied_force, "applied"),
@@ -379,7 +388,7 @@ def reference_errors(
             pairs = [
                 (k, table[s][axis])
                 for k, s in enumerate(stamps)
-                if s in table and axis in table[s] and est.written[k]
+                if s in table and axis in table[s] and est.written[k] and s >= settled_from
             ]
             if not pairs:
                 continue

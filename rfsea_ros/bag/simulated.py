@@ -10,7 +10,7 @@ import numpy as np
 from rfsea_core.params import ActuatorParams
 from rfsea_core.plant import SimulationResult
 
-from ..contract import APPLIED_FORCE_TOPIC, joint_states_topic, load_cell_topic
+from ..contract import Topics
 from ..messages import force_vector, make_joint_state, make_wrench_stamped
 from .progress import Reporter, silent
 from .writer import BagOutput, BagWriter
@@ -27,6 +27,7 @@ def write_simulation_bag(
     storage: str = "mcap",
     overwrite: bool = False,
     epoch_ns: int = SIM_EPOCH_NS,
+    topics: Topics | None = None,
     progress: Reporter | None = None,
 ) -> Path:
     """Write one bag of a simulated run and return its path.
@@ -34,16 +35,18 @@ def write_simulation_bag(
     Per axis joint states and load cell, plus the applied force.
     ``/stage/applied_force`` carries the true external force of every axis (the
     simulation's ground truth); ``/stage/<a>/load_cell`` the simulated load cell.
+    ``topics`` names them otherwise (a lab's names, :class:`rfsea_ros.contract.Topics`).
     """
     path = Path(path)
+    topics = topics or Topics()
     destination = BagOutput(path, overwrite=overwrite)
     axes = list(results)
     n = min(r.stamps_ns.size for r in results.values())
     with destination as temporary, BagWriter(temporary, storage) as writer:
         for axis in axes:
-            writer.add_topic(joint_states_topic(axis), "sensor_msgs/msg/JointState")
-            writer.add_topic(load_cell_topic(axis), "geometry_msgs/msg/WrenchStamped")
-        writer.add_topic(APPLIED_FORCE_TOPIC, "geometry_msgs/msg/WrenchStamped")
+            writer.add_topic(topics.joint_states(axis), "sensor_msgs/msg/JointState")
+            writer.add_topic(topics.load_cell(axis), "geometry_msgs/msg/WrenchStamped")
+        writer.add_topic(topics.applied_force, "geometry_msgs/msg/WrenchStamped")
         types = writer.types
         as_array = lambda values: np.asarray(values, dtype=np.float64)  # noqa: E731
         report = (progress or silent)("writing", n)
@@ -54,7 +57,7 @@ def write_simulation_bag(
             for axis in axes:
                 r = results[axis]
                 writer.write(
-                    joint_states_topic(axis),
+                    topics.joint_states(axis),
                     stamp,
                     make_joint_state(
                         types,
@@ -68,13 +71,13 @@ def write_simulation_bag(
                     ),
                 )
                 writer.write(
-                    load_cell_topic(axis),
+                    topics.load_cell(axis),
                     stamp,
                     make_wrench_stamped(types, stamp, force_vector(axis, float(r.load_cell[k]))),
                 )
             truth = {axis: float(results[axis].external_force[k]) for axis in axes}
             writer.write(
-                APPLIED_FORCE_TOPIC,
+                topics.applied_force,
                 stamp,
                 make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=truth)),
             )

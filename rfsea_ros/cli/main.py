@@ -14,12 +14,13 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import textwrap
 from pathlib import Path
 from typing import Any, Sequence
 
 import rfsea_core
 from rfsea_core.errors import RfseaError
-from rfsea_core.evaluation import COMPARED, LABELS, compare
+from rfsea_core.evaluation import COMPARED, LABELS, SETTLE_S, compare, rms_table
 from rfsea_core.scenarios import SCENARIOS, scenario
 
 from ..contract import Topics
@@ -56,8 +57,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"rfsea {args.command}: error: {err}", file=sys.stderr)
         return 1
     except OSError as err:  # a full disk, a file that vanished: the system's words, in one line
-        where = f" ({err.filename})" if getattr(err, "filename", None) else ""
-        print(f"rfsea {args.command}: error: {err.strerror or err}{where}", file=sys.stderr)
+        where = f"{err.filename}: " if getattr(err, "filename", None) else ""
+        print(f"rfsea {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         name = received[0] if received else "SIGINT"
@@ -76,19 +77,32 @@ def main(argv: Sequence[str] | None = None) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser, with the replay, simulate, analyze and demo subcommands."""
     parser = argparse.ArgumentParser(
-        prog="rfsea", description="RFSEA external-force estimation, offline tools."
+        prog="rfsea",
+        description="RFSEA external-force estimation, offline tools (no ROS graph needed).",
+        epilog="'rfsea COMMAND --help' tells more about each command.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    paragraphs = argparse.RawDescriptionHelpFormatter
 
     p = sub.add_parser(
         "replay",
         help="estimate the external force over a bag, write a new bag",
-        description="Read /stage/<a>/joint_states of each axis in INPUT_BAG, estimate the "
-        "external force, write OUTPUT_BAG with every input message plus "
-        "/stage/<a>/external_force, /stage/<a>/spring_force and /stage/external_force.",
+        formatter_class=paragraphs,
+        description=_wrapped(
+            "Read NS/<a>/joint_states of each axis in INPUT_BAG (mcap or sqlite3), estimate "
+            "the external force and write OUTPUT_BAG: every input message plus "
+            "NS/<a>/external_force, NS/<a>/spring_force and NS/external_force, one message "
+            "per joint state with its stamp (NS is /stage unless --namespace says otherwise).",
+            "With a load cell or a simulated true force in the bag it prints the RMS errors "
+            f"of the spring force and of the estimate after the first {SETTLE_S:g} s.",
+            "The input is never changed; an existing OUTPUT_BAG is replaced only with "
+            "--overwrite; an error or Ctrl-C leaves nothing behind.",
+        ),
     )
-    p.add_argument("input", type=Path, metavar="INPUT_BAG")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="OUTPUT_BAG")
+    p.add_argument("input", type=Path, metavar="INPUT_BAG", help="the recorded bag (a directory)")
+    p.add_argument(
+        "-o", "--output", type=Path, required=True, metavar="OUTPUT_BAG", help="the bag to write"
+    )
     p.add_argument(
         "--observer",
         choices=REPLAY_OBSERVERS,
@@ -97,17 +111,126 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_params(p)
     _add_observer_settings(p)
+    _add_storage(p)
+    _add_topics(p, "of the bag's topics and of the outputs")
+    _add_overwrite(p, "OUTPUT_BAG")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(run=_replay, polls_stop=True)
+
+    p = sub.add_parser(
+        "simulate",
+        help="simulate scenarios and write them as bags",
+        formatter_class=paragraphs,
+        description=_wrapped(
+            "Simulate the stage and write one bag per scenario, DIR/<scenario> (with _exact "
+            "after the name for --exact): NS/<a>/joint_states and NS/<a>/load_cell per axis, "
+            "and the true external force on NS/applied_force (NS is /stage unless "
+            "--namespace says otherwise)."
+        )
+        + "\n\nscenarios:\n"
+        + "\n".join(
+            textwrap.fill(
+                f"{name}: {sc.description}", 100, initial_indent="  ", subsequent_indent="    "
+            )
+            for name, sc in SCENARIOS.items()
+        ),
+    )
+    p.add_argument(
+        "scenarios",
+        nargs="*",
+        metavar="SCENARIO",
+        default=["thesis_no_drive", "thesis_drive"],
+        help="one or more of the scenarios below (default: thesis_no_drive thesis_drive)",
+    )
+    _add_output_dir(p, "the directory the bags are written to (made if missing)")
+    _add_params(p)
+    p.add_argument(
+        "--axes", nargs="+", choices=("x", "y"), default=["x", "y"], help="axes to simulate"
+    )
+    p.add_argument("--exact", action="store_true", help="no encoder quantization")
+    p.add_argument(
+        "--load-cell-noise",
+        type=float,
+        default=0.0,
+        metavar="N",
+        help="load cell noise standard deviation, N (default 0)",
+    )
+    p.add_argument("--dt", type=float, default=1e-3, help="sample interval, s (default 0.001)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the noise (default 0); the same seed gives the same bag",
+    )
+    _add_storage(p)
+    _add_topics(p, "of the topics written")
+    _add_overwrite(p, "a bag of the same name")
+    p.set_defaults(run=_simulate, polls_stop=True)
+
+    p = sub.add_parser(
+        "analyze",
+        help="plot the model: Bode (Figs. 6-8), pole-zero map (Fig. 9)",
+        description="Draw the RFSEA and FSEA models' Bode plots from the motor torque to the "
+        "motor velocity, spring deformation and load position (the thesis's Figs. 6-8) and "
+        "the pole-zero map of load position per motor torque (Fig. 9), as PNG; print the "
+        "poles, zeros and resonances.",
+    )
+    _add_output_dir(p, "the directory bode.png and pole_zero.png are written to")
+    _add_params(p)
+    p.add_argument("--axis", choices=("x", "y"), default="x", help="which axis's parameters")
+    p.set_defaults(run=_analyze)
+
+    p = sub.add_parser(
+        "demo",
+        help="simulate the thesis scenarios, replay them, print the comparison, plot",
+        description="The thesis's Sec. 4.3 simulation (1 Hz, 50 N external force, with and "
+        "without the 2 A, 8 Hz motor drive, exact and quantized encoders): every estimator's "
+        "RMS error against the true force, a replay through a bag, and the plots.",
+    )
+    p.add_argument(
+        "-o",
+        "--output-dir",
+        type=Path,
+        default=Path("out/demo"),
+        metavar="DIR",
+        help="where the bags and plots go (default out/demo; its previous demo is replaced)",
+    )
+    _add_params(p)
+    p.add_argument("--overwrite", action="store_true", default=True, help=argparse.SUPPRESS)
+    p.set_defaults(run=_demo)
+    return parser
+
+
+def _wrapped(*paragraphs: str) -> str:
+    """Paragraphs filled to 100 columns, for a raw-description help."""
+    return "\n\n".join(textwrap.fill(paragraph, 100) for paragraph in paragraphs)
+
+
+def _add_output_dir(p: argparse.ArgumentParser, text: str) -> None:
+    p.add_argument("-o", "--output-dir", type=Path, required=True, metavar="DIR", help=text)
+
+
+def _add_storage(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--storage",
         choices=("mcap", "sqlite3"),
         default="mcap",
-        help="output storage (default mcap)",
+        help="storage of the bag written (default mcap)",
     )
+
+
+def _add_overwrite(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--overwrite", action="store_true", help=f"replace {what} if it exists (only a bag)"
+    )
+
+
+def _add_topics(p: argparse.ArgumentParser, of_what: str) -> None:
     p.add_argument(
         "--namespace",
         metavar="NS",
         default="/stage",
-        help="the namespace of the bag's topics and of the outputs (default /stage)",
+        help=f"the namespace {of_what} (default /stage)",
     )
     p.add_argument(
         "--joint-states",
@@ -123,58 +246,6 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="AXIS=TOPIC",
         help="an axis's load-cell topic, if not NS/AXIS/load_cell (repeat per axis)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace OUTPUT_BAG if it exists")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(run=_replay, polls_stop=True)
-
-    p = sub.add_parser(
-        "simulate",
-        help="simulate scenarios and write them as bags",
-        description="Simulate the stage and write one bag per scenario with "
-        "/stage/<a>/joint_states, /stage/<a>/load_cell and the true force "
-        "on /stage/applied_force. Scenarios: "
-        + "; ".join(f"{k}: {v.description}" for k, v in SCENARIOS.items()),
-    )
-    p.add_argument(
-        "scenarios",
-        nargs="*",
-        metavar="SCENARIO",
-        default=["thesis_no_drive", "thesis_drive"],
-        help=f"one or more of {', '.join(SCENARIOS)} (default: the two thesis cases)",
-    )
-    p.add_argument("-o", "--output-dir", type=Path, required=True, metavar="DIR")
-    _add_params(p)
-    p.add_argument(
-        "--axes", nargs="+", choices=("x", "y"), default=["x", "y"], help="axes to simulate"
-    )
-    p.add_argument("--exact", action="store_true", help="no encoder quantization")
-    p.add_argument(
-        "--load-cell-noise",
-        type=float,
-        default=0.0,
-        metavar="N",
-        help="load cell noise standard deviation, N (default 0)",
-    )
-    p.add_argument("--dt", type=float, default=1e-3, help="sample interval, s (default 0.001)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
-    p.add_argument("--overwrite", action="store_true")
-    p.set_defaults(run=_simulate, polls_stop=True)
-
-    p = sub.add_parser("analyze", help="plot the model: Bode (Figs. 6-8), pole-zero map (Fig. 9)")
-    p.add_argument("-o", "--output-dir", type=Path, required=True, metavar="DIR")
-    _add_params(p)
-    p.add_argument("--axis", choices=("x", "y"), default="x")
-    p.set_defaults(run=_analyze)
-
-    p = sub.add_parser(
-        "demo", help="simulate the thesis scenarios, replay them, print the comparison, plot"
-    )
-    p.add_argument("-o", "--output-dir", type=Path, default=Path("out/demo"), metavar="DIR")
-    _add_params(p)
-    p.add_argument("--overwrite", action="store_true", default=True, help=argparse.SUPPRESS)
-    p.set_defaults(run=_demo)
-    return parser
 
 
 def _add_params(p: argparse.ArgumentParser) -> None:
@@ -255,9 +326,9 @@ def _simulate(args: argparse.Namespace) -> int:
     from ..bag.simulated import write_simulation_bag
 
     chosen = [scenario(name) for name in args.scenarios]
-    if not args.output_dir.is_dir():
-        args.output_dir.mkdir(parents=True)
+    topics = _topics(args)
     params = {axis: rfsea_core.load_params(args.params, axis) for axis in args.axes}
+    output_directory(args.output_dir)
     sensors = rfsea_core.SensorModel(
         quantize=not args.exact, load_cell_noise_std=args.load_cell_noise
     )
@@ -273,20 +344,33 @@ def _simulate(args: argparse.Namespace) -> int:
             params,
             storage=args.storage,
             overwrite=args.overwrite,
+            topics=topics,
             progress=progress_bar(quiet=True),
         )
         print(
-            f"[{number + 1}/{len(chosen)}] {path}: {sc.description}, "
-            f"{'exact encoders' if args.exact else 'quantized encoders'}, "
-            f"{results[args.axes[0]].stamps_ns.size} samples per axis"
+            f"[{number + 1}/{len(chosen)}] {path}: {results[args.axes[0]].stamps_ns.size} "
+            f"samples per axis, {'exact' if args.exact else 'quantized'} encoders\n"
+            + textwrap.fill(sc.description, 100, initial_indent="    ", subsequent_indent="    ")
         )
     return 0
+
+
+def output_directory(path: Path) -> Path:
+    """``path`` as a directory to write into, made if missing; one clear error otherwise."""
+    if path.exists() and not path.is_dir():
+        raise RfseaError(f"output directory {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RfseaError(f"cannot create output directory {path}: {err.strerror or err}") from None
+    return path
 
 
 def _analyze(args: argparse.Namespace) -> int:
     from .plots import bode_figure, pole_zero_figure
 
     params = rfsea_core.load_params(args.params, args.axis)
+    output_directory(args.output_dir)
     print(bode_figure(params, args.output_dir / "bode.png"))
     print(pole_zero_figure(params, args.output_dir / "pole_zero.png"))
     rfsea = rfsea_core.load_position_per_torque(params)
@@ -313,33 +397,35 @@ def _demo(args: argparse.Namespace) -> int:
     from .plots import bode_figure, estimation_figure, pole_zero_figure
 
     out = args.output_dir
-    out.mkdir(parents=True, exist_ok=True)
     params = rfsea_core.load_params(args.params, "x")
+    output_directory(out)
     dt = 1e-3
     print(
-        "External force estimation on the thesis's Sec. 4.3 simulation (1 Hz, 50 N force; "
-        "motor drive 2 A at 8 Hz), 1 kHz, RMS error against the true force [N]:\n"
+        "External force estimation on the thesis's Sec. 4.3 simulation (1 Hz, 50 N force;\n"
+        f"motor drive 2 A at 8 Hz), 1 kHz: RMS error against the true force after {SETTLE_S:g} s,"
+        " N\n"
     )
-    header = f"{'case':<34}" + "".join(f"{k:>14}" for k in COMPARED)
-    print(header)
-    print("-" * len(header))
-    for name in ("thesis_no_drive", "thesis_drive"):
-        for quantized in (False, True):
+    for quantized in (False, True):
+        encoders = "quantized" if quantized else "exact"
+        rows = []
+        for name in ("thesis_no_drive", "thesis_drive"):
             sc = scenario(name)
             result = sc.run(params, dt, quantize=quantized)
             comparison = compare(result, params, dt)
-            label = f"{name} ({'quantized' if quantized else 'exact'})"
-            print(f"{label:<34}" + "".join(f"{comparison.rms[k]:>14.3f}" for k in COMPARED))
+            rows.append((name, comparison.rms))
             estimation_figure(
                 result.times,
                 result.external_force,
                 comparison.estimates,
                 comparison.rms,
-                f"{sc.description}, {'quantized encoders' if quantized else 'exact encoders'}",
-                out / "plots" / f"{name}_{'quantized' if quantized else 'exact'}.png",
+                f"{sc.description}, {encoders} encoders",
+                out / "plots" / f"{name}_{encoders}.png",
             )
-    print("\ncolumns: " + "; ".join(f"{k} = {LABELS[k]}" for k in COMPARED))
-    print("\nReplay through a bag (simulated thesis_drive, quantized, both axes):")
+        print(f"{encoders} encoders:\n{rms_table('scenario', rows)}\n")
+    print("columns:")
+    for k in COMPARED:
+        print(f"  {k:<14} {LABELS[k]}")
+    print("\nReplay through a bag (simulated thesis_drive, quantized; both axes alike):")
     results = {
         axis: scenario("thesis_drive").run(params, dt, seed=i) for i, axis in enumerate("xy")
     }
@@ -357,10 +443,8 @@ def _demo(args: argparse.Namespace) -> int:
     print(report.table())
     bode_figure(params, out / "plots" / "bode.png")
     pole_zero_figure(params, out / "plots" / "pole_zero.png")
-    print(
-        f"\nplots: {out / 'plots'} (bode.png, pole_zero.png, one per simulated case); "
-        f"bags: {bag}, {report.output}"
-    )
+    print(f"\nplots: {out / 'plots'}/ (bode.png, pole_zero.png, one per simulated case)")
+    print(f"bags:  {bag}, {report.output}")
     return 0
 
 

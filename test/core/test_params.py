@@ -190,6 +190,40 @@ def test_nested_namespace_layout_is_read(tmp_path):
     assert load_params(path, axis="x").load_mass == 25.0
 
 
+def test_dotted_names_read_as_the_nested_block(tmp_path):
+    # rcl reads "x.load_mass: 30" under ros__parameters as the parameter x.load_mass, the
+    # same as "x: {load_mass: 30}"; the offline reader must take both spellings alike.
+    dotted = write_parameter_file(
+        tmp_path,
+        name="dotted.yaml",
+        text="""\
+        /**:
+          ros__parameters:
+            x.load_mass: 30.0
+            x.spring_stiffness: 120000.0
+            x:
+              load_damping: 150.0
+        """,
+    )
+    nested = write_parameter_file(
+        tmp_path,
+        name="nested.yaml",
+        text="""\
+        /**:
+          ros__parameters:
+            x: {load_mass: 30.0, spring_stiffness: 120000.0, load_damping: 150.0}
+        """,
+    )
+    assert load_params(dotted, axis="x") == load_params(nested, axis="x")
+    assert load_params(dotted, axis="x").load_mass == 30.0
+
+
+def test_ros_parameters_at_the_top_is_explained(tmp_path):
+    path = write_parameter_file(tmp_path, "ros__parameters:\n  x: {load_mass: 27.0}\n")
+    with pytest.raises(ParameterError, match="must be under '/\\*\\*:' or a node name"):
+        load_params(path)
+
+
 def test_exponent_without_decimal_point_is_a_number(tmp_path):
     # rcl reads values with strtod, so "64e-7" is a double for --params-file; the
     # offline reader must agree (CONTRACT: one file serves both).

@@ -28,10 +28,20 @@ def test_bag_has_the_documented_topics_and_length(name):
 
 
 def test_replaying_the_thesis_bag_shows_what_the_readme_says(tmp_path):
+    """The replay's figures are the core's on the same simulation, and the READMEs' numbers."""
+    import rfsea_core
+    from rfsea_core.evaluation import SETTLE_S, compare
+    from rfsea_core.scenarios import scenario
+
     report = replay(BAGS / "thesis_drive", tmp_path / "out")
     spring, estimate, count = report.errors_against["x"]["load cell"]
-    assert count == 3000
-    assert spring > 20.0 and estimate < 1.0
+    assert count == 3000 - round(SETTLE_S / 1e-3)  # the start-up is left out, as everywhere
+    params = rfsea_core.ActuatorParams()
+    core = compare(scenario("thesis_drive").run(params, 1e-3), params, 1e-3).rms
+    assert spring == pytest.approx(core["spring"], rel=1e-9)
+    assert estimate == pytest.approx(core["kalman"], rel=1e-9)
+    readme = (BAGS.parent / "README.md").read_text() + (BAGS / "README.md").read_text()
+    assert f"{spring:.1f} N" in readme and f"{estimate:.2f} N" in readme
 
 
 def test_bags_are_reproducible_from_the_documented_command(tmp_path):

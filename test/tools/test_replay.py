@@ -85,7 +85,7 @@ def test_combined_topic_has_one_message_per_stamp_with_both_axes(sim_bag, tmp_pa
 def test_every_observer_replays_and_kalman_beats_the_spring_force(sim_bag, tmp_path, observer):
     report = replay(sim_bag, tmp_path / observer, observer=observer)
     spring_rms, estimate_rms, count = report.errors_against["x"]["applied"]
-    assert count == 500
+    assert count == 500 - 200  # the first 0.2 s (the observer's start-up) is left out
     if observer == "smoother":
         assert estimate_rms < 0.2 * spring_rms
 
@@ -188,7 +188,11 @@ def test_bag_without_joint_states_names_the_topics_present(tmp_path, sim_bag):
     with BagWriter(path) as writer:
         writer.add_topic("/chatter", "std_msgs/msg/String")
         writer.write("/chatter", 1, writer.typestore.types["std_msgs/msg/String"](data="hi"))
-    with pytest.raises(BagError, match=r"no /stage/<axis>/joint_states topic.*/chatter"):
+    with pytest.raises(
+        BagError,
+        match=r"no joint-state topic /stage/x/joint_states \(x\) or "
+        r"/stage/y/joint_states \(y\).*/chatter",
+    ):
         replay(path, tmp_path / "out")
     assert not (tmp_path / "out").exists()
 
