@@ -10,8 +10,9 @@ INSTALLED := $(VENV)/.rfsea-installed
 
 $(INSTALLED): setup.py setup.cfg package.xml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@echo "installing rfsea_ros and its dependencies (ROS 2 Jazzy from PyPI) into $(VENV)..."
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[ros,test]"
+	$(PY) -m pip install -qq -e ".[ros,test]"
 	@touch $@
 
 # The live simulated stage (10 s at 1 kHz, both axes, motor driven, 50 N at 1 Hz), then the offline
@@ -27,10 +28,13 @@ test: $(INSTALLED)
 	$(VENV)/bin/mypy
 	$(PY) -m pytest test
 
+# every script runs; the status is 1 if any of them found a target not met
 benchmark: $(INSTALLED)
-	$(PY) scripts/benchmark_observers.py
-	$(PY) scripts/benchmark_estimator_latency.py
-	$(PY) scripts/fault_injection.py --busy
+	@status=0; \
+	$(PY) scripts/benchmark_observers.py || status=1; \
+	$(PY) scripts/benchmark_estimator_latency.py || status=1; \
+	$(PY) scripts/fault_injection.py --busy || status=1; \
+	exit $$status
 
 bags: $(INSTALLED)
 	$(VENV)/bin/rfsea simulate thesis_drive fast_push --axes x -o bags --overwrite

@@ -38,6 +38,7 @@ setup(
             "colcon-python-setup-py",
             "colcon-bash",
             "colcon-package-information",
+            "colcon-output",  # the compact build output (summary), as colcon-common-extensions
         ],
     },
     zip_safe=True,

@@ -207,7 +207,8 @@ def orchestrate(args: argparse.Namespace) -> None:
     """The whole benchmark: start the four processes, then print the table and the targets."""
     env = dict(
         os.environ,
-        ROS_DOMAIN_ID=str(random.randint(0, 101)),
+        # the user's domain if set; else one at random, away from other graphs on this machine
+        ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID") or str(random.randint(0, 101)),
         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
         PYTHONUNBUFFERED="1",
     )

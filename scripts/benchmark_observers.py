@@ -12,32 +12,44 @@
    observer's full-covariance step (after a gap).
 
 Run:  .venv/bin/python scripts/benchmark_observers.py [--samples 20000] [--repeats 5]
+
+Every target is marked met or NOT met; the exit status is 1 if any is not met
+(the cost target depends on the machine: 2 busy cores are slower than 1 idle one).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import numpy as np
 
 import rfsea_core
-from rfsea_core.evaluation import COMPARED, compare
+from rfsea_core.evaluation import compare, rms_table
 from rfsea_core.scenarios import SCENARIOS
+
+#: The targets not met in this run (see :func:`verdict`).
+UNMET: list[str] = []
+
+
+def verdict(met: bool, target: str) -> str:
+    """``met`` or ``NOT met``; a target not met is remembered for the summary and exit status."""
+    if not met:
+        UNMET.append(target)
+    return "met" if met else "NOT met"
 
 
 def accuracy_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
     """RMS errors of every compared estimate in every scenario, quantized and exact."""
     print("RMS error against the true external force [N], 1 kHz, first 0.2 s left out")
-    header = f"{'scenario':<30}" + "".join(f"{k:>14}" for k in COMPARED)
-    print(header)
-    print("-" * len(header))
-    for name, sc in SCENARIOS.items():
-        for quantized in (True, False):
-            result = sc.run(params, dt, quantize=quantized)
-            rms = compare(result, params, dt).rms
-            label = f"{name} ({'quantized' if quantized else 'exact'})"
-            print(f"{label:<30}" + "".join(f"{rms[k]:>14.3f}" for k in COMPARED))
+    for quantized in (True, False):
+        rows = [
+            (name, compare(sc.run(params, dt, quantize=quantized), params, dt).rms)
+            for name, sc in SCENARIOS.items()
+        ]
+        encoders = "quantized encoders" if quantized else "exact encoders"
+        print(f"\n{encoders}:\n" + rms_table("scenario", rows))
     print()
 
 
@@ -123,7 +135,7 @@ def lost_runs_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
         print(
             f"{label:<28}{rms(spring - truth):>9.2f}{rms(lfo - truth):>9.2f}{error:>9.3f}"
             f"{np.abs(kalman - truth).max():>9.1f}{np.nanmax(record.std[late]):>9.1f}"
-            f"{f'<= {target:g}':>8} {'met' if error <= target else 'NOT met'}"
+            f"{f'<= {target:g}':>8} {verdict(error <= target, f'lost runs: {label}')}"
         )
     print()
 
@@ -155,7 +167,7 @@ def corrupt_table(params: rfsea_core.ActuatorParams, dt: float) -> None:
         within = error[k : k + 500].max()
         print(
             f"{label:<28}{reason:>14}{within:>14.2f}{error[k + 500 :].max():>9.2f}{'<= 20':>10} "
-            f"{'met' if within <= 20 else 'NOT met'}"
+            f"{verdict(within <= 20, f'corrupt reading: {label}')}"
         )
     print()
 
@@ -308,11 +320,12 @@ def cost_table(params: rfsea_core.ActuatorParams, dt: float, samples: int, repea
         )
     print(
         f"  target: default observer <= 5 us per sample per axis: "
-        f"{'met' if rows[0][1] <= 5e-6 else 'NOT met'} ({rows[0][1] * 1e6:.2f} us)"
+        f"{verdict(rows[0][1] <= 5e-6, 'cost of the default observer')} "
+        f"({rows[0][1] * 1e6:.2f} us)"
     )
 
 
-def main() -> None:
+def main() -> int:
     """Print every table (with ``--skip-accuracy``, only the streaming cost)."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -331,7 +344,9 @@ def main() -> None:
         corrupt_table(params, dt)
         startup_table(params, dt)
     cost_table(params, dt, args.samples, args.repeats)
+    print("targets not met: " + ("; ".join(UNMET) if UNMET else "none"))
+    return 1 if UNMET else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -27,6 +27,7 @@ import random
 import signal
 import subprocess
 import sys
+import textwrap
 import threading
 import time
 from collections import defaultdict
@@ -38,7 +39,10 @@ BIN = Path(sys.executable).parent
 def environment() -> dict[str, str]:
     """The environment of the processes: ours, on a random localhost-only ROS domain."""
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(0, 101))
+    # the user's domain if set; else one at random, away from other graphs on this machine
+    env["ROS_DOMAIN_ID"] = os.environ.get("ROS_DOMAIN_ID") or str(
+        random.SystemRandom().randint(0, 101)
+    )
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     return env
 
@@ -56,7 +60,7 @@ class Graph:
             "-p",
             "autostart:=true",
             "-p",
-            "estimator:=kalman",
+            "observer:=kalman",
         ],
         "driver_y": [
             "actuator_driver",
@@ -66,7 +70,7 @@ class Graph:
             "-p",
             "autostart:=true",
             "-p",
-            "estimator:=kalman",
+            "observer:=kalman",
         ],
         "force_estimator": ["force_estimator", "--ros-args", "-p", "source:=drivers"],
         "torque_profile": ["torque_profile"],
@@ -249,7 +253,7 @@ print(sent, switch)     # CLOCK_MONOTONIC is the same in every process of the ma
 """
 
 
-def main() -> None:
+def main() -> int:
     """Start the graph, inject the faults in turn and print what was measured."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -265,9 +269,10 @@ def main() -> None:
     kt = 13.6e-3
     graph = Graph(env)
     recorder = Recorder()
+    problems: list[str] = []
     try:
         time.sleep(4.0)  # start-up and discovery
-        print(f"graph: 5 processes at 1 kHz{', one core busy' if busy else ''}")
+        report(f"graph: 5 processes at 1 kHz{', one core busy' if busy else ''}")
         start_samples = int(recorder.status("rfsea sim_plant").get("samples", 0))
         start_accepted = {
             a: int(recorder.status(f"rfsea force_estimator {a}").get("accepted", 0)) for a in "xy"
@@ -276,7 +281,7 @@ def main() -> None:
         time.sleep(args.seconds)
         plant = recorder.status("rfsea sim_plant")
         produced = int(plant.get("samples", 0)) - start_samples
-        print(f"1. baseline {args.seconds:g} s, real-time factor {plant.get('real_time_factor')}")
+        report(f"1. baseline {args.seconds:g} s, real-time factor {plant.get('real_time_factor')}")
         for axis in "xy":
             estimation = recorder.status(f"rfsea force_estimator {axis}")
             accepted = int(estimation.get("accepted", 0)) - start_accepted[axis]
@@ -298,14 +303,15 @@ def main() -> None:
                     f"spring {spring:.2f} N "
                     f"({rows} samples)"
                 )
-            print(line)
+            report(line)
 
         killed = time.monotonic()
         graph.kill("torque_profile")
-        zero = recorder.first_after(recorder.currents["x"], killed, lambda v: v == 0.0)
         time.sleep(0.6)
         zero = recorder.first_after(recorder.currents["x"], killed, lambda v: v == 0.0)
-        print(
+        if zero is None or zero > 0.25:
+            problems.append("driver x did not zero the current within 250 ms")
+        report(
             f"2. kill -9 torque_profile: driver x commands zero current after "
             f"{'never' if zero is None else f'{zero * 1e3:.0f} ms'} (watchdog 100 ms, bound 250 ms)"
         )
@@ -328,7 +334,7 @@ def main() -> None:
         driver_commands = len(recorder.currents["x"]) - commands_before
         dropped = recorder.status("rfsea actuator x").get("stale_commands_dropped")
         applied = "never" if landed is None else f"{landed * 1e3:.0f} ms"
-        print(
+        report(
             f"3. command flood: {sent / seconds:.0f} commands/s for {seconds:g} s; the plant "
             f"simulated {plant_samples} samples meanwhile, driver x wrote {driver_commands} "
             f"current commands (one per reading it handled, and one each 50 ms; "
@@ -353,8 +359,10 @@ def main() -> None:
         graph.kill("driver_x")
         time.sleep(1.5)
         zeroed = recorder.first_after(recorder.applied["x"], killed, lambda v: v == 0.0)
+        if zeroed is None or zeroed > 0.25:
+            problems.append("the plant did not zero the current within 250 ms")
         plant = recorder.status("rfsea sim_plant")
-        print(
+        report(
             f"4. kill -9 driver x: the plant applies zero current after "
             f"{'never' if zeroed is None else f'{zeroed * 1e3:.0f} ms'} "
             "(its watchdog 100 ms, bound 250 ms); "
@@ -365,20 +373,22 @@ def main() -> None:
         before = int(recorder.status("rfsea force_estimator y").get("accepted", 0))
         time.sleep(2.2)
         after = int(recorder.status("rfsea force_estimator y").get("accepted", 0))
-        print(
+        report(
             "5. kill -9 force_estimator: driver y kept estimating "
             f"({after - before} samples in ~2 s)"
         )
         graph.kill("sim_plant")
         time.sleep(2.5)
         driver = recorder.status("rfsea actuator y")
-        print(
+        report(
             f"   kill -9 sim_plant: driver y says '{driver.get('_message')}' "
             f"(level {driver.get('_level')})"
         )
-        print("6. SIGTERM to the rest:")
+        report("6. SIGTERM to the rest:")
         for name, code, seconds_, traceback in graph.terminate_all():
-            print(
+            if code != 0 or traceback:
+                problems.append(f"{name} did not stop cleanly on SIGTERM")
+            report(
                 f"   {name}: exit status {code} after {seconds_:.2f} s"
                 f"{', TRACEBACK' if traceback else ''}"
             )
@@ -389,7 +399,14 @@ def main() -> None:
                 process.kill()
         if busy is not None:
             busy.kill()
+    print("problems: " + ("; ".join(problems) if problems else "none"))
+    return 1 if problems else 0
+
+
+def report(text: str) -> None:
+    """Print one finding within 100 columns (continued lines indented)."""
+    print(textwrap.fill(text, 100, subsequent_indent="      "), flush=True)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
