@@ -167,7 +167,6 @@ class ForceEstimator(ValidatedParameters, Node):
                         lambda raw, a=axis: self._on_raw_estimate(a, raw),
                         sensor_qos(),
                     )
-        loop.start()
         from std_srvs.srv import Trigger
 
         self.create_service(Trigger, "/stage/tare", self._on_tare)
@@ -183,6 +182,7 @@ class ForceEstimator(ValidatedParameters, Node):
             self._publish_diagnostics,
         )
         self._publish_biases(0)
+        loop.start()  # last: its thread calls into everything set up above
         mode = (
             f"observer {self.settings[self.axes[0]].observer}"
             if estimating

@@ -525,3 +525,41 @@ def test_outputs_have_increasing_stamps_and_no_nan_whatever_the_input(graph):
             v for m in messages for v in (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z)
         ]
         assert all(math.isfinite(v) for v in values), topic
+
+
+def test_a_node_started_into_a_running_graph_handles_its_first_message(graph):
+    """Messages already flowing when the node starts reach a node that is fully set up.
+
+    The data path runs on its own thread from the moment it starts; started
+    before the node had all it needs, the first messages would fail in it.
+    """
+    import threading
+
+    probe = graph.add(Probe())
+    publisher = probe.create_publisher(WrenchStamped, "/stage/x/external_force", sensor_qos())
+    stop = threading.Event()
+
+    def flood() -> None:
+        msg = WrenchStamped()
+        while not stop.is_set():
+            publisher.publish(msg)
+            time.sleep(0.0002)
+
+    flooder = threading.Thread(target=flood, daemon=True)
+    flooder.start()
+    try:
+        for attempt in range(5):
+            estimator = ForceEstimator(
+                parameter_overrides=[
+                    Parameter("axes", value=["x"]),
+                    Parameter("source", value="drivers"),
+                ]
+            )
+            try:
+                wait_for(lambda: estimator._received_estimates["x"] > 20, 10, "messages received")
+                assert estimator.loop.errors == 0, f"attempt {attempt}"
+            finally:
+                estimator.destroy_node()
+    finally:
+        stop.set()
+        flooder.join(timeout=5)
