@@ -6,8 +6,17 @@ Pure Python (numpy/scipy); no ROS imports.  The stable API::
     obs = make_observer("kalman", params, dt=1e-3)
     force = obs.update(theta_m, x_s, tau_m)          # or stamp_ns=...
     forces = obs.run(theta_m, x_s, tau_m)            # or stamps_ns=...
+    ctrl = make_controller("estimate", params, dt=1e-3)  # or "spring"
+    tau = ctrl.update(theta_m, x_s)                  # or stamp_ns=..., tau_applied=...
 """
 
+from .control import (
+    CONTROLLER_MODES,
+    ControllerSettings,
+    ControllerStatus,
+    ZeroForceController,
+    make_controller,
+)
 from .errors import InputError, ParameterError, RfseaError, SampleRejected
 from .factory import OBSERVER_KINDS, make_observer
 from .kalman import (
@@ -37,6 +46,11 @@ from .plant import (
 )
 
 __all__ = [
+    "CONTROLLER_MODES",
+    "ControllerSettings",
+    "ControllerStatus",
+    "ZeroForceController",
+    "make_controller",
     "ActuatorParams",
     "AxisPlant",
     "InputError",

@@ -1,0 +1,454 @@
+"""Zero-force (zero-impedance) control of one RFSEA axis.
+
+Two controllers share one inner loop, a disturbance observer (DOB) with a PD
+compensator on the spring force, the scheme of Oh & Kong (IEEE/ASME TMech 2016)
+the thesis uses in Sec. 5.2.
+
+The inner loop works in force at the screw, ``u = -Nm tau_m`` (N).  Eliminating
+the load from eqs. (12)-(13) with theta_m = Nm (x_l - x_s) gives, exactly::
+
+    (Ms + Jm Nm^2) x_s'' + (Bs + Bm Nm^2) x_s' + Ks x_s = u + (Jm Nm^2 s^2 + Bm Nm^2 s) x_l
+
+so the spring force F_s = Ks x_s follows the nominal plant
+Pn(s) = Ks / (Mr s^2 + Br s + Ks) (Mr = Ms + Jm Nm^2, Br = Bs + Bm Nm^2, about
+405 kg and 3800 N s/m) driven by u and by a disturbance d: the motor's
+reflected inertia and damping dragged along by the load.  That needs neither
+Ml nor Bl.  The DOB estimates d with a Q-filter and cancels it::
+
+    d^ = Q(s) (Pn(s)^-1 F_s - u_applied)
+    u  = F_ref + kp (F_ref - F_s) - kd F_s' - d^
+
+Q(s) = (4 tq s + 1) / (tq s + 1)^4 has 1 - Q ~ 6 tq^2 s^2 at low frequency,
+so the cancellation leaves no apparent mass or damping behind (a plain
+second-order Q would leave 2 Br / wq, ~30 kg at 40 Hz), and Q Pn^-1 is
+strictly proper: the 1.4 N quantum of the spring encoder is not amplified by
+Pn^-1's s^2 (with a third-order Q it reaches ~0.1 N m of torque at 40 Hz).  The DOB takes the
+torque the drive applied, so saturation winds nothing up.
+
+- ``mode="spring"`` (the thesis): F_ref = 0 on the measured Ks x_s.  A person
+  then feels the load's own Ml, Bl (eq. 12 with x_s = 0).
+- ``mode="estimate"``: F_ref = -k w d_l^, with d_l^ the Kalman observer's
+  external-force estimate, and the inner loop on the observer's spring
+  deformation and rate (quantization-free).  From eq. (12), F_s = -k d_l
+  gives (Ml s + Bl) v_l = (1 + k) d_l: the load's impedance divided by 1 + k.
+  ``w`` (0..1) is the estimate's share: it falls to 0 within
+  ``fallback_s`` when the estimate is not to be trusted (a rejected sample, a
+  restart, its std above ``trust_std_n``), leaving the spring loop, and comes
+  back over ``recover_s`` once it is sound again.
+
+Every step is one discrete state-space update of the inner loop (exact ZOH of
+the continuous filters over the actual sample interval), the same matrices
+:mod:`rfsea_core.interaction` analyses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .command_guard import DriveLimits
+from .errors import ParameterError, SampleRejected
+from .kalman import KalmanObserver, kalman_observer
+from .model import zoh
+from .observers import check_sample
+from .params import ActuatorParams
+from .validation import check_interval, is_real
+
+ControllerMode = Literal["spring", "estimate"]
+
+#: The controllers :func:`make_controller` builds.
+CONTROLLER_MODES: tuple[ControllerMode, ...] = ("spring", "estimate")
+
+#: Order of the Q-filter's denominator (its relative degree is one less).
+DOB_ORDER = 4
+
+#: Inputs of the inner loop's state space, in order.
+INNER_INPUTS = ("spring_force", "spring_force_rate", "applied_force", "force_reference")
+
+Matrix = NDArray[np.float64]
+
+
+def drive_torque_limit(limits: DriveLimits, torque_constant: float) -> float:
+    """The largest torque a driver applies: min(torque_limit, current_limit * Kt), N m."""
+    return min(limits.torque_limit, limits.current_limit * torque_constant)
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Gains, cut-offs and limits of a zero-force controller (units in the names' docs).
+
+    Attributes
+    ----------
+    dob_cutoff_hz : float
+        Q-filter cut-off of the disturbance observer, Hz.
+    force_gain : float
+        Proportional gain kp on the spring-force error (dimensionless: N per N).
+    force_rate_gain : float
+        Derivative gain kd on the spring-force rate, s.
+    rate_cutoff_hz : float
+        Cut-off of the filtered derivative of the measured spring force
+        (``spring`` mode; ``estimate`` takes the observer's rate), Hz.
+    estimate_gain : float
+        k of F_ref = -k d_l^ (``estimate`` mode): the load's felt impedance is
+        divided by 1 + k.
+    force_bandwidth_hz : float
+        The Kalman observer's force bandwidth (``estimate`` mode), Hz.
+    trust_std_n : float
+        The estimate counts as sound while its std is at most this, N.
+    fallback_s : float
+        Time for the estimate's share to fall from 1 to 0 when it is not trusted, s.
+    recover_s : float
+        Time for the share to come back from 0 to 1, s.
+    engage_s : float
+        After a (re)start the output ramps from the applied torque to the
+        controller's over this time (a bumpless start), s.
+    torque_limit : float
+        Largest torque magnitude returned, N m (default: the drive's
+        min(torque_limit, current_limit * Kt) with Table 1's torque constant).
+    reset_after_s : float
+        A stamp gap longer than this restarts the controller, s.
+    """
+
+    dob_cutoff_hz: float = 40.0
+    force_gain: float = 5.0
+    force_rate_gain: float = 0.02
+    rate_cutoff_hz: float = 100.0
+    estimate_gain: float = 1.5
+    force_bandwidth_hz: float = 20.0
+    trust_std_n: float = 3.0
+    fallback_s: float = 0.02
+    recover_s: float = 0.2
+    engage_s: float = 0.05
+    torque_limit: float = 0.068
+    reset_after_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            minimum_ok = value >= 0.0 if f.name in _MAY_BE_ZERO else value > 0.0
+            if not (is_real(value) and math.isfinite(value) and minimum_ok):
+                bound = ">= 0" if f.name in _MAY_BE_ZERO else "> 0"
+                raise ParameterError(
+                    f"parameter '{f.name}' must be a finite number {bound}, got {value!r}"
+                )
+
+    def as_dict(self) -> dict[str, float]:
+        """The settings by name."""
+        return asdict(self)
+
+
+_MAY_BE_ZERO = frozenset({"force_gain", "force_rate_gain", "estimate_gain", "engage_s"})
+
+#: Per-mode defaults: the spring loop keeps a light PD on the quantized Ks x_s (its
+#: derivative amplifies the 1.4 N quantum); the estimate loop's inner PD runs on
+#: the observer's quantization-free spring estimate and can be stiff.  Chosen with
+#: ``scripts/benchmark_zero_force.py`` (see the README's table).
+MODE_DEFAULTS: dict[str, dict[str, float]] = {
+    "spring": {"dob_cutoff_hz": 40.0, "force_gain": 5.0, "force_rate_gain": 0.02},
+    "estimate": {"dob_cutoff_hz": 60.0, "force_gain": 40.0, "force_rate_gain": 0.2},
+}
+
+#: Setting docs for the node's ``--help`` and parameter descriptions.
+SETTING_DOCS = {
+    "dob_cutoff_hz": "disturbance-observer Q-filter cut-off, Hz",
+    "force_gain": "proportional gain on the spring-force error, N/N",
+    "force_rate_gain": "derivative gain on the spring-force rate, s",
+    "rate_cutoff_hz": "spring mode: cut-off of the spring-force derivative, Hz",
+    "estimate_gain": "estimate mode: k of F_ref = -k d_l (felt impedance / (1 + k))",
+    "force_bandwidth_hz": "estimate mode: the Kalman observer's force bandwidth, Hz",
+    "trust_std_n": "estimate mode: fall back to the spring loop above this std, N",
+    "fallback_s": "estimate mode: time to hand over to the spring loop, s",
+    "recover_s": "estimate mode: time to hand back to the estimate loop, s",
+    "engage_s": "bumpless start: ramp from the applied torque over this time, s",
+    "torque_limit": "largest torque returned, N m",
+    "reset_after_s": "a sample gap longer than this restarts the controller, s",
+}
+
+
+def controller_settings(mode: str, **overrides: Any) -> ControllerSettings:
+    """The default settings of ``mode`` with ``overrides`` (refused by name if unknown)."""
+    check_mode(mode)
+    known = {f.name for f in fields(ControllerSettings)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ParameterError(
+            f"unknown controller setting(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+        )
+    return replace(ControllerSettings(), **{**MODE_DEFAULTS[mode], **overrides})
+
+
+def check_mode(mode: str) -> ControllerMode:
+    """``mode`` if it is one of :data:`CONTROLLER_MODES`, else a :class:`ParameterError`."""
+    if mode not in CONTROLLER_MODES:
+        raise ParameterError(
+            f"parameter 'mode' must be one of {', '.join(CONTROLLER_MODES)}, got {mode!r}"
+        )
+    return mode
+
+
+class InnerLoop(NamedTuple):
+    """The continuous inner loop: x' = A x + B w, u = C x + D w, w = :data:`INNER_INPUTS`."""
+
+    A: Matrix
+    B: Matrix
+    C: Matrix
+    D: Matrix
+
+
+def inner_loop(
+    params: ActuatorParams, settings: ControllerSettings, filtered_rate: bool
+) -> InnerLoop:
+    """DOB + PD of the module docstring as one continuous state space.
+
+    ``filtered_rate``: the spring-force rate is the filtered derivative of the
+    measured spring force (one more state; the rate input is then unused),
+    else it is an input (the observer's).
+    """
+    p, s = params, settings
+    n = p.transmission_ratio
+    mr = p.spring_mass + p.motor_inertia * n**2
+    br = p.spring_damping + p.motor_damping * n**2
+    ks = p.spring_stiffness
+    tq = 1.0 / (2.0 * math.pi * s.dob_cutoff_hz)
+    order = DOB_ORDER
+    # monic (s + 1/tq)^order, and Q's numerator (order tq s + 1) / tq^order over it
+    den = np.poly(np.full(order, -1.0 / tq))
+    q_num = np.array([order / tq ** (order - 1), 1.0 / tq**order])
+    qp_num = np.convolve(q_num, np.array([mr, br, ks]) / ks)
+
+    def observable_column(num: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+        """B column and D of num/den in observable canonical form."""
+        padded = np.concatenate([np.zeros(order + 1 - num.size), num])
+        direct = float(padded[0])
+        return (padded - direct * den)[1:], direct
+
+    b_force, d_force = observable_column(qp_num)
+    b_applied, d_applied = observable_column(q_num)
+    n_states = order + 1 if filtered_rate else order
+    a = np.zeros((n_states, n_states))
+    a[:order, 0] = -den[1:]
+    a[: order - 1, 1:order] = np.eye(order - 1)
+    b = np.zeros((n_states, 4))
+    b[:order, 0] = b_force
+    b[:order, 2] = -b_applied
+    c = np.zeros((1, n_states))
+    c[0, 0] = -1.0  # u = -d^ + ...
+    d = np.zeros((1, 4))
+    d[0, 0] = -d_force - s.force_gain
+    d[0, 2] = d_applied
+    d[0, 3] = 1.0 + s.force_gain
+    if filtered_rate:
+        td = 1.0 / (2.0 * math.pi * s.rate_cutoff_hz)
+        # f' = (F_s - f) / td ; rate = (F_s - f) / td
+        a[order, order] = -1.0 / td
+        b[order, 0] = 1.0 / td
+        c[0, order] = s.force_rate_gain / td
+        d[0, 0] -= s.force_rate_gain / td
+    else:
+        d[0, 1] = -s.force_rate_gain
+    return InnerLoop(a, b, c, d)
+
+
+class ControllerStatus(NamedTuple):
+    """What a controller did with its last sample (see :attr:`ZeroForceController.status`)."""
+
+    mode: str
+    estimate_share: float  # weight of the estimate loop, 0..1 (0 in spring mode)
+    trusted: bool  # the estimate was sound at the last sample (spring mode: True)
+    external_force: float  # the observer's estimate, N (NaN in spring mode)
+    estimate_std: float  # its std, N (NaN in spring mode)
+    fallbacks: int  # times the estimate loop handed over to the spring loop
+    rejected: int  # samples not used (non-finite, absurd, stamps not increasing, gated)
+    saturated: int  # samples whose torque was clipped at the limit
+    restarts: int  # (re)starts: the first sample, long gaps
+
+
+class ZeroForceController:
+    """A zero-force controller of one axis (build with :func:`make_controller`).
+
+    ``update(theta_m, x_s)`` returns the torque to apply from this sample
+    until the next, N m, always finite and within ``settings.torque_limit``.
+    The controller assumes its previous torque was applied; ``tau_applied``
+    says otherwise (a driver's limits, another torque source while this
+    controller only listens).
+    """
+
+    def __init__(
+        self, params: ActuatorParams, dt: float, mode: ControllerMode, settings: ControllerSettings
+    ) -> None:
+        check_interval(dt)
+        self.params = params
+        self.dt = float(dt)
+        self.mode = check_mode(mode)
+        self.settings = settings
+        self.observer: KalmanObserver | None = None
+        if mode == "estimate":
+            self.observer = kalman_observer(
+                params, dt=dt, force_bandwidth_hz=settings.force_bandwidth_hz
+            )
+        self.loop = inner_loop(params, settings, filtered_rate=(mode == "spring"))
+        self._nominal_ns = int(round(self.dt * 1e9))
+        self._reset_after_ns = int(round(settings.reset_after_s * 1e9))
+        self._discrete: dict[int, tuple[Matrix, Matrix]] = {}
+        self._equilibrium = -np.linalg.solve(self.loop.A, self.loop.B)
+        self.fallbacks = self.rejected = self.saturated = self.restarts = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all samples; the next one (re)starts the controller with a bumpless ramp."""
+        self._x: Matrix | None = None
+        self._last_ns: int | None = None
+        self._output = 0.0
+        self._ramp = 0.0
+        self._share = 0.0
+        self._trusted = self.mode == "spring"
+        if self.observer is not None:
+            self.observer.reset()
+
+    def engage(self) -> None:
+        """Ramp the output in from the applied torque again (a controller that was listening)."""
+        self._ramp = 0.0
+
+    @property
+    def output(self) -> float:
+        """The last torque returned, N m."""
+        return self._output
+
+    @property
+    def status(self) -> ControllerStatus:
+        """The controller's figures now (:class:`ControllerStatus`)."""
+        obs = self.observer
+        return ControllerStatus(
+            self.mode,
+            self._share,
+            self._trusted,
+            math.nan if obs is None else obs.estimate,
+            math.nan if obs is None else obs.estimate_std,
+            self.fallbacks,
+            self.rejected,
+            self.saturated,
+            self.restarts,
+        )
+
+    def discrete(self, interval_ns: int) -> tuple[Matrix, Matrix]:
+        """(Ad, Bd) of the inner loop over ``interval_ns`` (ZOH), cached on a 10 us grid."""
+        key = max(1, int(round(interval_ns / 10_000)))
+        cached = self._discrete.get(key)
+        if cached is None:
+            cached = zoh(self.loop.A, self.loop.B, key * 1e-5)
+            if len(self._discrete) < 4096:
+                self._discrete[key] = cached
+        return cached
+
+    def update(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        stamp_ns: int | None = None,
+        tau_applied: float | None = None,
+    ) -> float:
+        """Use one sample [rad, m]; return the torque to apply until the next one, N m.
+
+        ``tau_applied`` is the torque applied since the previous sample
+        (default: this controller's previous output).  A sample that cannot
+        be used (non-finite, absurd, a stamp not after the previous one)
+        holds the previous output and counts in ``status.rejected``.
+        """
+        applied = self._output if tau_applied is None else tau_applied
+        if not (is_real(applied) and math.isfinite(applied)):
+            applied = self._output
+        try:
+            check_sample(motor_angle, spring_deformation, applied)
+        except SampleRejected:
+            self.rejected += 1
+            return self._output
+        interval_ns = self._nominal_ns
+        if stamp_ns is not None:
+            if self._last_ns is not None:
+                interval_ns = stamp_ns - self._last_ns
+                if interval_ns <= 0:
+                    self.rejected += 1
+                    return self._output
+                if interval_ns > self._reset_after_ns:
+                    self._x = None
+            self._last_ns = stamp_ns
+        spring_force, spring_rate, reference = self._loop_inputs(
+            motor_angle, spring_deformation, stamp_ns, applied, interval_ns
+        )
+        w = np.array(
+            [spring_force, spring_rate, -self.params.transmission_ratio * applied, reference]
+        )
+        if self._x is None:
+            self.restarts += 1
+            self._x = self._equilibrium @ w
+            self._ramp = 0.0
+        u = float(self.loop.C[0] @ self._x + self.loop.D[0] @ w)
+        ad, bd = self.discrete(interval_ns)
+        self._x = ad @ self._x + bd @ w
+        torque = -u / self.params.transmission_ratio
+        if self._ramp < 1.0:
+            torque = applied + self._ramp * (torque - applied)
+            engage = self.settings.engage_s
+            self._ramp = (
+                1.0 if engage == 0.0 else min(1.0, self._ramp + interval_ns * 1e-9 / engage)
+            )
+        if not math.isfinite(torque):  # cannot happen with finite inputs; never pass it on
+            self._x = None
+            torque = applied
+        limit = self.settings.torque_limit
+        if abs(torque) > limit:
+            self.saturated += 1
+            torque = math.copysign(limit, torque)
+        if self.observer is not None:
+            self.observer.amend_torque(torque)
+        self._output = torque
+        return torque
+
+    def _loop_inputs(
+        self,
+        motor_angle: float,
+        spring_deformation: float,
+        stamp_ns: int | None,
+        applied: float,
+        interval_ns: int,
+    ) -> tuple[float, float, float]:
+        """(spring force, its rate, force reference) for the inner loop at this sample."""
+        ks = self.params.spring_stiffness
+        obs = self.observer
+        if obs is None:
+            return ks * spring_deformation, 0.0, 0.0
+        obs.amend_torque(applied)
+        try:
+            obs.update(motor_angle, spring_deformation, applied, stamp_ns)
+            usable = True
+        except SampleRejected:
+            usable = False
+        std = obs.estimate_std
+        trusted = usable and std <= self.settings.trust_std_n  # NaN compares False
+        if self._trusted and not trusted:
+            self.fallbacks += 1
+        self._trusted = trusted
+        step = interval_ns * 1e-9
+        if trusted:
+            self._share = min(1.0, self._share + step / self.settings.recover_s)
+        else:
+            self._share = max(0.0, self._share - step / self.settings.fallback_s)
+        deformation, rate = obs.spring
+        reference = -self.settings.estimate_gain * self._share * obs.estimate
+        return ks * deformation, ks * rate, reference
+
+
+def make_controller(
+    mode: str, params: ActuatorParams, dt: float = 1e-3, **settings: Any
+) -> ZeroForceController:
+    """A zero-force controller: ``"spring"`` (the thesis's DOB + PD on Ks x_s) or ``"estimate"``.
+
+    ``settings`` override :class:`ControllerSettings` by name (the mode's
+    defaults in :data:`MODE_DEFAULTS`).
+    """
+    checked = check_mode(mode)
+    return ZeroForceController(params, dt, checked, controller_settings(checked, **settings))

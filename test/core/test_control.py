@@ -1,0 +1,204 @@
+"""The zero-force controllers, against eq. (12), closed forms and physical limits.
+
+The felt impedance is checked two independent ways: the linear closed loop's
+driving-point impedance, and a least-squares fit of d_l = m a + b v to a
+simulated hand (the two share only the plant model).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rfsea_core import (
+    CONTROLLER_MODES,
+    ActuatorParams,
+    ParameterError,
+    kalman_observer,
+    make_controller,
+)
+from rfsea_core import interaction as ia
+from rfsea_core.scenarios import SCENARIOS
+from test.core.core_support import TABLE_1
+
+P = ActuatorParams()
+BAND = np.linspace(0.1, 1.5, 30)
+HOLD = ia.HandCoupling(2000.0, 50.0)
+
+
+def felt(
+    mode: str | None, motion: str = "slow_oscillation", **settings: float
+) -> ia.ApparentImpedance:
+    controller = None if mode is None else make_controller(mode, P, **settings)
+    result = ia.simulate_interaction(P, controller, ia.hand_motion(motion), HOLD, delay_samples=1)
+    return ia.apparent_impedance(result)
+
+
+def test_the_motor_off_feels_load_and_reflected_motor_at_low_frequency() -> None:
+    # with the motor free, a slow push drags the load and the motor through the screw:
+    # Z -> (Ml + Jm Nm^2) s + Bl + Bm Nm^2 (the spring barely moves)
+    nm = TABLE_1["transmission_ratio"]
+    mass = TABLE_1["load_mass"] + TABLE_1["motor_inertia"] * nm**2
+    damping = TABLE_1["load_damping"] + TABLE_1["motor_damping"] * nm**2
+    f = np.array([0.002, 0.005, 0.01])
+    z = ia.driving_point_impedance(None, P, f)
+    expected = damping + 2j * np.pi * f * mass
+    assert np.allclose(z, expected, rtol=0.01)
+
+
+def test_the_motor_off_is_passive_everywhere() -> None:
+    f = np.logspace(-2, math.log10(450.0), 300)
+    assert np.all(ia.driving_point_impedance(None, P, f).real > 0)
+
+
+def test_the_spring_loop_leaves_about_the_loads_own_impedance() -> None:
+    # eq. (12) with x_s = 0: d_l = Ml a_l + Bl v_l
+    mass, damping = ia.fit_impedance(
+        BAND, ia.driving_point_impedance(make_controller("spring", P), P, BAND, 1)
+    )
+    assert mass == pytest.approx(TABLE_1["load_mass"], rel=0.15)
+    assert damping == pytest.approx(TABLE_1["load_damping"], rel=0.1)
+    simulated = felt("spring")
+    assert simulated.mass == pytest.approx(TABLE_1["load_mass"], rel=0.15)
+    assert simulated.damping == pytest.approx(TABLE_1["load_damping"], rel=0.1)
+
+
+def test_the_estimate_loop_renders_less_than_half_of_the_spring_loop() -> None:
+    spring, estimate = felt("spring"), felt("estimate")
+    assert estimate.mass <= 0.5 * spring.mass
+    assert estimate.damping <= 0.5 * spring.damping
+    assert estimate.peak_force < spring.peak_force
+
+
+def test_a_larger_estimate_gain_renders_less_impedance_as_1_over_1_plus_k() -> None:
+    # (Ml s + Bl) v = (1 + k) d_l: the felt damping scales as 1 / (1 + k), roughly
+    low = felt("estimate", estimate_gain=0.5)
+    high = felt("estimate", estimate_gain=1.5)
+    assert high.damping / low.damping == pytest.approx((1 + 0.5) / (1 + 1.5), rel=0.2)
+
+
+@pytest.mark.parametrize("mode", CONTROLLER_MODES)
+def test_designs_are_stable_for_every_hand_coupling_with_the_nominal_plant(mode: str) -> None:
+    controller = make_controller(mode, P)
+    for coupling in ia.HAND_COUPLINGS:
+        for delay in (0, 1, 2):
+            loop = ia.closed_loop(controller, P, coupling, delay)
+            assert ia.is_stable(loop, coupled=True), (coupling, delay)
+
+
+def test_the_spring_loop_survives_plant_errors_and_delay() -> None:
+    controller = make_controller("spring", P)
+    for name, factor in ia.PLANT_ERRORS:
+        plant = ia.perturbed(P, name, factor)
+        for coupling in ia.HAND_COUPLINGS:
+            assert ia.is_stable(ia.closed_loop(controller, plant, coupling, 2), coupled=True)
+    found = ia.margins(controller, P, ia.HandCoupling(10000.0, 10.0), 1)
+    assert found.torque_gain_low < 0.8 and found.torque_gain_high > 1.5
+    assert found.delay_ms >= 2.0
+
+
+def test_the_analysis_agrees_with_the_simulation_on_the_felt_impedance() -> None:
+    controller = make_controller("estimate", P)
+    mass, damping = ia.fit_impedance(BAND, ia.driving_point_impedance(controller, P, BAND, 1))
+    simulated = felt("estimate")
+    assert simulated.mass == pytest.approx(mass, rel=0.3)
+    assert simulated.damping == pytest.approx(damping, rel=0.15)
+
+
+@pytest.mark.parametrize("mode", CONTROLLER_MODES)
+def test_the_torque_is_finite_and_within_the_limit_whatever_comes_in(mode: str) -> None:
+    controller = make_controller(mode, P, torque_limit=0.05)
+    rng = np.random.default_rng(3)
+    garbage = [math.nan, math.inf, -math.inf, 1e300, -1e300, 5.0, -5.0]
+    outputs = []
+    for k in range(3000):
+        angle = rng.normal(0.0, 1.0) if k % 7 else garbage[k % len(garbage)]
+        deformation = rng.normal(0.0, 1e-3) if k % 11 else garbage[(k // 11) % len(garbage)]
+        outputs.append(controller.update(angle, deformation, tau_applied=rng.normal(0.0, 0.1)))
+    outputs = np.array(outputs)
+    assert np.all(np.isfinite(outputs))
+    assert np.all(np.abs(outputs) <= 0.05)
+    assert controller.status.rejected > 0
+    assert controller.status.saturated > 0
+
+
+def test_a_start_is_bumpless_from_the_applied_torque() -> None:
+    controller = make_controller("spring", P, engage_s=0.05)
+    sim = SCENARIOS["slow_push"].run(P, 1e-3)
+    outputs = [
+        controller.update(a, x, tau_applied=0.02 if k == 0 else None)
+        for k, (a, x) in enumerate(zip(sim.motor_angle[:200], sim.spring_deformation[:200]))
+    ]
+    assert outputs[0] == pytest.approx(0.02)
+    # the ramp spreads the hand-over over 50 samples: no step of more than the whole change / 10
+    steps = np.abs(np.diff(outputs[:60]))
+    assert steps.max() <= 0.1 * max(abs(outputs[55] - 0.02), 1e-3) + 2e-3
+
+
+def test_irregular_stamps_and_a_long_gap_restart_cleanly() -> None:
+    controller = make_controller("spring", P)
+    stamps = np.cumsum(np.r_[0, np.full(100, 1_000_000), [400_000_000], np.full(100, 1_000_000)])
+    for stamp in stamps:
+        assert math.isfinite(controller.update(0.0, 0.0, stamp_ns=int(stamp)))
+    assert controller.status.restarts == 2
+    before = controller.status.rejected
+    controller.update(0.0, 0.0, stamp_ns=int(stamps[-1]))  # same stamp again
+    assert controller.status.rejected == before + 1
+
+
+def test_an_untrusted_estimate_hands_over_to_the_spring_loop_and_back() -> None:
+    controller = make_controller("estimate", P)
+    angle, deformation = 0.0, 0.0  # the load at rest, nobody pushing
+    for _ in range(600):
+        controller.update(angle, deformation)
+    assert controller.status.trusted
+    assert controller.status.estimate_share == pytest.approx(1.0)
+    # a corrupt spring reading (+1 mm: 141 N) is gated: the estimate loop steps aside at once
+    before = controller.status.fallbacks
+    torque = controller.update(angle, deformation + 1e-3)
+    assert controller.status.fallbacks == before + 1
+    assert not controller.status.trusted
+    assert abs(torque) < 0.01
+    shares = []
+    for _ in range(400):
+        controller.update(angle, deformation)
+        shares.append(controller.status.estimate_share)
+    assert min(shares) < 1.0 and shares[-1] == pytest.approx(1.0)
+
+
+def test_amending_the_torque_equals_being_given_it() -> None:
+    sim = SCENARIOS["thesis_drive"].run(P, 1e-3)
+    given = kalman_observer(P)
+    amended = kalman_observer(P)
+    keep = np.ones(sim.stamps_ns.size, bool)
+    keep[500:520] = False  # a gap, where the chord uses the torque at the sample after it
+    held = 0.0
+    for k in np.nonzero(keep)[0][:2000]:
+        a, x, t, s = (
+            sim.motor_angle[k],
+            sim.spring_deformation[k],
+            sim.motor_torque[k],
+            int(sim.stamps_ns[k]),
+        )
+        expected = given.update(a, x, t, stamp_ns=s)
+        got = amended.update(a, x, held if k != 520 else t, stamp_ns=s)
+        amended.amend_torque(t)
+        held = t
+        assert got == pytest.approx(expected, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "setting, value", [("dob_cutoff_hz", 0.0), ("force_gain", -1.0), ("torque_limit", math.nan)]
+)
+def test_bad_settings_are_refused_by_name(setting: str, value: float) -> None:
+    with pytest.raises(ParameterError, match=setting):
+        make_controller("spring", P, **{setting: value})
+
+
+def test_unknown_modes_and_settings_are_refused() -> None:
+    with pytest.raises(ParameterError, match="mode"):
+        make_controller("admittance", P)
+    with pytest.raises(ParameterError, match="dob_cutof"):
+        make_controller("spring", P, dob_cutof_hz=10.0)
