@@ -1,0 +1,244 @@
+#!/usr/bin/env python3
+"""Interaction benchmark of the zero-force controllers (a script, not a test).
+
+A hand moves along its own trajectory and holds the load through an
+arm-and-grip impedance (``rfsea_core.interaction``: 500 N/m to 10 kN/m).  For
+the motor off, the thesis's ``spring`` loop and the ``estimate`` loop:
+
+1. what the hand feels in each motion: apparent mass and damping (least
+   squares of d_l = m a_l + b v_l), RMS and peak interaction force, peak torque
+   against the drive's limit, samples clipped;
+2. the linear design figures on the full RFSEA model: felt impedance over
+   0.1-1.5 Hz, where Re Z < 0 starts, the least damped pole with the stiffest
+   grip, torque-gain and delay margins, and every case (coupling x plant error
+   of +-30 % in Ml, Bl, Ks x command delay of 1-2 ms) that is unstable.
+
+The command delay is 1 sample (what the one-process graph adds) unless
+``--delay`` says otherwise.  Figures go to ``--output`` (default
+``out/zero_force``).  Every target is marked met or NOT met; the exit status
+is 1 if any is not met.
+
+Run:  .venv/bin/python scripts/benchmark_zero_force.py [--delay 1] [--output out/zero_force]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import rfsea_core
+from rfsea_core import interaction as ia
+
+#: The targets not met in this run.
+UNMET: list[str] = []
+
+#: ISO/TS 15066 quasi-static limit for the hand (palm / fingers), N.
+HAND_FORCE_LIMIT_N = 140.0
+
+
+def verdict(met: bool, target: str) -> str:
+    """``met`` or ``NOT met``; a target not met is remembered for the summary and exit status."""
+    if not met:
+        UNMET.append(target)
+    return "met" if met else "NOT met"
+
+
+def controllers(
+    params: rfsea_core.ActuatorParams,
+) -> dict[str, rfsea_core.ZeroForceController | None]:
+    """The compared cases: motor off and the two designs with their defaults."""
+    return {
+        "motor off": None,
+        "spring": rfsea_core.make_controller("spring", params),
+        "estimate": rfsea_core.make_controller("estimate", params),
+    }
+
+
+def interaction_table(
+    params: rfsea_core.ActuatorParams, delay: int
+) -> dict[str, list[ia.ApparentImpedance]]:
+    """Felt impedance per motion and case, with a firm hold (2 kN/m, 50 N s/m)."""
+    hold = ia.HandCoupling(2000.0, 50.0)
+    print(f"What the hand feels, hold {hold.label}, command delay {delay} ms")
+    header = f"{'motion':<18}{'case':<10}{'m kg':>8}{'b N s/m':>9}{'F rms':>8}{'F peak':>8}"
+    header += f"{'tau peak':>10}{'clipped':>9}"
+    print(header)
+    print("-" * len(header))
+    found: dict[str, list[ia.ApparentImpedance]] = {}
+    for motion in ia.HAND_MOTIONS:
+        for label, controller in controllers(params).items():
+            result = ia.simulate_interaction(params, controller, motion, hold, delay_samples=delay)
+            fit = ia.apparent_impedance(result)
+            found.setdefault(label, []).append(fit)
+            clipped = float(np.mean(result.saturated))
+            print(
+                f"{motion.name:<18}{label:<10}{fit.mass:>8.1f}{fit.damping:>9.1f}"
+                f"{fit.rms_force:>8.2f}{fit.peak_force:>8.2f}{fit.peak_torque:>10.4f}{clipped:>9.1%}"
+            )
+    print()
+    return found
+
+
+def couplings_table(params: rfsea_core.ActuatorParams, delay: int) -> float:
+    """Peak force of every motion under every coupling (the estimate loop), and the largest."""
+    controller = rfsea_core.make_controller("estimate", params)
+    print(f"Estimate loop, peak interaction force [N] per coupling, delay {delay} ms")
+    print(f"{'motion':<18}" + "".join(f"{c.label:>20}" for c in ia.HAND_COUPLINGS[::2]))
+    worst = 0.0
+    for motion in ia.HAND_MOTIONS:
+        row = f"{motion.name:<18}"
+        for coupling in ia.HAND_COUPLINGS:
+            result = ia.simulate_interaction(
+                params, controller, motion, coupling, delay_samples=delay
+            )
+            peak = ia.apparent_impedance(result).peak_force
+            worst = max(worst, peak if math.isfinite(peak) else math.inf)
+            if coupling in ia.HAND_COUPLINGS[::2]:
+                row += f"{peak:>20.2f}"
+        print(row)
+    print()
+    return worst
+
+
+def design_table(params: rfsea_core.ActuatorParams, delay: int) -> dict[str, ia.DesignSummary]:
+    """The linear figures of each design."""
+    print(f"Linear design figures (full RFSEA model, delay {delay} ms)")
+    header = f"{'case':<10}{'m kg':>7}{'b N s/m':>9}{'Re Z<0 from':>13}{'pole Hz':>9}{'zeta':>7}"
+    header += f"{'Kt range':>14}{'+delay':>8}{'unstable':>10}"
+    print(header)
+    print("-" * len(header))
+    found = {}
+    for label, controller in controllers(params).items():
+        s = ia.design_summary(label, controller, params, delays=(delay, delay + 1))
+        found[label] = s
+        passive = "never" if math.isinf(s.passive_up_to_hz) else f"{s.passive_up_to_hz:.1f} Hz"
+        if s.margins is None:
+            kt, extra = "-", "-"
+        else:
+            kt = f"{s.margins.torque_gain_low:.3f}-{s.margins.torque_gain_high:.3f}"
+            extra = f"{s.margins.delay_ms:.0f} ms"
+        total = len(ia.HAND_COUPLINGS) * (1 + len(ia.PLANT_ERRORS)) * (2 if controller else 1)
+        print(
+            f"{label:<10}{s.mass:>7.1f}{s.damping:>9.1f}{passive:>13}{s.slowest_pole_hz:>9.2f}"
+            f"{s.least_damping_ratio:>7.3f}{kt:>14}{extra:>8}{len(s.unstable):>5} of {total}"
+        )
+    for label, s in found.items():
+        if s.unstable:
+            plants = sorted({case.split(" / ")[1] for case in s.unstable})
+            print(f"  {label}: unstable with {', '.join(plants)}")
+    print()
+    return found
+
+
+def plots(params: rfsea_core.ActuatorParams, delay: int, output: Path) -> None:
+    """Felt impedance |Z| and Re Z against frequency; a hand motion's force over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    output.mkdir(parents=True, exist_ok=True)
+    f = np.logspace(-1, 2, 300)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for label, controller in controllers(params).items():
+        z = ia.driving_point_impedance(controller, params, f, delay)
+        top.loglog(f, np.abs(z), label=label)
+        bottom.semilogx(f, z.real, label=label)
+    for name, value in (("Bl", params.load_damping),):
+        bottom.axhline(value, color="0.6", lw=0.8, ls=":")
+        bottom.annotate(f"{name} = {value:g} N s/m", (0.12, value), fontsize=8, color="0.4")
+    bottom.axhline(0.0, color="k", lw=0.8)
+    bottom.set_yscale("symlog", linthresh=100.0)
+    top.set_ylabel("|Z| = |F / v|  [N s/m]")
+    bottom.set_ylabel("Re Z  [N s/m]  (< 0: not passive)")
+    bottom.set_xlabel("frequency [Hz]")
+    top.set_title(f"Driving-point impedance the hand feels (command delay {delay} ms)")
+    top.legend(loc="upper left")
+    for axis in (top, bottom):
+        axis.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(output / "impedance.png", dpi=120)
+    plt.close(fig)
+
+    motion = ia.hand_motion("fast_push")
+    hold = ia.HandCoupling(2000.0, 50.0)
+    fig, (force, torque) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for label, controller in controllers(params).items():
+        result = ia.simulate_interaction(params, controller, motion, hold, delay_samples=delay)
+        force.plot(result.time, result.hand_force, label=label)
+        torque.plot(result.time, result.motor_torque, label=label)
+    limit = rfsea_core.make_controller("spring", params).settings.torque_limit
+    for sign in (1, -1):
+        torque.axhline(sign * limit, color="k", lw=0.8, ls="--")
+    force.set_ylabel("hand force d_l [N]")
+    torque.set_ylabel("motor torque [N m]")
+    torque.set_xlabel("time [s]")
+    force.set_title(f"{motion.description}, hold {hold.label}")
+    force.legend(loc="lower left")
+    for axis in (force, torque):
+        axis.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(output / "fast_push.png", dpi=120)
+    plt.close(fig)
+    print(f"figures: {output}/impedance.png, {output}/fast_push.png\n")
+
+
+def main() -> int:
+    """Print every table, draw the figures, and judge the targets."""
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--delay", type=int, default=1, help="command delay, samples (1 ms)")
+    parser.add_argument("--output", type=Path, default=Path("out/zero_force"), help="figures")
+    args = parser.parse_args()
+    if args.delay < 0:
+        parser.error("--delay must be >= 0")
+    params = rfsea_core.ActuatorParams()
+    felt = interaction_table(params, args.delay)
+    worst_peak = couplings_table(params, args.delay)
+    designs = design_table(params, args.delay)
+    plots(params, args.delay, args.output)
+
+    spring_m = float(np.median([f.mass for f in felt["spring"]]))
+    spring_b = float(np.median([f.damping for f in felt["spring"]]))
+    estimate_m = float(np.median([f.mass for f in felt["estimate"]]))
+    estimate_b = float(np.median([f.damping for f in felt["estimate"]]))
+    limit = rfsea_core.make_controller("spring", params).settings.torque_limit
+    peak_torque = max(f.peak_torque for fits in felt.values() for f in fits)
+    print("Targets (medians over the motions)")
+    print(
+        f"  spring: {spring_m:.1f} kg <= 40, {spring_b:.0f} N s/m <= 260: "
+        + verdict(spring_m <= 40 and spring_b <= 260, "spring loop <= 40 kg, <= 260 N s/m")
+    )
+    print(
+        f"  estimate / spring: mass {estimate_m / spring_m:.2f}, "
+        f"damping {estimate_b / spring_b:.2f} <= 0.5: "
+        + verdict(
+            estimate_m <= 0.5 * spring_m and estimate_b <= 0.5 * spring_b,
+            "estimate loop <= half of the spring loop",
+        )
+    )
+    print(
+        f"  peak torque {peak_torque:.4f} N m <= {limit:.3f}: "
+        + verdict(peak_torque <= limit + 1e-12, "torque within the limit")
+    )
+    print(
+        f"  largest interaction peak {worst_peak:.1f} N < {HAND_FORCE_LIMIT_N:g} N (ISO/TS 15066): "
+        + verdict(worst_peak < HAND_FORCE_LIMIT_N, "interaction peaks below 140 N")
+    )
+    for label in ("spring", "estimate"):
+        unstable = designs[label].unstable
+        print(
+            f"  {label}: stable for every coupling, plant error and delay: "
+            + verdict(not unstable, f"{label} loop stable in every case")
+        )
+    print("targets not met: " + ("; ".join(UNMET) if UNMET else "none"))
+    return 1 if UNMET else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
