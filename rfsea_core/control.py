@@ -27,14 +27,24 @@ torque the drive applied, so saturation winds nothing up.
 
 - ``mode="spring"`` (the thesis): F_ref = 0 on the measured Ks x_s.  A person
   then feels the load's own Ml, Bl (eq. 12 with x_s = 0).
-- ``mode="estimate"``: F_ref = -k w d_l^, with d_l^ the Kalman observer's
-  external-force estimate, and the inner loop on the observer's spring
-  deformation and rate (quantization-free).  From eq. (12), F_s = -k d_l
-  gives (Ml s + Bl) v_l = (1 + k) d_l: the load's impedance divided by 1 + k.
-  ``w`` (0..1) is the estimate's share: it falls to 0 within
-  ``fallback_s`` when the estimate is not to be trusted (a rejected sample, a
-  restart, its std above ``trust_std_n``), leaving the spring loop, and comes
-  back over ``recover_s`` once it is sound again.
+- ``mode="estimate"``: the same inner loop with F_ref = -w r^, where
+  r^ = gm (Ml x_l'' + Ms x_s'') + gb (Bl x_l' + Bs x_s') is the load force
+  observer's estimate of d_l - Ks x_s (eqs. 24-26 without the Ks x_s term):
+  the gap between the external force and the spring force that Sec. 5.2 of
+  the thesis measures.  With the spring pushing by that much, eq. (12) leaves
+  the hand (1 - gm) Ml and (1 - gb) Bl.  ``w`` (0..1) is the estimate's
+  share: it falls to 0 within ``fallback_s`` when the estimate is not to be
+  trusted (a refused reading, a spring-force jump no spring makes, a long gap,
+  a reaction beyond ``reaction_limit_n``), leaving exactly the spring loop,
+  and comes back over ``recover_s``.
+
+Why not the Kalman estimate: it uses the motor torque, which reaches the load
+through ~395 kg of reflected inertia; fed back, a 1 % torque-constant error or
+a 30 % error in Ks made the loop unstable (``scripts/benchmark_zero_force.py``
+history, issue 8 note).  The reaction estimate needs no torque and no Ks.
+The felt mass is harder to take away than the damping: the spring can push
+the load only as fast as the inner loop tracks, and a stiff grip with little
+damping on the lighter load then goes unstable (see the benchmark).
 
 Every step is one discrete state-space update of the inner loop (exact ZOH of
 the continuous filters over the actual sample interval), the same matrices
@@ -52,9 +62,8 @@ from numpy.typing import NDArray
 
 from .command_guard import DriveLimits
 from .errors import ParameterError, SampleRejected
-from .kalman import KalmanObserver, kalman_observer
 from .model import zoh
-from .observers import check_sample
+from .observers import LinearObserver, check_sample, load_force_observer
 from .params import ActuatorParams
 from .validation import check_interval, is_real
 
@@ -91,14 +100,15 @@ class ControllerSettings:
         Derivative gain kd on the spring-force rate, s.
     rate_cutoff_hz : float
         Cut-off of the filtered derivative of the measured spring force
-        (``spring`` mode; ``estimate`` takes the observer's rate), Hz.
-    estimate_gain : float
-        k of F_ref = -k d_l^ (``estimate`` mode): the load's felt impedance is
-        divided by 1 + k.
-    force_bandwidth_hz : float
-        The Kalman observer's force bandwidth (``estimate`` mode), Hz.
-    trust_std_n : float
-        The estimate counts as sound while its std is at most this, N.
+        Hz.
+    mass_compensation : float
+        gm: the share of the load's inertia the spring takes over (``estimate``).
+    damping_compensation : float
+        gb: the share of the load's damping the spring takes over (``estimate``).
+    reaction_cutoff_hz : float
+        Q-filter cut-off of the reaction estimate, Hz.
+    reaction_limit_n : float
+        A reaction estimate beyond this is not trusted, N.
     fallback_s : float
         Time for the estimate's share to fall from 1 to 0 when it is not trusted, s.
     recover_s : float
@@ -111,20 +121,25 @@ class ControllerSettings:
         min(torque_limit, current_limit * Kt) with Table 1's torque constant).
     reset_after_s : float
         A stamp gap longer than this restarts the controller, s.
+    spring_step_limit_n : float
+        A spring-force change larger than this per nominal interval is a
+        corrupt reading: refused, N.
     """
 
     dob_cutoff_hz: float = 40.0
     force_gain: float = 5.0
     force_rate_gain: float = 0.02
-    rate_cutoff_hz: float = 100.0
-    estimate_gain: float = 1.5
-    force_bandwidth_hz: float = 20.0
-    trust_std_n: float = 3.0
+    rate_cutoff_hz: float = 60.0
+    mass_compensation: float = 0.2
+    damping_compensation: float = 0.55
+    reaction_cutoff_hz: float = 40.0
+    reaction_limit_n: float = 200.0
     fallback_s: float = 0.02
     recover_s: float = 0.2
     engage_s: float = 0.05
     torque_limit: float = 0.068
     reset_after_s: float = 0.25
+    spring_step_limit_n: float = 30.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -141,15 +156,27 @@ class ControllerSettings:
         return asdict(self)
 
 
-_MAY_BE_ZERO = frozenset({"force_gain", "force_rate_gain", "estimate_gain", "engage_s"})
+_MAY_BE_ZERO = frozenset(
+    {"force_gain", "force_rate_gain", "mass_compensation", "damping_compensation", "engage_s"}
+)
 
-#: Per-mode defaults: the spring loop keeps a light PD on the quantized Ks x_s (its
-#: derivative amplifies the 1.4 N quantum); the estimate loop's inner PD runs on
-#: the observer's quantization-free spring estimate and can be stiff.  Chosen with
-#: ``scripts/benchmark_zero_force.py`` (see the README's table).
+#: Per-mode defaults, chosen with ``scripts/benchmark_zero_force.py``: the spring loop keeps a
+#: light PD on the quantized Ks x_s (its derivative amplifies the 1.4 N quantum); the estimate
+#: loop needs a stiff inner loop to stay stable with every grip and plant error, at the price
+#: of torque chatter from that quantum.
 MODE_DEFAULTS: dict[str, dict[str, float]] = {
-    "spring": {"dob_cutoff_hz": 40.0, "force_gain": 5.0, "force_rate_gain": 0.02},
-    "estimate": {"dob_cutoff_hz": 60.0, "force_gain": 40.0, "force_rate_gain": 0.2},
+    "spring": {
+        "dob_cutoff_hz": 40.0,
+        "force_gain": 5.0,
+        "force_rate_gain": 0.02,
+        "rate_cutoff_hz": 100.0,
+    },
+    "estimate": {
+        "dob_cutoff_hz": 40.0,
+        "force_gain": 60.0,
+        "force_rate_gain": 0.3,
+        "rate_cutoff_hz": 60.0,
+    },
 }
 
 #: Setting docs for the node's ``--help`` and parameter descriptions.
@@ -158,14 +185,16 @@ SETTING_DOCS = {
     "force_gain": "proportional gain on the spring-force error, N/N",
     "force_rate_gain": "derivative gain on the spring-force rate, s",
     "rate_cutoff_hz": "spring mode: cut-off of the spring-force derivative, Hz",
-    "estimate_gain": "estimate mode: k of F_ref = -k d_l (felt impedance / (1 + k))",
-    "force_bandwidth_hz": "estimate mode: the Kalman observer's force bandwidth, Hz",
-    "trust_std_n": "estimate mode: fall back to the spring loop above this std, N",
+    "mass_compensation": "estimate mode: share of the load's inertia the spring takes over",
+    "damping_compensation": "estimate mode: share of the load's damping the spring takes over",
+    "reaction_cutoff_hz": "estimate mode: Q-filter cut-off of the reaction estimate, Hz",
+    "reaction_limit_n": "estimate mode: a reaction estimate beyond this is not trusted, N",
     "fallback_s": "estimate mode: time to hand over to the spring loop, s",
     "recover_s": "estimate mode: time to hand back to the estimate loop, s",
     "engage_s": "bumpless start: ramp from the applied torque over this time, s",
     "torque_limit": "largest torque returned, N m",
     "reset_after_s": "a sample gap longer than this restarts the controller, s",
+    "spring_step_limit_n": "a spring-force jump larger than this per 1 ms is a corrupt reading, N",
 }
 
 
@@ -259,8 +288,8 @@ class ControllerStatus(NamedTuple):
     mode: str
     estimate_share: float  # weight of the estimate loop, 0..1 (0 in spring mode)
     trusted: bool  # the estimate was sound at the last sample (spring mode: True)
-    external_force: float  # the observer's estimate, N (NaN in spring mode)
-    estimate_std: float  # its std, N (NaN in spring mode)
+    reaction: float  # the weighted load-reaction estimate r^, N (NaN in spring mode)
+    reference: float  # the spring-force reference of the last sample, N
     fallbacks: int  # times the estimate loop handed over to the spring loop
     rejected: int  # samples not used (non-finite, absurd, stamps not increasing, gated)
     saturated: int  # samples whose torque was clipped at the limit
@@ -285,12 +314,10 @@ class ZeroForceController:
         self.dt = float(dt)
         self.mode = check_mode(mode)
         self.settings = settings
-        self.observer: KalmanObserver | None = None
+        self.observer: LinearObserver | None = None
         if mode == "estimate":
-            self.observer = kalman_observer(
-                params, dt=dt, force_bandwidth_hz=settings.force_bandwidth_hz
-            )
-        self.loop = inner_loop(params, settings, filtered_rate=(mode == "spring"))
+            self.observer = reaction_observer(params, settings, dt)
+        self.loop = inner_loop(params, settings, filtered_rate=True)
         self._nominal_ns = int(round(self.dt * 1e9))
         self._reset_after_ns = int(round(settings.reset_after_s * 1e9))
         self._discrete: dict[int, tuple[Matrix, Matrix]] = {}
@@ -302,6 +329,8 @@ class ZeroForceController:
         """Forget all samples; the next one (re)starts the controller with a bumpless ramp."""
         self._x: Matrix | None = None
         self._last_ns: int | None = None
+        self._last_spring_force: float | None = None
+        self._reference_n = 0.0
         self._output = 0.0
         self._ramp = 0.0
         self._share = 0.0
@@ -327,7 +356,7 @@ class ZeroForceController:
             self._share,
             self._trusted,
             math.nan if obs is None else obs.estimate,
-            math.nan if obs is None else obs.estimate_std,
+            self._reference_n,
             self.fallbacks,
             self.rejected,
             self.saturated,
@@ -376,9 +405,21 @@ class ZeroForceController:
                 if interval_ns > self._reset_after_ns:
                     self._x = None
             self._last_ns = stamp_ns
-        spring_force, spring_rate, reference = self._loop_inputs(
-            motor_angle, spring_deformation, stamp_ns, applied, interval_ns
-        )
+        spring_force = self.params.spring_stiffness * spring_deformation
+        last = self._last_spring_force
+        limit_n = self.settings.spring_step_limit_n * max(1.0, interval_ns / self._nominal_ns)
+        if self._x is not None and last is not None and abs(spring_force - last) > limit_n:
+            # no spring moves that fast: a corrupt reading (the next sane one is used)
+            self.rejected += 1
+            if self._trusted and self.observer is not None:
+                self.fallbacks += 1
+            self._trusted = self.mode == "spring"
+            self._share = 0.0
+            return self._output
+        self._last_spring_force = spring_force
+        reference = self._reference(motor_angle, spring_deformation, stamp_ns, applied, interval_ns)
+        self._reference_n = reference
+        spring_rate = 0.0  # the inner loop differentiates the measured spring force itself
         w = np.array(
             [spring_force, spring_rate, -self.params.transmission_ratio * applied, reference]
         )
@@ -403,32 +444,27 @@ class ZeroForceController:
         if abs(torque) > limit:
             self.saturated += 1
             torque = math.copysign(limit, torque)
-        if self.observer is not None:
-            self.observer.amend_torque(torque)
         self._output = torque
         return torque
 
-    def _loop_inputs(
+    def _reference(
         self,
         motor_angle: float,
         spring_deformation: float,
         stamp_ns: int | None,
         applied: float,
         interval_ns: int,
-    ) -> tuple[float, float, float]:
-        """(spring force, its rate, force reference) for the inner loop at this sample."""
-        ks = self.params.spring_stiffness
+    ) -> float:
+        """The spring-force reference at this sample: 0, or minus the weighted reaction."""
         obs = self.observer
         if obs is None:
-            return ks * spring_deformation, 0.0, 0.0
-        obs.amend_torque(applied)
+            return 0.0
         try:
-            obs.update(motor_angle, spring_deformation, applied, stamp_ns)
-            usable = True
+            reaction = obs.update(motor_angle, spring_deformation, applied, stamp_ns)
+            usable = interval_ns <= self._reset_after_ns
         except SampleRejected:
-            usable = False
-        std = obs.estimate_std
-        trusted = usable and std <= self.settings.trust_std_n  # NaN compares False
+            reaction, usable = math.nan, False
+        trusted = usable and abs(reaction) <= self.settings.reaction_limit_n  # NaN: False
         if self._trusted and not trusted:
             self.fallbacks += 1
         self._trusted = trusted
@@ -437,9 +473,37 @@ class ZeroForceController:
             self._share = min(1.0, self._share + step / self.settings.recover_s)
         else:
             self._share = max(0.0, self._share - step / self.settings.fallback_s)
-        deformation, rate = obs.spring
-        reference = -self.settings.estimate_gain * self._share * obs.estimate
-        return ks * deformation, ks * rate, reference
+        if self._share == 0.0 or not math.isfinite(reaction):
+            return 0.0
+        return -self._share * reaction
+
+
+def reaction_observer(
+    params: ActuatorParams, settings: ControllerSettings, dt: float
+) -> LinearObserver:
+    """The weighted load reaction the estimate loop feeds forward (the module docstring).
+
+    The load force observer of eqs. (24)-(26) without its Ks x_s term, its
+    inertial terms scaled by ``mass_compensation`` and its damping terms by
+    ``damping_compensation``: Q(s) [gm (Ml x_l'' + Ms x_s'') + gb (Bl x_l' + Bs x_s')].
+    """
+    tiny = 1e-12  # ActuatorParams wants positive masses; 1e-12 of them is nothing
+    gm = max(settings.mass_compensation, tiny)
+    gb = max(settings.damping_compensation, tiny)
+    weighted = replace(
+        params,
+        load_mass=gm * params.load_mass,
+        spring_mass=gm * params.spring_mass,
+        load_damping=gb * params.load_damping,
+        spring_damping=gb * params.spring_damping,
+    )
+    return load_force_observer(
+        weighted,
+        dt,
+        cutoff_hz=settings.reaction_cutoff_hz,
+        spring_force=False,
+        reset_after_s=settings.reset_after_s,
+    )
 
 
 def make_controller(

@@ -31,7 +31,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from .control import ZeroForceController
 from .errors import InputError
-from .kalman import FORCE
 from .model import continuous_state_space, zoh
 from .params import ActuatorParams
 from .plant import quantize
@@ -292,7 +291,7 @@ def closed_loop(
     inner = controller.loop
     ac, bc = controller.discrete(int(round(dt * 1e9)))
     obs = controller.observer
-    n_obs = 0 if obs is None else obs.design.n_states
+    n_obs = 0 if obs is None else obs.discretization().A.shape[0]
     n_ctrl = ac.shape[0]
     n_hist = delay_samples + 1
     i_ctrl, i_obs = 4, 4 + n_ctrl
@@ -301,26 +300,20 @@ def closed_loop(
     n = controller.params.transmission_ratio
     last = i_hist + delay_samples  # the torque commanded for [k-1, k]
     taps = np.zeros((4, total))  # the inner loop's inputs as rows over the state
+    taps[0, 1] = controller.params.spring_stiffness  # the measured spring force
     taps[2, last] = -n
-    observer_rows = np.zeros((n_obs, total))
-    if obs is None:
-        taps[0, 1] = controller.params.spring_stiffness
-    else:
-        design = obs.design
-        scales = design.scales
-        transition, input_column = design.discrete_input(dt)
-        gain = obs.steady.gain
-        pick = np.zeros((2, n_obs))
-        pick[0, 0] = pick[1, 1] = 1.0
-        correct = np.eye(n_obs) - gain @ pick
-        observer_rows[:, i_obs:i_hist] = correct @ transition
-        observer_rows[:, last] += (correct @ input_column)[:, 0]
-        observer_rows[:, 0] += gain[:, 0] * scales[0]
-        observer_rows[:, 1] += gain[:, 1] * scales[1]
-        ks = controller.params.spring_stiffness
-        taps[0] = observer_rows[1] / scales[1] * ks
-        taps[1] = observer_rows[3] / scales[3] * ks
-        taps[3] = -controller.settings.estimate_gain * observer_rows[FORCE] / scales[FORCE]
+    observer_rows = np.zeros((n_obs, total))  # the observer's next state
+    if obs is not None:
+        # a fixed filter: estimate C z + D w and next state A z + B w, w = [theta_m, x_s, ., .]
+        d = obs.discretization()
+        observer_rows[:, i_obs:i_hist] = d.A
+        observer_rows[:, 0] += d.B[:, 0]
+        observer_rows[:, 1] += d.B[:, 1]
+        reaction = np.zeros(total)
+        reaction[i_obs:i_hist] = d.C
+        reaction[0] += d.D[0]
+        reaction[1] += d.D[1]
+        taps[3] = -reaction  # the reference: minus the weighted reaction, full share
     command = -(inner.C[0] @ np.eye(n_ctrl, total, i_ctrl) + inner.D[0] @ taps) / n
     big_a = np.zeros((total, total))
     big_b = np.zeros((total, 3))

@@ -406,6 +406,10 @@ class LinearObserver(BatchOfStream):
         self._rows_by_key[self.grid.nominal_key] = self._nominal_rows
         self.reset()
 
+    def discretization(self, interval_s: float | None = None) -> Discretization:
+        """The filter's matrices over ``interval_s`` (default the nominal interval)."""
+        return self._nominal if interval_s is None else self._discretize(interval_s)
+
     @property
     def estimate_std(self) -> float:
         """Standard deviation of the last estimate: unknown (NaN) for a fixed filter."""
@@ -516,6 +520,7 @@ def load_force_observer(
     cutoff_hz: float = 50.0,
     neglect_spring_motion: bool = False,
     reset_after_s: float = 0.25,
+    spring_force: bool = True,
 ) -> LinearObserver:
     """Load force observer of eq. (25) with the sign convention of eq. (12).
 
@@ -532,6 +537,12 @@ def load_force_observer(
     at low frequency, where the force is, and moves Q's corner by under 1 %
     at 1 kHz).  The positions are samples of smooth signals, for which the
     trapezoidal rule is the fitting assumption.  The motor torque is not used.
+
+    ``spring_force=False`` leaves out the Ks x_s term: the estimate is then
+    d_l - Ks x_s filtered, the load's (and spring part's) own reaction
+    Ml x_l'' + Bl x_l' + Ms x_s'' + Bs x_s' -- the gap between the external
+    and the spring force the thesis measures (Sec. 5.2); the zero-force
+    estimate loop feeds it forward.
     """
     if not (isinstance(cutoff_hz, (int, float)) and 0.0 < cutoff_hz and math.isfinite(cutoff_hz)):
         raise ParameterError(f"parameter 'cutoff_hz' must be a frequency > 0 Hz, got {cutoff_hz!r}")
@@ -550,7 +561,11 @@ def load_force_observer(
     numerators = np.array(
         [
             [p.load_mass / n, p.load_damping / n, 0.0],
-            [p.load_mass + spring_mass, p.load_damping + spring_damping, p.spring_stiffness],
+            [
+                p.load_mass + spring_mass,
+                p.load_damping + spring_damping,
+                p.spring_stiffness if spring_force else 0.0,
+            ],
         ]
     )
     # Both channels share Q's denominator s^2 + 2 wc s + wc^2: one observable-canonical
@@ -581,4 +596,6 @@ def load_force_observer(
         return Discretization(a_d, b_d, c_d, d_d)
 
     name = "lfo_thesis" if neglect_spring_motion else "lfo"
+    if not spring_force:
+        name += "_reaction"
     return LinearObserver(discretize, dt, name=name, reset_after_s=reset_after_s)

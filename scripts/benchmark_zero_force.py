@@ -65,7 +65,7 @@ def interaction_table(
     hold = ia.HandCoupling(2000.0, 50.0)
     print(f"What the hand feels, hold {hold.label}, command delay {delay} ms")
     header = f"{'motion':<18}{'case':<10}{'m kg':>8}{'b N s/m':>9}{'F rms':>8}{'F peak':>8}"
-    header += f"{'tau peak':>10}{'clipped':>9}"
+    header += f"{'tau peak':>10}{'jitter':>8}{'clipped':>9}"
     print(header)
     print("-" * len(header))
     found: dict[str, list[ia.ApparentImpedance]] = {}
@@ -75,12 +75,46 @@ def interaction_table(
             fit = ia.apparent_impedance(result)
             found.setdefault(label, []).append(fit)
             clipped = float(np.mean(result.saturated))
+            jitter = float(np.std(np.diff(result.motor_torque)))
             print(
                 f"{motion.name:<18}{label:<10}{fit.mass:>8.1f}{fit.damping:>9.1f}"
-                f"{fit.rms_force:>8.2f}{fit.peak_force:>8.2f}{fit.peak_torque:>10.4f}{clipped:>9.1%}"
+                f"{fit.rms_force:>8.2f}{fit.peak_force:>8.2f}{fit.peak_torque:>10.4f}"
+                f"{jitter:>8.4f}{clipped:>9.1%}"
             )
-    print()
+    print("(jitter: std of the torque's sample-to-sample change, N m)\n")
     return found
+
+
+def resolution_table(params: rfsea_core.ActuatorParams, delay: int) -> None:
+    """The estimate loop's felt impedance and torque jitter against the spring encoder's quantum."""
+    import dataclasses
+
+    hold = ia.HandCoupling(2000.0, 50.0)
+    motion = ia.hand_motion("slow_oscillation")
+    print(f"Estimate loop against the spring encoder's resolution ({motion.name}, {hold.label})")
+    print(f"{'spring quantum':<34}{'m kg':>8}{'b N s/m':>9}{'jitter N m':>12}{'clipped':>9}")
+    quantum = params.spring_deformation_quantum
+    cases = [
+        (f"{quantum:.3g} m (thesis Sec. 4.3, 1.41 N)", params, True),
+        (
+            f"{quantum / 10:.3g} m (the hardware text, 0.14 N)",
+            dataclasses.replace(params, spring_deformation_quantum=quantum / 10),
+            True,
+        ),
+        ("exact readings", params, False),
+    ]
+    for label, plant, quantized in cases:
+        controller = rfsea_core.make_controller("estimate", params)
+        result = ia.simulate_interaction(
+            plant, controller, motion, hold, delay_samples=delay, quantize_encoders=quantized
+        )
+        fit = ia.apparent_impedance(result)
+        jitter = float(np.std(np.diff(result.motor_torque)))
+        print(
+            f"{label:<34}{fit.mass:>8.1f}{fit.damping:>9.1f}{jitter:>12.4f}"
+            f"{np.mean(result.saturated):>9.1%}"
+        )
+    print()
 
 
 def couplings_table(params: rfsea_core.ActuatorParams, delay: int) -> float:
@@ -199,6 +233,7 @@ def main() -> int:
         parser.error("--delay must be >= 0")
     params = rfsea_core.ActuatorParams()
     felt = interaction_table(params, args.delay)
+    resolution_table(params, args.delay)
     worst_peak = couplings_table(params, args.delay)
     designs = design_table(params, args.delay)
     plots(params, args.delay, args.output)
@@ -215,11 +250,13 @@ def main() -> int:
         + verdict(spring_m <= 40 and spring_b <= 260, "spring loop <= 40 kg, <= 260 N s/m")
     )
     print(
-        f"  estimate / spring: mass {estimate_m / spring_m:.2f}, "
-        f"damping {estimate_b / spring_b:.2f} <= 0.5: "
+        f"  estimate / spring, mass: {estimate_m / spring_m:.2f} <= 0.5: "
+        + verdict(estimate_m <= 0.5 * spring_m, "estimate loop's mass <= half of the spring loop's")
+    )
+    print(
+        f"  estimate / spring, damping: {estimate_b / spring_b:.2f} <= 0.5: "
         + verdict(
-            estimate_m <= 0.5 * spring_m and estimate_b <= 0.5 * spring_b,
-            "estimate loop <= half of the spring loop",
+            estimate_b <= 0.5 * spring_b, "estimate loop's damping <= half of the spring loop's"
         )
     )
     print(

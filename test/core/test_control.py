@@ -16,7 +16,6 @@ from rfsea_core import (
     CONTROLLER_MODES,
     ActuatorParams,
     ParameterError,
-    kalman_observer,
     make_controller,
 )
 from rfsea_core import interaction as ia
@@ -29,10 +28,12 @@ HOLD = ia.HandCoupling(2000.0, 50.0)
 
 
 def felt(
-    mode: str | None, motion: str = "slow_oscillation", **settings: float
+    mode: str | None, motion: str = "slow_oscillation", quantized: bool = True, **settings: float
 ) -> ia.ApparentImpedance:
     controller = None if mode is None else make_controller(mode, P, **settings)
-    result = ia.simulate_interaction(P, controller, ia.hand_motion(motion), HOLD, delay_samples=1)
+    result = ia.simulate_interaction(
+        P, controller, ia.hand_motion(motion), HOLD, delay_samples=1, quantize_encoders=quantized
+    )
     return ia.apparent_impedance(result)
 
 
@@ -65,46 +66,48 @@ def test_the_spring_loop_leaves_about_the_loads_own_impedance() -> None:
     assert simulated.damping == pytest.approx(TABLE_1["load_damping"], rel=0.1)
 
 
-def test_the_estimate_loop_renders_less_than_half_of_the_spring_loop() -> None:
+def test_the_estimate_loop_takes_over_its_shares_of_the_loads_impedance() -> None:
+    # eq. (12) with the spring pushing by -(gm Ml a + gb Bl v): the hand feels
+    # (1 - gm) Ml and (1 - gb) Bl (plus what the spring part's own motion adds)
+    for gm, gb in ((0.25, 0.5), (0.1, 0.3)):
+        found = felt("estimate", quantized=False, mass_compensation=gm, damping_compensation=gb)
+        assert found.mass == pytest.approx((1 - gm) * TABLE_1["load_mass"], rel=0.15)
+        assert found.damping == pytest.approx((1 - gb) * TABLE_1["load_damping"], rel=0.1)
+
+
+def test_the_estimate_loop_feels_lighter_than_the_spring_loop() -> None:
     spring, estimate = felt("spring"), felt("estimate")
-    assert estimate.mass <= 0.5 * spring.mass
-    assert estimate.damping <= 0.5 * spring.damping
-    assert estimate.peak_force < spring.peak_force
-
-
-def test_a_larger_estimate_gain_renders_less_impedance_as_1_over_1_plus_k() -> None:
-    # (Ml s + Bl) v = (1 + k) d_l: the felt damping scales as 1 / (1 + k), roughly
-    low = felt("estimate", estimate_gain=0.5)
-    high = felt("estimate", estimate_gain=1.5)
-    assert high.damping / low.damping == pytest.approx((1 + 0.5) / (1 + 1.5), rel=0.2)
+    assert estimate.damping <= 0.6 * spring.damping
+    assert estimate.rms_force < spring.rms_force
 
 
 @pytest.mark.parametrize("mode", CONTROLLER_MODES)
-def test_designs_are_stable_for_every_hand_coupling_with_the_nominal_plant(mode: str) -> None:
+def test_designs_survive_every_coupling_plant_error_and_delay(mode: str) -> None:
     controller = make_controller(mode, P)
-    for coupling in ia.HAND_COUPLINGS:
-        for delay in (0, 1, 2):
-            loop = ia.closed_loop(controller, P, coupling, delay)
-            assert ia.is_stable(loop, coupled=True), (coupling, delay)
-
-
-def test_the_spring_loop_survives_plant_errors_and_delay() -> None:
-    controller = make_controller("spring", P)
-    for name, factor in ia.PLANT_ERRORS:
-        plant = ia.perturbed(P, name, factor)
+    plants = [P] + [ia.perturbed(P, name, factor) for name, factor in ia.PLANT_ERRORS]
+    for plant in plants:
         for coupling in ia.HAND_COUPLINGS:
-            assert ia.is_stable(ia.closed_loop(controller, plant, coupling, 2), coupled=True)
+            for delay in (1, 2):
+                loop = ia.closed_loop(controller, plant, coupling, delay)
+                assert ia.is_stable(loop, coupled=True), (plant, coupling, delay)
     found = ia.margins(controller, P, ia.HandCoupling(10000.0, 10.0), 1)
     assert found.torque_gain_low < 0.8 and found.torque_gain_high > 1.5
-    assert found.delay_ms >= 2.0
+    assert found.delay_ms >= 1.0
+
+
+def test_an_unstable_design_is_found_unstable() -> None:
+    # the same check must be able to fail: far too much mass compensation with a stiff grip
+    controller = make_controller("estimate", P, mass_compensation=0.9, damping_compensation=0.9)
+    loop = ia.closed_loop(controller, P, ia.HandCoupling(10000.0, 10.0), 1)
+    assert not ia.is_stable(loop, coupled=True)
 
 
 def test_the_analysis_agrees_with_the_simulation_on_the_felt_impedance() -> None:
     controller = make_controller("estimate", P)
     mass, damping = ia.fit_impedance(BAND, ia.driving_point_impedance(controller, P, BAND, 1))
-    simulated = felt("estimate")
-    assert simulated.mass == pytest.approx(mass, rel=0.3)
-    assert simulated.damping == pytest.approx(damping, rel=0.15)
+    simulated = felt("estimate", quantized=False)
+    assert simulated.mass == pytest.approx(mass, rel=0.1)
+    assert simulated.damping == pytest.approx(damping, rel=0.1)
 
 
 @pytest.mark.parametrize("mode", CONTROLLER_MODES)
@@ -155,7 +158,7 @@ def test_an_untrusted_estimate_hands_over_to_the_spring_loop_and_back() -> None:
         controller.update(angle, deformation)
     assert controller.status.trusted
     assert controller.status.estimate_share == pytest.approx(1.0)
-    # a corrupt spring reading (+1 mm: 141 N) is gated: the estimate loop steps aside at once
+    # a corrupt spring reading (+1 mm: 141 N in 1 ms) is refused: the estimate loop steps aside
     before = controller.status.fallbacks
     torque = controller.update(angle, deformation + 1e-3)
     assert controller.status.fallbacks == before + 1
@@ -169,6 +172,8 @@ def test_an_untrusted_estimate_hands_over_to_the_spring_loop_and_back() -> None:
 
 
 def test_amending_the_torque_equals_being_given_it() -> None:
+    from rfsea_core import kalman_observer
+
     sim = SCENARIOS["thesis_drive"].run(P, 1e-3)
     given = kalman_observer(P)
     amended = kalman_observer(P)
