@@ -51,6 +51,7 @@ setup(
             "torque_profile = rfsea_ros.nodes.torque_profile:main",
             "stage = rfsea_ros.nodes.stage:main",
             "bag_player = rfsea_ros.nodes.bag_player:main",
+            "zero_force_controller = rfsea_ros.nodes.zero_force_controller:main",
         ],
     },
 )

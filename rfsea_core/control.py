@@ -127,11 +127,11 @@ class ControllerSettings:
     """
 
     dob_cutoff_hz: float = 40.0
-    force_gain: float = 5.0
+    force_gain: float = 10.0
     force_rate_gain: float = 0.02
-    rate_cutoff_hz: float = 60.0
+    rate_cutoff_hz: float = 100.0
     mass_compensation: float = 0.2
-    damping_compensation: float = 0.55
+    damping_compensation: float = 0.5
     reaction_cutoff_hz: float = 40.0
     reaction_limit_n: float = 200.0
     fallback_s: float = 0.02
@@ -167,15 +167,15 @@ _MAY_BE_ZERO = frozenset(
 MODE_DEFAULTS: dict[str, dict[str, float]] = {
     "spring": {
         "dob_cutoff_hz": 40.0,
-        "force_gain": 5.0,
+        "force_gain": 10.0,
         "force_rate_gain": 0.02,
         "rate_cutoff_hz": 100.0,
     },
     "estimate": {
         "dob_cutoff_hz": 40.0,
-        "force_gain": 60.0,
-        "force_rate_gain": 0.3,
-        "rate_cutoff_hz": 60.0,
+        "force_gain": 40.0,
+        "force_rate_gain": 0.2,
+        "rate_cutoff_hz": 100.0,
     },
 }
 

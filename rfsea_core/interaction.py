@@ -494,7 +494,7 @@ def design_summary(
     label: str,
     controller: ZeroForceController | None,
     params: ActuatorParams,
-    delays: Sequence[int] = (1, 2),
+    delays: Sequence[int] = (2, 3),
 ) -> DesignSummary:
     """Felt impedance, passivity, poles and margins of a design, and where it is unstable.
 

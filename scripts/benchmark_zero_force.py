@@ -11,10 +11,12 @@ the motor off, the thesis's ``spring`` loop and the ``estimate`` loop:
 2. the linear design figures on the full RFSEA model: felt impedance over
    0.1-1.5 Hz, where Re Z < 0 starts, the least damped pole with the stiffest
    grip, torque-gain and delay margins, and every case (coupling x plant error
-   of +-30 % in Ml, Bl, Ks x command delay of 1-2 ms) that is unstable.
+   of +-30 % in Ml, Bl, Ks x the command delay and one sample more) that is unstable.
 
-The command delay is 1 sample (what the one-process graph adds) unless
-``--delay`` says otherwise.  Figures go to ``--output`` (default
+The command delay is 2 samples, the separate-process graph's loop delay
+measured by ``scripts/measure_loop_delay.py`` (2 ms in 94 % of the commands,
+3 ms in 4 %), unless ``--delay`` says otherwise; stability is checked at that
+delay and one more.  Figures go to ``--output`` (default
 ``out/zero_force``).  Every target is marked met or NOT met; the exit status
 is 1 if any is not met.
 
@@ -226,7 +228,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--delay", type=int, default=1, help="command delay, samples (1 ms)")
+    parser.add_argument(
+        "--delay",
+        type=int,
+        default=2,
+        help="command delay, samples (1 ms; the live graph's, scripts/measure_loop_delay.py)",
+    )
     parser.add_argument("--output", type=Path, default=Path("out/zero_force"), help="figures")
     args = parser.parse_args()
     if args.delay < 0:

@@ -6,6 +6,7 @@
 - :mod:`~rfsea_ros.nodes.sim_plant`: the simulated 2-DOF stage, looking like hardware.
 - :mod:`~rfsea_ros.nodes.force_estimator`: the external force on each axis, live.
 - :mod:`~rfsea_ros.nodes.torque_profile`: a scripted motor-torque command.
+- :mod:`~rfsea_ros.nodes.zero_force_controller`: zero-force control, enabled by a service.
 - :mod:`~rfsea_ros.nodes.bag_player`: a recorded bag played into the graph, with /clock.
 - :mod:`~rfsea_ros.nodes.stage`: the whole simulated stage in one process, with a live view.
 """
@@ -24,9 +25,25 @@ def parameter_names() -> frozenset[str]:
     """
     from ..contract import AXES
     from ..ros.parameters import axis_parameter_names
-    from . import actuator_driver, bag_player, force_estimator, sim_plant, stage, torque_profile
+    from . import (
+        actuator_driver,
+        bag_player,
+        force_estimator,
+        sim_plant,
+        stage,
+        torque_profile,
+        zero_force_controller,
+    )
 
-    modules = (actuator_driver, bag_player, force_estimator, sim_plant, stage, torque_profile)
+    modules = (
+        actuator_driver,
+        bag_player,
+        force_estimator,
+        sim_plant,
+        stage,
+        torque_profile,
+        zero_force_controller,
+    )
     names = {setting.name for module in modules for setting in module.SETTINGS}
     names.update(name for axis in AXES for name in axis_parameter_names(axis))
     return frozenset(names)

@@ -32,7 +32,7 @@ def felt(
 ) -> ia.ApparentImpedance:
     controller = None if mode is None else make_controller(mode, P, **settings)
     result = ia.simulate_interaction(
-        P, controller, ia.hand_motion(motion), HOLD, delay_samples=1, quantize_encoders=quantized
+        P, controller, ia.hand_motion(motion), HOLD, delay_samples=2, quantize_encoders=quantized
     )
     return ia.apparent_impedance(result)
 
@@ -57,7 +57,7 @@ def test_the_motor_off_is_passive_everywhere() -> None:
 def test_the_spring_loop_leaves_about_the_loads_own_impedance() -> None:
     # eq. (12) with x_s = 0: d_l = Ml a_l + Bl v_l
     mass, damping = ia.fit_impedance(
-        BAND, ia.driving_point_impedance(make_controller("spring", P), P, BAND, 1)
+        BAND, ia.driving_point_impedance(make_controller("spring", P), P, BAND, 2)
     )
     assert mass == pytest.approx(TABLE_1["load_mass"], rel=0.15)
     assert damping == pytest.approx(TABLE_1["load_damping"], rel=0.1)
@@ -87,10 +87,10 @@ def test_designs_survive_every_coupling_plant_error_and_delay(mode: str) -> None
     plants = [P] + [ia.perturbed(P, name, factor) for name, factor in ia.PLANT_ERRORS]
     for plant in plants:
         for coupling in ia.HAND_COUPLINGS:
-            for delay in (1, 2):
+            for delay in (2, 3):  # the live graph's loop delay (scripts/measure_loop_delay.py)
                 loop = ia.closed_loop(controller, plant, coupling, delay)
                 assert ia.is_stable(loop, coupled=True), (plant, coupling, delay)
-    found = ia.margins(controller, P, ia.HandCoupling(10000.0, 10.0), 1)
+    found = ia.margins(controller, P, ia.HandCoupling(10000.0, 10.0), 2)
     assert found.torque_gain_low < 0.8 and found.torque_gain_high > 1.5
     assert found.delay_ms >= 1.0
 
@@ -98,13 +98,13 @@ def test_designs_survive_every_coupling_plant_error_and_delay(mode: str) -> None
 def test_an_unstable_design_is_found_unstable() -> None:
     # the same check must be able to fail: far too much mass compensation with a stiff grip
     controller = make_controller("estimate", P, mass_compensation=0.9, damping_compensation=0.9)
-    loop = ia.closed_loop(controller, P, ia.HandCoupling(10000.0, 10.0), 1)
+    loop = ia.closed_loop(controller, P, ia.HandCoupling(10000.0, 10.0), 2)
     assert not ia.is_stable(loop, coupled=True)
 
 
 def test_the_analysis_agrees_with_the_simulation_on_the_felt_impedance() -> None:
     controller = make_controller("estimate", P)
-    mass, damping = ia.fit_impedance(BAND, ia.driving_point_impedance(controller, P, BAND, 1))
+    mass, damping = ia.fit_impedance(BAND, ia.driving_point_impedance(controller, P, BAND, 2))
     simulated = felt("estimate", quantized=False)
     assert simulated.mass == pytest.approx(mass, rel=0.1)
     assert simulated.damping == pytest.approx(damping, rel=0.1)

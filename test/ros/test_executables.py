@@ -159,6 +159,7 @@ SIGNALLED = {
     "force_estimator": ("--ros-args", "-p", "axes:=[x]"),
     "torque_profile": ("--ros-args", "-p", "axes:=[x]", "-p", "rate_hz:=200.0"),
     "stage": ("--ros-args", "-p", "duration_s:=0.0", "-p", "rate_hz:=250.0"),
+    "zero_force_controller": ("--ros-args", "-p", "axes:=[x]", "-p", "diagnostics_period_s:=0.2"),
 }
 
 
@@ -263,6 +264,16 @@ MISTAKES = {
         ("--ros-args", "--params-file", "{typo_file}"),
         "did you mean 'x.spring_stiffness'?",
     ),
+    "an unstable zero-force design": (
+        "zero_force_controller",
+        ("--ros-args", "-p", "mode:=estimate", "-p", "mass_compensation:=0.9"),
+        "is unstable with a hand of",
+    ),
+    "a zero-force mode that does not exist": (
+        "zero_force_controller",
+        ("--ros-args", "-p", "mode:=admittance"),
+        "error: parameter 'mode' must be one of spring, estimate",
+    ),
     "parameters without --ros-args": (
         "stage",
         ("-p", "duration_s:=1.0"),
@@ -286,7 +297,13 @@ def test_a_users_mistake_is_one_line_naming_it(run, tmp_path, mistake):
 def test_the_shared_parameter_file_suits_every_node(run, workspace):
     """config/rfsea.yaml (axis blocks for every node) is no unknown parameter to any of them."""
     config = workspace / "install" / "rfsea_ros" / "share" / "rfsea_ros" / "config" / "rfsea.yaml"
-    for executable in ("sim_plant", "torque_profile", "force_estimator", "stage"):
+    for executable in (
+        "sim_plant",
+        "torque_profile",
+        "force_estimator",
+        "stage",
+        "zero_force_controller",
+    ):
         process = run(executable, "--ros-args", "--params-file", str(config))
         time.sleep(2.0)
         assert process.popen.poll() is None, process.popen.stdout.read()
@@ -307,6 +324,7 @@ def test_help_lists_every_declared_parameter_within_100_columns(graph):
         sim_plant,
         stage,
         torque_profile,
+        zero_force_controller,
     )
 
     nodes = {
@@ -315,6 +333,7 @@ def test_help_lists_every_declared_parameter_within_100_columns(graph):
         force_estimator: lambda: force_estimator.ForceEstimator(),
         torque_profile: lambda: torque_profile.TorqueProfile(),
         stage: lambda: stage.StageSettings(),
+        zero_force_controller: lambda: zero_force_controller.ZeroForceControllerNode(),
     }
     for module, make in nodes.items():
         executable = module.__name__.rsplit(".", 1)[1]

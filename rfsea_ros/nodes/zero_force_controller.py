@@ -1,0 +1,261 @@
+"""zero_force_controller: zero-force (zero-impedance) control of the axes it is given.
+
+Reads ``/stage/<a>/joint_states`` and publishes ``/stage/<a>/torque_command`` (N m)
+for each axis, with ``mode:=spring`` (the thesis: DOB + PD on Ks x_s) or
+``mode:=estimate`` (the spring also takes over part of the load's own inertia
+and damping, from the estimated reaction; see ``rfsea_core.control``).  It
+starts disabled: ``/stage/zero_force/enable`` (std_srvs/SetBool) enables and
+disables it.  While disabled nothing is published (another torque source may
+run) and the controllers listen, tracking the torque the drivers report, so
+that enabling is bumpless.  Gains are checked by building the controllers and
+their nominal closed loops with every hand grip first: an unstable design is
+refused with the reason.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from dataclasses import fields
+from typing import Any
+
+from rclpy.node import Node
+
+from rfsea_core.control import (
+    MODE_DEFAULTS,
+    SETTING_DOCS,
+    ControllerSettings,
+    ZeroForceController,
+    drive_torque_limit,
+    make_controller,
+)
+from rfsea_core.errors import ParameterError, SampleRejected
+from rfsea_core.interaction import HAND_COUPLINGS, closed_loop, is_stable
+
+from ..contract import joint_states_topic, torque_command_topic
+from ..ros.cdr import JointStateDecoder, encode_float64
+from ..ros.dataloop import DataLoop
+from ..ros.diagnostics import OK, WARN, DiagnosticsPublisher, diagnostic_status
+from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.parameters import (
+    Setting,
+    axis_help_rows,
+    axis_list,
+    axis_params,
+    current_values,
+    declare_axis_parameters,
+    declare_settings,
+    drive_limits,
+    help_rows,
+    number,
+    reject_unknown_overrides,
+)
+from ..ros.transport import command_qos, sensor_qos
+from . import parameter_names
+
+SUMMARY = __doc__.split("\n\n", 1)[1]
+
+#: Controller settings the node takes as parameters (the torque limit comes from the drive's).
+GAIN_NAMES = tuple(f.name for f in fields(ControllerSettings) if f.name not in ("torque_limit",))
+
+
+def _gain_settings() -> tuple[Setting, ...]:
+    """One parameter per controller setting; the default shown is the spring mode's."""
+    spring = ControllerSettings(**MODE_DEFAULTS["spring"])
+    settings = []
+    for name in GAIN_NAMES:
+        text = SETTING_DOCS[name]
+        estimate_default = MODE_DEFAULTS["estimate"].get(name)
+        if estimate_default is not None:
+            text += f"; estimate mode's default {estimate_default:g}"
+        settings.append(Setting(name, float(getattr(spring, name)), text))
+    return tuple(settings)
+
+
+#: The node's parameters (with the per-axis Table 1 and drive-limit blocks).
+SETTINGS = (
+    Setting("axes", ["x", "y"], "axes to control", dynamic_typing=True),
+    Setting("mode", "spring", "spring (thesis) or estimate", choices=("spring", "estimate")),
+    Setting("sample_interval_s", 1e-3, "nominal interval of the joint states, s"),
+    Setting("diagnostics_period_s", 1.0, "diagnostics period, s"),
+    *_gain_settings(),
+)
+
+#: Command delays (samples) the design check covers: the separate-process graph's loop
+#: delay is 2 samples (94 %) to 3 (``scripts/measure_loop_delay.py``).
+CHECKED_DELAYS = (2, 3)
+
+
+def checked_controller(
+    mode: str, values: dict[str, Any], axis: str, dt: float, overrides: dict[str, float]
+) -> ZeroForceController:
+    """The axis's controller, refused (ParameterError) if a nominal loop is unstable."""
+    params = axis_params(values, axis)
+    limit = drive_torque_limit(drive_limits(values, axis), params.torque_constant)
+    controller = make_controller(mode, params, dt, torque_limit=limit, **overrides)
+    for coupling in HAND_COUPLINGS:
+        for delay in CHECKED_DELAYS:
+            if not is_stable(closed_loop(controller, params, coupling, delay), coupled=True):
+                raise ParameterError(
+                    f"the {mode} design of axis {axis} is unstable with a hand of "
+                    f"{coupling.label} and {delay} ms of command delay: lower the gains "
+                    "(rfsea design shows the figures)"
+                )
+    return controller
+
+
+class ZeroForceControllerNode(Node):
+    """The ``zero_force_controller`` node; see the module docstring."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("zero_force_controller", **kwargs)
+        declare_settings(self, SETTINGS[:4])
+        self.mode = str(self.get_parameter("mode").value)
+        mode_defaults = {**MODE_DEFAULTS[self.mode]}
+        declare_settings(self, SETTINGS[4:], defaults=mode_defaults)
+        self.axes = axis_list(self.get_parameter("axes").value)
+        for axis in self.axes:
+            declare_axis_parameters(self, axis, limits=True)
+        reject_unknown_overrides(self, parameter_names())
+        values = current_values(self)
+        dt = number(values["sample_interval_s"], "sample_interval_s", positive=True)
+        overrides = {name: number(values[name], name) for name in GAIN_NAMES}
+        self.controllers = {
+            axis: checked_controller(self.mode, values, axis, dt, overrides) for axis in self.axes
+        }
+        self._enabled = False
+        self._engage: set[str] = set()
+        self._lock = threading.Lock()
+        self._last_torque: dict[str, float | None] = {a: None for a in self.axes}
+        self._received = {a: 0 for a in self.axes}
+        self._published = {a: 0 for a in self.axes}
+        self._bad = {a: 0 for a in self.axes}
+        self._fallbacks_seen = {a: 0 for a in self.axes}
+
+        self.loop = loop = DataLoop(self)
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
+        from std_srvs.srv import SetBool
+
+        self._pubs = {
+            a: loop.publisher(Float64, torque_command_topic(a), command_qos()) for a in self.axes
+        }
+        for axis in self.axes:
+            decode = JointStateDecoder(axis).decode
+            loop.subscribe(
+                JointState,
+                joint_states_topic(axis),
+                lambda raw, a=axis, d=decode: self._on_joint_state(a, d, raw),
+                sensor_qos(),
+            )
+        self.create_service(SetBool, "/stage/zero_force/enable", self._on_enable)
+        self._diagnostics = DiagnosticsPublisher(self)
+        period = number(values["diagnostics_period_s"], "diagnostics_period_s", positive=True)
+        self.create_timer(period, self._publish_diagnostics)
+        loop.start()  # last: its thread calls into everything set up above
+        self.get_logger().info(
+            f"{self.mode} zero-force control of axes {', '.join(self.axes)}, disabled: "
+            "call /stage/zero_force/enable"
+        )
+
+    @property
+    def enabled(self) -> bool:
+        """Whether torque commands are published."""
+        return self._enabled
+
+    def destroy_node(self) -> None:
+        """Destroy the data loop (its thread and companion node), then the node."""
+        self.loop.destroy()
+        super().destroy_node()
+
+    # -- the data path (the loop's thread) -----------------------------------------
+    def _on_joint_state(self, axis: str, decode: Any, raw: bytes) -> None:
+        try:
+            sample = decode(raw)
+        except SampleRejected:
+            self._bad[axis] += 1
+            return
+        self._received[axis] += 1
+        controller = self.controllers[axis]
+        with self._lock:
+            enabled = self._enabled
+            engage = axis in self._engage
+            self._engage.discard(axis)
+        if engage:
+            controller.engage()
+        # the torque applied since the previous sample is what the driver reported then
+        applied = self._last_torque[axis]
+        self._last_torque[axis] = sample.motor_torque
+        torque = controller.update(
+            sample.motor_angle,
+            sample.spring_deformation,
+            stamp_ns=sample.stamp_ns,
+            tau_applied=applied,
+        )
+        if enabled:
+            self._pubs[axis].publish(encode_float64(torque))
+            self._published[axis] += 1
+
+    # -- services and diagnostics (the executor) -----------------------------------
+    def _on_enable(self, request: Any, response: Any) -> Any:
+        with self._lock:
+            was = self._enabled
+            self._enabled = bool(request.data)
+            if self._enabled and not was:
+                self._engage = set(self.axes)
+        state = "enabled" if request.data else "disabled"
+        response.success = True
+        response.message = f"zero-force control {state} ({self.mode}, axes {', '.join(self.axes)})"
+        self.get_logger().info(response.message)
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        statuses = []
+        for axis, controller in self.controllers.items():
+            status = controller.status
+            received, self._received[axis] = self._received[axis], 0
+            published, self._published[axis] = self._published[axis], 0
+            new_fallbacks = status.fallbacks - self._fallbacks_seen[axis]
+            self._fallbacks_seen[axis] = status.fallbacks
+            level, message = OK, ("enabled" if self._enabled else "disabled (listening)")
+            if self._enabled and received == 0:
+                level, message = WARN, "enabled, but no joint states"
+            elif self.mode == "estimate" and (new_fallbacks or not status.trusted):
+                level, message = WARN, "estimate not trusted: the spring loop alone"
+            statuses.append(
+                diagnostic_status(
+                    f"rfsea zero_force {axis}",
+                    f"rfsea_{axis}",
+                    level,
+                    message,
+                    {
+                        "mode": self.mode,
+                        "enabled": self._enabled,
+                        "joint_states": received,
+                        "commands": published,
+                        "estimate_share": f"{status.estimate_share:.2f}",
+                        "fallbacks": status.fallbacks,
+                        "rejected": status.rejected + self._bad[axis],
+                        "saturated": status.saturated,
+                        "torque_limit": controller.settings.torque_limit,
+                    },
+                )
+            )
+        self._diagnostics.publish(statuses)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``zero_force_controller`` executable: ``--help``, or the node spun until stopped.
+
+    Returns the exit status.
+    """
+    argv = list(sys.argv if argv is None else argv)
+    if wants_help(argv):
+        rows = help_rows(SETTINGS) + axis_help_rows(limits=True)
+        print_help("zero_force_controller", SUMMARY, rows)
+        return 0
+    return spin_node(ZeroForceControllerNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

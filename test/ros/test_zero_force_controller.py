@@ -1,0 +1,93 @@
+"""zero_force_controller over real DDS: disabled until enabled, bumpless, one command per sample."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool
+
+import rfsea_core
+from rfsea_core.errors import ParameterError
+from rfsea_ros.nodes.zero_force_controller import ZeroForceControllerNode
+from rfsea_ros.ros.transport import sensor_qos
+from test.ros.conftest import call_service, wait_for
+from test.ros.probes import Probe
+
+PARAMS = rfsea_core.ActuatorParams()
+EPOCH = 1_800_000_000 * 1_000_000_000
+
+
+def joint_state(stamp: int, angle: float, deformation: float, torque: float) -> JointState:
+    msg = JointState(
+        name=["x_motor", "x_spring"],
+        position=[angle, deformation],
+        effort=[torque, PARAMS.spring_stiffness * deformation],
+    )
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+    msg.header.frame_id = "stage"
+    return msg
+
+
+def start(graph, **overrides):
+    parameters = [Parameter("axes", value=["x"])]
+    parameters += [Parameter(k, value=v) for k, v in overrides.items()]
+    node = graph.add(ZeroForceControllerNode(parameter_overrides=parameters))
+    probe = graph.add(Probe())
+    probe.record("/stage/x/torque_command", Float64)
+    publisher = probe.create_publisher(JointState, "/stage/x/joint_states", sensor_qos())
+    client = probe.create_client(SetBool, "/stage/zero_force/enable")
+    wait_for(lambda: publisher.get_subscription_count() >= 1, 10, "controller subscription")
+    wait_for(lambda: probe.get_publishers_info_by_topic("/stage/x/torque_command"), 10, "pub")
+    return node, probe, publisher, client
+
+
+def feed(publisher, start_index: int, count: int, deformation: float, torque: float) -> None:
+    for k in range(start_index, start_index + count):
+        publisher.publish(joint_state(EPOCH + k * 1_000_000, 0.0, deformation, torque))
+        time.sleep(0.001)
+
+
+@pytest.mark.parametrize("mode", rfsea_core.CONTROLLER_MODES)
+def test_nothing_is_published_until_enabled_and_after_disabled(graph, mode):
+    node, probe, publisher, client = start(graph, mode=mode)
+    feed(publisher, 0, 300, 0.0, 0.0)
+    time.sleep(0.3)
+    assert probe.count("/stage/x/torque_command") == 0
+    response = call_service(probe, client, SetBool.Request(data=True))
+    assert response.success and node.enabled
+    feed(publisher, 300, 300, 0.0, 0.0)
+    wait_for(lambda: probe.count("/stage/x/torque_command") >= 250, 10, "commands once enabled")
+    call_service(probe, client, SetBool.Request(data=False))
+    time.sleep(0.2)
+    before = probe.count("/stage/x/torque_command")
+    feed(publisher, 600, 200, 0.0, 0.0)
+    time.sleep(0.3)
+    assert probe.count("/stage/x/torque_command") == before
+
+
+def test_enabling_starts_from_the_torque_another_source_applies(graph):
+    # another source has applied 0.02 N m with the spring pushed 0.1 mm (14 N); the first
+    # command after enabling continues from 0.02 N m, not from the controller's own idea
+    node, probe, publisher, client = start(graph)
+    feed(publisher, 0, 400, 1e-4, 0.02)
+    call_service(probe, client, SetBool.Request(data=True))
+    feed(publisher, 400, 200, 1e-4, 0.02)
+    wait_for(lambda: probe.count("/stage/x/torque_command") >= 100, 10, "commands")
+    first = [m.data for m in probe.get("/stage/x/torque_command")[:5]]
+    assert abs(first[0] - 0.02) < 0.002, first
+    assert all(abs(v) <= 0.068 for v in first)
+
+
+def test_an_unstable_design_is_refused_before_anything_starts(ros_context):
+    with pytest.raises(ParameterError, match="unstable with a hand of"):
+        ZeroForceControllerNode(
+            parameter_overrides=[
+                Parameter("axes", value=["x"]),
+                Parameter("mode", value="estimate"),
+                Parameter("mass_compensation", value=0.9),
+            ]
+        )
