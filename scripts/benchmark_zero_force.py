@@ -34,6 +34,7 @@ import numpy as np
 
 import rfsea_core
 from rfsea_core import interaction as ia
+from rfsea_ros.cli.design import design_report, impedance_figure
 
 #: The targets not met in this run.
 UNMET: list[str] = []
@@ -141,33 +142,12 @@ def couplings_table(params: rfsea_core.ActuatorParams, delay: int) -> float:
 
 
 def design_table(params: rfsea_core.ActuatorParams, delay: int) -> dict[str, ia.DesignSummary]:
-    """The linear figures of each design."""
-    print(f"Linear design figures (full RFSEA model, delay {delay} ms)")
-    header = f"{'case':<10}{'m kg':>7}{'b N s/m':>9}{'Re Z<0 from':>13}{'pole Hz':>9}{'zeta':>7}"
-    header += f"{'Kt range':>14}{'+delay':>8}{'unstable':>10}"
-    print(header)
-    print("-" * len(header))
-    found = {}
-    for label, controller in controllers(params).items():
-        s = ia.design_summary(label, controller, params, delays=(delay, delay + 1))
-        found[label] = s
-        passive = "never" if math.isinf(s.passive_up_to_hz) else f"{s.passive_up_to_hz:.1f} Hz"
-        if s.margins is None:
-            kt, extra = "-", "-"
-        else:
-            kt = f"{s.margins.torque_gain_low:.3f}-{s.margins.torque_gain_high:.3f}"
-            extra = f"{s.margins.delay_ms:.0f} ms"
-        total = len(ia.HAND_COUPLINGS) * (1 + len(ia.PLANT_ERRORS)) * (2 if controller else 1)
-        print(
-            f"{label:<10}{s.mass:>7.1f}{s.damping:>9.1f}{passive:>13}{s.slowest_pole_hz:>9.2f}"
-            f"{s.least_damping_ratio:>7.3f}{kt:>14}{extra:>8}{len(s.unstable):>5} of {total}"
-        )
-    for label, s in found.items():
-        if s.unstable:
-            plants = sorted({case.split(" / ")[1] for case in s.unstable})
-            print(f"  {label}: unstable with {', '.join(plants)}")
-    print()
-    return found
+    """The linear figures of each design (``rfsea design``'s table), and their summaries."""
+    print(design_report(params, delay) + "\n")
+    return {
+        label: ia.design_summary(label, controller, params, delays=(delay, delay + 1))
+        for label, controller in controllers(params).items()
+    }
 
 
 def plots(params: rfsea_core.ActuatorParams, delay: int, output: Path) -> None:
@@ -178,27 +158,7 @@ def plots(params: rfsea_core.ActuatorParams, delay: int, output: Path) -> None:
     import matplotlib.pyplot as plt
 
     output.mkdir(parents=True, exist_ok=True)
-    f = np.logspace(-1, 2, 300)
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    for label, controller in controllers(params).items():
-        z = ia.driving_point_impedance(controller, params, f, delay)
-        top.loglog(f, np.abs(z), label=label)
-        bottom.semilogx(f, z.real, label=label)
-    for name, value in (("Bl", params.load_damping),):
-        bottom.axhline(value, color="0.6", lw=0.8, ls=":")
-        bottom.annotate(f"{name} = {value:g} N s/m", (0.12, value), fontsize=8, color="0.4")
-    bottom.axhline(0.0, color="k", lw=0.8)
-    bottom.set_yscale("symlog", linthresh=100.0)
-    top.set_ylabel("|Z| = |F / v|  [N s/m]")
-    bottom.set_ylabel("Re Z  [N s/m]  (< 0: not passive)")
-    bottom.set_xlabel("frequency [Hz]")
-    top.set_title(f"Driving-point impedance the hand feels (command delay {delay} ms)")
-    top.legend(loc="upper left")
-    for axis in (top, bottom):
-        axis.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(output / "impedance.png", dpi=120)
-    plt.close(fig)
+    impedance_figure(params, delay, output / "impedance.png")
 
     motion = ia.hand_motion("fast_push")
     hold = ia.HandCoupling(2000.0, 50.0)

@@ -73,7 +73,7 @@ class Graph:
             "observer:=kalman",
         ],
         "force_estimator": ["force_estimator", "--ros-args", "-p", "source:=drivers"],
-        "torque_profile": ["torque_profile"],
+        "torque_profile": ["torque_profile", "--ros-args"],
     }
 
     def __init__(self, env: dict[str, str]) -> None:
@@ -272,6 +272,10 @@ def main() -> int:
     problems: list[str] = []
     try:
         time.sleep(4.0)  # start-up and discovery
+        for name, process in graph.processes.items():
+            if process.poll() is not None:  # a process that did not start is no graph
+                out = process.stdout.read().strip() if process.stdout else ""
+                problems.append(f"{name} exited at start ({process.returncode}): {out}")
         report(f"graph: 5 processes at 1 kHz{', one core busy' if busy else ''}")
         start_samples = int(recorder.status("rfsea sim_plant").get("samples", 0))
         start_accepted = {
@@ -298,6 +302,11 @@ def main() -> int:
                     f"max gap {estimation.get('max_stamp_gap_ms')} ms"
                 )
                 estimate, spring, rows = recorder.rms_errors(axis, start_stamp)
+                if not spring > 5.0:  # the 2 A drive puts the spring ~25 N off the load cell
+                    problems.append(
+                        f"spring force within {spring:.1f} N of the load cell: the torque "
+                        "profile's commands were not applied"
+                    )
                 line += (
                     f"; RMS error against the load cell: estimate {estimate:.2f} N, "
                     f"spring {spring:.2f} N "

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import rfsea_core
-from rfsea_core.errors import RfseaError
+from rfsea_core.errors import InputError, RfseaError
 from rfsea_core.evaluation import COMPARED, LABELS, SETTLE_S, compare, rms_table
 from rfsea_core.scenarios import SCENARIOS, scenario
 
@@ -179,6 +179,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params(p)
     p.add_argument("--axis", choices=("x", "y"), default="x", help="which axis's parameters")
     p.set_defaults(run=_analyze)
+
+    p = sub.add_parser(
+        "design",
+        help="the zero-force designs: felt impedance, passivity, poles, margins, +-30 %",
+        description="For the motor off and the spring and estimate zero-force controllers "
+        "(their defaults, on the given parameters): the mass and damping a hand feels, where "
+        "the loop stops being passive, the least damped pole with a stiff grip, the "
+        "torque-constant and delay margins, every hand grip / plant error / delay case that is "
+        "unstable, and the felt impedance with Ml, Bl, Ks each off by 30 %; impedance.png.",
+    )
+    _add_output_dir(p, "the directory impedance.png is written to")
+    _add_params(p)
+    p.add_argument("--axis", choices=("x", "y"), default="x", help="which axis's parameters")
+    p.add_argument(
+        "--delay",
+        type=int,
+        default=2,
+        metavar="SAMPLES",
+        help="command delay in samples (default 2, the live graph's; see measure_loop_delay.py)",
+    )
+    p.set_defaults(run=_design)
 
     p = sub.add_parser(
         "demo",
@@ -387,6 +408,18 @@ def _analyze(args: argparse.Namespace) -> int:
                     f"  {label} mode: {wn / (2 * 3.141592653589793):.2f} Hz, "
                     f"damping ratio {-pole.real / wn:.3f}"
                 )
+    return 0
+
+
+def _design(args: argparse.Namespace) -> int:
+    from .design import design_report, impedance_figure
+
+    if args.delay < 0 or args.delay > 50:
+        raise InputError(f"--delay must be 0 to 50 samples, got {args.delay}")
+    params = rfsea_core.load_params(args.params, args.axis)
+    output_directory(args.output_dir)
+    print(design_report(params, args.delay))
+    print(impedance_figure(params, args.delay, args.output_dir / "impedance.png"))
     return 0
 
 
