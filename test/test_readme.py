@@ -7,8 +7,10 @@ comment ``<!-- readme-test: ... -->`` right before a block says what is special 
 - ``runs make demo; not make test, ...``: ``make test`` is what runs this test;
 - ``together``: the lines are separate terminals: started at once, left running, stopped with
   Ctrl-C; each must exit cleanly;
-- ``skip, <reason>``: the command needs what no registry here offers (``ros2 launch``); the
-  test checks what it can instead (the installed launch file declares every argument used).
+- ``skip, <reason>``: the command needs what no registry here offers (``ros2 launch``,
+  ``ros2 service call``); the test checks what it can instead: the installed launch file
+  declares every argument used, a ``ros2 run`` executable is installed and prints its help,
+  a called service's type imports and an installed node creates that service.
 
 The clone is the committed HEAD (``git clone``), with the venv linked in; ``HOME`` is a
 scratch directory; ``ros2 run`` is a stand-in that resolves executables as ros2run does
@@ -168,6 +170,35 @@ def run_together(block: Block, repo: Path, env: dict[str, str], seconds: float =
                 process.kill()
 
 
+def check_skipped_commands(block: Block, env: dict[str, str]) -> None:
+    """What the commands of a block that cannot run here can be checked for."""
+    lines = block.code.splitlines()
+    workspace = Path(env["HOME"]) / "rfsea_ws"
+    checked = 0
+    if any(line.startswith("ros2 launch") for line in lines):
+        check_launch_command(block, env)
+        checked += 1
+    for line in lines:
+        if line.startswith("ros2 run "):
+            _, _, package, executable, *_ = line.split()
+            path = workspace / "install" / package / "lib" / package / executable
+            assert path.is_file(), f"{path} was not installed"
+            result = subprocess.run(
+                [str(path), "--help"], env=env, capture_output=True, text=True, timeout=60
+            )
+            assert result.returncode == 0, result.stdout + result.stderr
+            checked += 1
+        elif line.startswith("ros2 service call "):
+            _, _, _, service, type_name, *_ = line.split()
+            package, _, name = type_name.split("/")
+            module = __import__(f"{package}.srv", fromlist=[name])
+            assert hasattr(module, name), type_name
+            sources = (workspace / "install").rglob("rfsea_ros/nodes/*.py")
+            assert any(f'"{service}"' in source.read_text() for source in sources), service
+            checked += 1
+    assert checked, f"README line {block.line}: nothing in a skipped block could be checked"
+
+
 def check_launch_command(block: Block, env: dict[str, str]) -> None:
     """What a launch command here can be checked for: the installed file and its arguments."""
     workspace = Path(env["HOME"]) / "rfsea_ws"
@@ -203,7 +234,7 @@ def test_readme_block_runs_as_written(block, clone):
         assert result.returncode == 0, result.stdout + result.stderr
         return
     if block.directive.startswith("skip,"):
-        check_launch_command(block, env)
+        check_skipped_commands(block, env)
         return
     if block.directive.startswith("together"):
         run_together(block, repo, env)

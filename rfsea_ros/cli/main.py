@@ -182,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "design",
-        help="the zero-force designs: felt impedance, passivity, poles, margins, +-30 %",
+        help="the zero-force designs: felt impedance, passivity, poles, margins, +-30 %%",
         description="For the motor off and the spring and estimate zero-force controllers "
         "(their defaults, on the given parameters): the mass and damping a hand feels, where "
         "the loop stops being passive, the least damped pole with a stiff grip, the "
