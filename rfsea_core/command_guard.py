@@ -49,6 +49,10 @@ class DriveLimits:
         for name in ("torque_limit", "current_limit", "watchdog_timeout_s", "travel_limit"):
             positive_number(getattr(self, name), name)
 
+    def max_torque(self, torque_constant: float) -> float:
+        """The largest torque magnitude applied with this torque constant (N m/A), N m."""
+        return min(self.torque_limit, self.current_limit * torque_constant)
+
 
 class GuardedCommand(NamedTuple):
     """The torque and current the driver applies, and why it differs from the request."""
@@ -81,7 +85,7 @@ class CommandGuard:
     @property
     def max_torque(self) -> float:
         """The largest torque magnitude applied, N m (torque or current limit)."""
-        return min(self.limits.torque_limit, self.limits.current_limit * self.torque_constant)
+        return self.limits.max_torque(self.torque_constant)
 
     def command(self, torque: float, now_s: float) -> bool:
         """Record a torque request, N m, sent at steady time ``now_s``; True if it saturates."""

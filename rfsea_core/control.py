@@ -60,12 +60,11 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .command_guard import DriveLimits
 from .errors import ParameterError, SampleRejected
 from .model import zoh
-from .observers import LinearObserver, check_sample, load_force_observer
+from .observers import RESTART, LinearObserver, SampleClock, check_sample, load_force_observer
 from .params import ActuatorParams
-from .validation import check_interval, is_real
+from .validation import check_interval, is_real, non_negative_number, positive_number
 
 ControllerMode = Literal["spring", "estimate"]
 
@@ -75,15 +74,10 @@ CONTROLLER_MODES: tuple[ControllerMode, ...] = ("spring", "estimate")
 #: Order of the Q-filter's denominator (its relative degree is one less).
 DOB_ORDER = 4
 
-#: Inputs of the inner loop's state space, in order.
-INNER_INPUTS = ("spring_force", "spring_force_rate", "applied_force", "force_reference")
+#: Inputs of the inner loop's state space, in order (N; applied force = -Nm tau applied).
+INNER_INPUTS = ("spring_force", "applied_force", "force_reference")
 
 Matrix = NDArray[np.float64]
-
-
-def drive_torque_limit(limits: DriveLimits, torque_constant: float) -> float:
-    """The largest torque a driver applies: min(torque_limit, current_limit * Kt), N m."""
-    return min(limits.torque_limit, limits.current_limit * torque_constant)
 
 
 @dataclass(frozen=True)
@@ -143,13 +137,8 @@ class ControllerSettings:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            minimum_ok = value >= 0.0 if f.name in _MAY_BE_ZERO else value > 0.0
-            if not (is_real(value) and math.isfinite(value) and minimum_ok):
-                bound = ">= 0" if f.name in _MAY_BE_ZERO else "> 0"
-                raise ParameterError(
-                    f"parameter '{f.name}' must be a finite number {bound}, got {value!r}"
-                )
+            check = non_negative_number if f.name in _MAY_BE_ZERO else positive_number
+            check(getattr(self, f.name), f.name)
 
     def as_dict(self) -> dict[str, float]:
         """The settings by name."""
@@ -228,14 +217,12 @@ class InnerLoop(NamedTuple):
     D: Matrix
 
 
-def inner_loop(
-    params: ActuatorParams, settings: ControllerSettings, filtered_rate: bool
-) -> InnerLoop:
+def inner_loop(params: ActuatorParams, settings: ControllerSettings) -> InnerLoop:
     """DOB + PD of the module docstring as one continuous state space.
 
-    ``filtered_rate``: the spring-force rate is the filtered derivative of the
-    measured spring force (one more state; the rate input is then unused),
-    else it is an input (the observer's).
+    The states are the Q-filter's (observable canonical form, both DOB
+    channels over its one denominator), then the filtered derivative of the
+    measured spring force.
     """
     p, s = params, settings
     n = p.transmission_ratio
@@ -257,28 +244,22 @@ def inner_loop(
 
     b_force, d_force = observable_column(qp_num)
     b_applied, d_applied = observable_column(q_num)
-    n_states = order + 1 if filtered_rate else order
-    a = np.zeros((n_states, n_states))
+    td = 1.0 / (2.0 * math.pi * s.rate_cutoff_hz)
+    a = np.zeros((order + 1, order + 1))
     a[:order, 0] = -den[1:]
     a[: order - 1, 1:order] = np.eye(order - 1)
-    b = np.zeros((n_states, 4))
+    a[order, order] = -1.0 / td  # f' = (F_s - f) / td, the rate is (F_s - f) / td
+    b = np.zeros((order + 1, len(INNER_INPUTS)))
     b[:order, 0] = b_force
-    b[:order, 2] = -b_applied
-    c = np.zeros((1, n_states))
+    b[:order, 1] = -b_applied
+    b[order, 0] = 1.0 / td
+    c = np.zeros((1, order + 1))
     c[0, 0] = -1.0  # u = -d^ + ...
-    d = np.zeros((1, 4))
-    d[0, 0] = -d_force - s.force_gain
-    d[0, 2] = d_applied
-    d[0, 3] = 1.0 + s.force_gain
-    if filtered_rate:
-        td = 1.0 / (2.0 * math.pi * s.rate_cutoff_hz)
-        # f' = (F_s - f) / td ; rate = (F_s - f) / td
-        a[order, order] = -1.0 / td
-        b[order, 0] = 1.0 / td
-        c[0, order] = s.force_rate_gain / td
-        d[0, 0] -= s.force_rate_gain / td
-    else:
-        d[0, 1] = -s.force_rate_gain
+    c[0, order] = s.force_rate_gain / td
+    d = np.zeros((1, len(INNER_INPUTS)))
+    d[0, 0] = -d_force - s.force_gain - s.force_rate_gain / td
+    d[0, 1] = d_applied
+    d[0, 2] = 1.0 + s.force_gain
     return InnerLoop(a, b, c, d)
 
 
@@ -317,9 +298,9 @@ class ZeroForceController:
         self.observer: LinearObserver | None = None
         if mode == "estimate":
             self.observer = reaction_observer(params, settings, dt)
-        self.loop = inner_loop(params, settings, filtered_rate=True)
+        self.loop = inner_loop(params, settings)
         self._nominal_ns = int(round(self.dt * 1e9))
-        self._reset_after_ns = int(round(settings.reset_after_s * 1e9))
+        self._clock = SampleClock(self._nominal_ns, int(round(settings.reset_after_s * 1e9)))
         self._discrete: dict[int, tuple[Matrix, Matrix]] = {}
         self._equilibrium = -np.linalg.solve(self.loop.A, self.loop.B)
         self.fallbacks = self.rejected = self.saturated = self.restarts = 0
@@ -328,7 +309,7 @@ class ZeroForceController:
     def reset(self) -> None:
         """Forget all samples; the next one (re)starts the controller with a bumpless ramp."""
         self._x: Matrix | None = None
-        self._last_ns: int | None = None
+        self._clock.last_ns = None
         self._last_spring_force: float | None = None
         self._reference_n = 0.0
         self._output = 0.0
@@ -395,16 +376,16 @@ class ZeroForceController:
         except SampleRejected:
             self.rejected += 1
             return self._output
-        interval_ns = self._nominal_ns
-        if stamp_ns is not None:
-            if self._last_ns is not None:
-                interval_ns = stamp_ns - self._last_ns
-                if interval_ns <= 0:
-                    self.rejected += 1
-                    return self._output
-                if interval_ns > self._reset_after_ns:
-                    self._x = None
-            self._last_ns = stamp_ns
+        try:
+            interval_ns = self._clock.advance(stamp_ns)
+        except SampleRejected:  # a stamp not after the previous one
+            self.rejected += 1
+            return self._output
+        restarted = interval_ns == RESTART
+        if restarted:  # a long gap, or the clock went back: start again from this sample
+            self._x = None
+            self._share = 0.0
+            interval_ns = self._nominal_ns
         spring_force = self.params.spring_stiffness * spring_deformation
         last = self._last_spring_force
         limit_n = self.settings.spring_step_limit_n * max(1.0, interval_ns / self._nominal_ns)
@@ -417,12 +398,12 @@ class ZeroForceController:
             self._share = 0.0
             return self._output
         self._last_spring_force = spring_force
-        reference = self._reference(motor_angle, spring_deformation, stamp_ns, applied, interval_ns)
-        self._reference_n = reference
-        spring_rate = 0.0  # the inner loop differentiates the measured spring force itself
-        w = np.array(
-            [spring_force, spring_rate, -self.params.transmission_ratio * applied, reference]
+        self._clock.accept(stamp_ns, interval_ns)
+        reference = self._reference(
+            motor_angle, spring_deformation, stamp_ns, applied, interval_ns, restarted
         )
+        self._reference_n = reference
+        w = np.array([spring_force, -self.params.transmission_ratio * applied, reference])
         if self._x is None:
             self.restarts += 1
             self._x = self._equilibrium @ w
@@ -454,6 +435,7 @@ class ZeroForceController:
         stamp_ns: int | None,
         applied: float,
         interval_ns: int,
+        restarted: bool,
     ) -> float:
         """The spring-force reference at this sample: 0, or minus the weighted reaction."""
         obs = self.observer
@@ -461,7 +443,7 @@ class ZeroForceController:
             return 0.0
         try:
             reaction = obs.update(motor_angle, spring_deformation, applied, stamp_ns)
-            usable = interval_ns <= self._reset_after_ns
+            usable = not restarted
         except SampleRejected:
             reaction, usable = math.nan, False
         trusted = usable and abs(reaction) <= self.settings.reaction_limit_n  # NaN: False

@@ -29,7 +29,7 @@ from typing import Callable, NamedTuple, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .control import ZeroForceController
+from .control import INNER_INPUTS, ZeroForceController
 from .errors import InputError
 from .model import continuous_state_space, zoh
 from .params import ActuatorParams
@@ -299,9 +299,9 @@ def closed_loop(
     total = i_hist + n_hist
     n = controller.params.transmission_ratio
     last = i_hist + delay_samples  # the torque commanded for [k-1, k]
-    taps = np.zeros((4, total))  # the inner loop's inputs as rows over the state
+    taps = np.zeros((len(INNER_INPUTS), total))  # the inner loop's inputs as rows over the state
     taps[0, 1] = controller.params.spring_stiffness  # the measured spring force
-    taps[2, last] = -n
+    taps[1, last] = -n  # the applied force, -Nm tau
     observer_rows = np.zeros((n_obs, total))  # the observer's next state
     if obs is not None:
         # a fixed filter: estimate C z + D w and next state A z + B w, w = [theta_m, x_s, ., .]
@@ -313,7 +313,7 @@ def closed_loop(
         reaction[i_obs:i_hist] = d.C
         reaction[0] += d.D[0]
         reaction[1] += d.D[1]
-        taps[3] = -reaction  # the reference: minus the weighted reaction, full share
+        taps[2] = -reaction  # the reference: minus the weighted reaction, full share
     command = -(inner.C[0] @ np.eye(n_ctrl, total, i_ctrl) + inner.D[0] @ taps) / n
     big_a = np.zeros((total, total))
     big_b = np.zeros((total, 3))

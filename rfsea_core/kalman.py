@@ -563,7 +563,6 @@ class KalmanObserver(BatchOfStream):
         self.clock.last_ns = None
         self._previous_torque = 0.0
         self._torques = (0.0, 0.0)  # tau_{k-2}, tau_{k-1} of regularly spaced samples
-        self._last_second: float | None = None  # last second difference counted in the curvature
         self._regular_run = 0
         self._curvature_ms = 0.0  # running mean of squared second differences of the torque
         self._innovation_mean = 1.0
@@ -596,33 +595,6 @@ class KalmanObserver(BatchOfStream):
             self.restarts,
             self.bridged_gaps,
         )
-
-    def amend_torque(self, motor_torque: float) -> None:
-        """Correct the torque of the last accepted sample (applied from it until the next), N m.
-
-        For a controller, which knows its torque only after the estimate: it
-        passes the torque held so far to :meth:`update`, then the one it
-        commands (or a driver's report of what it applied) here.  The next
-        prediction and the torque-curvature figure use the corrected value.
-        """
-        if self._x is None or not math.isfinite(motor_torque):
-            return
-        change = motor_torque - self._torques[1]
-        if self._last_second is not None:
-            second = self._last_second + change
-            self._curvature_ms += self.CURVATURE_SMOOTHING * (
-                second * second - self._last_second * self._last_second
-            )
-            self._last_second = second
-        self._torques = (self._torques[0], motor_torque)
-        self._previous_torque = motor_torque
-
-    @property
-    def spring(self) -> tuple[float, float]:
-        """The estimated spring deformation and its rate now, (m, m/s)."""
-        if self._x is None:
-            raise RfseaError("the observer has no state before its first sample")
-        return self._x[1] / self._scale_spring, self._x[3] / float(self._scales[3])
 
     def state(self) -> NDArray[np.float64]:
         """The current posterior state in SI units ([theta_m, x_s, theta_m', x_s', d_l, ...])."""
@@ -685,7 +657,6 @@ class KalmanObserver(BatchOfStream):
                     second * second - self._curvature_ms
                 )
                 self._torques = (previous, motor_torque)
-                self._last_second = second
                 self._regular_run += 1
                 self._previous_torque = motor_torque
                 self.estimate = x[FORCE]
@@ -846,9 +817,6 @@ class KalmanObserver(BatchOfStream):
         if self._regular_run >= 2:
             second = motor_torque - 2.0 * self._torques[1] + self._torques[0]
             self._curvature_ms += self.CURVATURE_SMOOTHING * (second * second - self._curvature_ms)
-            self._last_second = second
-        else:
-            self._last_second = None
         self._torques = (self._torques[1], motor_torque)
 
     def _start(
@@ -873,7 +841,6 @@ class KalmanObserver(BatchOfStream):
         self.clock.last_ns = stamp_ns
         self._previous_torque = motor_torque
         self._torques = (motor_torque, motor_torque)
-        self._last_second = None
         self._regular_run = 0
         self._innovation_mean = 1.0
         self._outlier_run = 0

@@ -26,7 +26,7 @@ from rfsea_core.control import (
     SETTING_DOCS,
     ControllerSettings,
     ZeroForceController,
-    drive_torque_limit,
+    controller_settings,
     make_controller,
 )
 from rfsea_core.errors import ParameterError, SampleRejected
@@ -61,7 +61,7 @@ GAIN_NAMES = tuple(f.name for f in fields(ControllerSettings) if f.name not in (
 
 def _gain_settings() -> tuple[Setting, ...]:
     """One parameter per controller setting; the default shown is the spring mode's."""
-    spring = ControllerSettings(**MODE_DEFAULTS["spring"])
+    spring = controller_settings("spring")
     settings = []
     for name in GAIN_NAMES:
         text = SETTING_DOCS[name]
@@ -91,7 +91,7 @@ def checked_controller(
 ) -> ZeroForceController:
     """The axis's controller, refused (ParameterError) if a nominal loop is unstable."""
     params = axis_params(values, axis)
-    limit = drive_torque_limit(drive_limits(values, axis), params.torque_constant)
+    limit = drive_limits(values, axis).max_torque(params.torque_constant)
     controller = make_controller(mode, params, dt, torque_limit=limit, **overrides)
     for coupling in HAND_COUPLINGS:
         for delay in CHECKED_DELAYS:
@@ -111,8 +111,7 @@ class ZeroForceControllerNode(Node):
         super().__init__("zero_force_controller", **kwargs)
         declare_settings(self, SETTINGS[:4])
         self.mode = str(self.get_parameter("mode").value)
-        mode_defaults = {**MODE_DEFAULTS[self.mode]}
-        declare_settings(self, SETTINGS[4:], defaults=mode_defaults)
+        declare_settings(self, SETTINGS[4:], defaults=MODE_DEFAULTS[self.mode])
         self.axes = axis_list(self.get_parameter("axes").value)
         for axis in self.axes:
             declare_axis_parameters(self, axis, limits=True)

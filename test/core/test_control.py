@@ -171,27 +171,18 @@ def test_an_untrusted_estimate_hands_over_to_the_spring_loop_and_back() -> None:
     assert min(shares) < 1.0 and shares[-1] == pytest.approx(1.0)
 
 
-def test_amending_the_torque_equals_being_given_it() -> None:
-    from rfsea_core import kalman_observer
-
-    sim = SCENARIOS["thesis_drive"].run(P, 1e-3)
-    given = kalman_observer(P)
-    amended = kalman_observer(P)
-    keep = np.ones(sim.stamps_ns.size, bool)
-    keep[500:520] = False  # a gap, where the chord uses the torque at the sample after it
-    held = 0.0
-    for k in np.nonzero(keep)[0][:2000]:
-        a, x, t, s = (
-            sim.motor_angle[k],
-            sim.spring_deformation[k],
-            sim.motor_torque[k],
-            int(sim.stamps_ns[k]),
-        )
-        expected = given.update(a, x, t, stamp_ns=s)
-        got = amended.update(a, x, held if k != 520 else t, stamp_ns=s)
-        amended.amend_torque(t)
-        held = t
-        assert got == pytest.approx(expected, abs=1e-9)
+def test_a_clock_that_goes_back_restarts_instead_of_holding() -> None:
+    # a bag played again or a restarted clock: the controller starts again from the sample,
+    # as every observer does, rather than holding its last torque until time catches up
+    controller = make_controller("spring", P)
+    for k in range(100):
+        controller.update(0.0, 1e-5, stamp_ns=1_000_000_000 + k * 1_000_000)
+    restarts, rejected = controller.status.restarts, controller.status.rejected
+    controller.update(0.0, 1e-5, stamp_ns=0)
+    assert controller.status.restarts == restarts + 1
+    assert controller.status.rejected == rejected
+    controller.update(0.0, 1e-5, stamp_ns=1_000_000)
+    assert controller.status.rejected == rejected
 
 
 @pytest.mark.parametrize(
