@@ -478,6 +478,7 @@ class DesignSummary(NamedTuple):
     least_damping_ratio: float  # its damping ratio
     margins: Margins | None  # with the stiffest coupling; None for the motor off
     unstable: tuple[str, ...]  # "coupling / plant error / delay" cases with an unstable loop
+    cases: int  # how many cases were checked
 
 
 def _least_damped(loop: ClosedLoop, dt: float) -> tuple[float, float]:
@@ -512,15 +513,17 @@ def design_summary(
     stiff = max(HAND_COUPLINGS, key=lambda h: (h.stiffness, -h.damping))
     frequency, zeta = _least_damped(closed_loop(controller, params, stiff, delay), dt)
     unstable = []
+    cases = 0
     plants = [("nominal", params)] + [
         (f"{name} x{factor:g}", perturbed(params, name, factor)) for name, factor in PLANT_ERRORS
     ]
     for coupling in HAND_COUPLINGS:
         for plant_label, plant in plants:
             for d in delays if controller is not None else (0,):
+                cases += 1
                 if not is_stable(closed_loop(controller, plant, coupling, d), coupled=True):
                     unstable.append(f"{coupling.label} / {plant_label} / {d} ms")
     found = None if controller is None else margins(controller, params, stiff, delay)
     return DesignSummary(
-        label, mass, damping, passive_up_to, frequency, zeta, found, tuple(unstable)
+        label, mass, damping, passive_up_to, frequency, zeta, found, tuple(unstable), cases
     )

@@ -34,10 +34,19 @@ import numpy as np
 
 import rfsea_core
 from rfsea_core import interaction as ia
-from rfsea_ros.cli.design import design_report, impedance_figure
+from rfsea_ros.cli.design import (
+    CASES,
+    controller,
+    design_report,
+    design_summaries,
+    impedance_figure,
+)
 
 #: The targets not met in this run.
 UNMET: list[str] = []
+
+#: The firm hold of the per-motion table and the figure.
+HOLD = ia.HandCoupling(2000.0, 50.0)
 
 #: ISO/TS 15066 quasi-static limit for the hand (palm / fingers), N.
 HAND_FORCE_LIMIT_N = 140.0
@@ -53,46 +62,51 @@ def verdict(met: bool, target: str) -> str:
 def controllers(
     params: rfsea_core.ActuatorParams,
 ) -> dict[str, rfsea_core.ZeroForceController | None]:
-    """The compared cases: motor off and the two designs with their defaults."""
-    return {
-        "motor off": None,
-        "spring": rfsea_core.make_controller("spring", params),
-        "estimate": rfsea_core.make_controller("estimate", params),
-    }
+    """The compared cases (``rfsea design``'s): motor off and the two designs, their defaults."""
+    return {label: controller(label, params) for label in CASES}
+
+
+def torque_figures(result: ia.InteractionResult) -> tuple[float, float]:
+    """(jitter, clipped): the std of the torque's sample-to-sample change, N m; share clipped."""
+    return float(np.std(np.diff(result.motor_torque))), float(np.mean(result.saturated))
 
 
 def interaction_table(
     params: rfsea_core.ActuatorParams, delay: int
-) -> dict[str, list[ia.ApparentImpedance]]:
-    """Felt impedance per motion and case, with a firm hold (2 kN/m, 50 N s/m)."""
-    hold = ia.HandCoupling(2000.0, 50.0)
+) -> tuple[dict[str, list[ia.ApparentImpedance]], dict[tuple[str, str], ia.InteractionResult]]:
+    """Felt impedance per motion and case, with a firm hold (2 kN/m, 50 N s/m).
+
+    Returns the fits per case and the runs per (motion, case).
+    """
+    hold = HOLD
     print(f"What the hand feels, hold {hold.label}, command delay {delay} ms")
     header = f"{'motion':<18}{'case':<10}{'m kg':>8}{'b N s/m':>9}{'F rms':>8}{'F peak':>8}"
     header += f"{'tau peak':>10}{'jitter':>8}{'clipped':>9}"
     print(header)
     print("-" * len(header))
     found: dict[str, list[ia.ApparentImpedance]] = {}
+    runs: dict[tuple[str, str], ia.InteractionResult] = {}
     for motion in ia.HAND_MOTIONS:
-        for label, controller in controllers(params).items():
-            result = ia.simulate_interaction(params, controller, motion, hold, delay_samples=delay)
+        for label, case in controllers(params).items():
+            result = ia.simulate_interaction(params, case, motion, hold, delay_samples=delay)
+            runs[motion.name, label] = result
             fit = ia.apparent_impedance(result)
             found.setdefault(label, []).append(fit)
-            clipped = float(np.mean(result.saturated))
-            jitter = float(np.std(np.diff(result.motor_torque)))
+            jitter, clipped = torque_figures(result)
             print(
                 f"{motion.name:<18}{label:<10}{fit.mass:>8.1f}{fit.damping:>9.1f}"
                 f"{fit.rms_force:>8.2f}{fit.peak_force:>8.2f}{fit.peak_torque:>10.4f}"
                 f"{jitter:>8.4f}{clipped:>9.1%}"
             )
     print("(jitter: std of the torque's sample-to-sample change, N m)\n")
-    return found
+    return found, runs
 
 
 def resolution_table(params: rfsea_core.ActuatorParams, delay: int) -> None:
     """The estimate loop's felt impedance and torque jitter against the spring encoder's quantum."""
     import dataclasses
 
-    hold = ia.HandCoupling(2000.0, 50.0)
+    hold = HOLD
     motion = ia.hand_motion("slow_oscillation")
     print(f"Estimate loop against the spring encoder's resolution ({motion.name}, {hold.label})")
     print(f"{'spring quantum':<34}{'m kg':>8}{'b N s/m':>9}{'jitter N m':>12}{'clipped':>9}")
@@ -112,11 +126,8 @@ def resolution_table(params: rfsea_core.ActuatorParams, delay: int) -> None:
             plant, controller, motion, hold, delay_samples=delay, quantize_encoders=quantized
         )
         fit = ia.apparent_impedance(result)
-        jitter = float(np.std(np.diff(result.motor_torque)))
-        print(
-            f"{label:<34}{fit.mass:>8.1f}{fit.damping:>9.1f}{jitter:>12.4f}"
-            f"{np.mean(result.saturated):>9.1%}"
-        )
+        jitter, clipped = torque_figures(result)
+        print(f"{label:<34}{fit.mass:>8.1f}{fit.damping:>9.1f}{jitter:>12.4f}{clipped:>9.1%}")
     print()
 
 
@@ -141,17 +152,13 @@ def couplings_table(params: rfsea_core.ActuatorParams, delay: int) -> float:
     return worst
 
 
-def design_table(params: rfsea_core.ActuatorParams, delay: int) -> dict[str, ia.DesignSummary]:
-    """The linear figures of each design (``rfsea design``'s table), and their summaries."""
-    print(design_report(params, delay) + "\n")
-    return {
-        label: ia.design_summary(label, controller, params, delays=(delay, delay + 1))
-        for label, controller in controllers(params).items()
-    }
-
-
-def plots(params: rfsea_core.ActuatorParams, delay: int, output: Path) -> None:
-    """Felt impedance |Z| and Re Z against frequency; a hand motion's force over time."""
+def plots(
+    params: rfsea_core.ActuatorParams,
+    delay: int,
+    runs: dict[tuple[str, str], ia.InteractionResult],
+    output: Path,
+) -> None:
+    """Felt impedance |Z| and Re Z against frequency; the fast push's force and torque."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -161,13 +168,13 @@ def plots(params: rfsea_core.ActuatorParams, delay: int, output: Path) -> None:
     impedance_figure(params, delay, output / "impedance.png")
 
     motion = ia.hand_motion("fast_push")
-    hold = ia.HandCoupling(2000.0, 50.0)
+    hold = HOLD
     fig, (force, torque) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for label, controller in controllers(params).items():
-        result = ia.simulate_interaction(params, controller, motion, hold, delay_samples=delay)
+    for label in CASES:
+        result = runs[motion.name, label]
         force.plot(result.time, result.hand_force, label=label)
         torque.plot(result.time, result.motor_torque, label=label)
-    limit = rfsea_core.make_controller("spring", params).settings.torque_limit
+    limit = runs[motion.name, "spring"].torque_limit
     for sign in (1, -1):
         torque.axhline(sign * limit, color="k", lw=0.8, ls="--")
     force.set_ylabel("hand force d_l [N]")
@@ -199,17 +206,18 @@ def main() -> int:
     if args.delay < 0:
         parser.error("--delay must be >= 0")
     params = rfsea_core.ActuatorParams()
-    felt = interaction_table(params, args.delay)
+    felt, runs = interaction_table(params, args.delay)
     resolution_table(params, args.delay)
     worst_peak = couplings_table(params, args.delay)
-    designs = design_table(params, args.delay)
-    plots(params, args.delay, args.output)
+    designs = design_summaries(params, args.delay)
+    print(design_report(params, args.delay, designs) + "\n")
+    plots(params, args.delay, runs, args.output)
 
     spring_m = float(np.median([f.mass for f in felt["spring"]]))
     spring_b = float(np.median([f.damping for f in felt["spring"]]))
     estimate_m = float(np.median([f.mass for f in felt["estimate"]]))
     estimate_b = float(np.median([f.damping for f in felt["estimate"]]))
-    limit = rfsea_core.make_controller("spring", params).settings.torque_limit
+    limit = min(run.torque_limit for (_, label), run in runs.items() if label != "motor off")
     peak_torque = max(f.peak_torque for fits in felt.values() for f in fits)
     print("Targets (medians over the motions)")
     print(

@@ -28,40 +28,52 @@ def controller(
     return None if label == "motor off" else rfsea_core.make_controller(label, params)
 
 
-def design_report(params: rfsea_core.ActuatorParams, delay: int) -> str:
-    """The design table and the plant-error table, as text within 100 columns."""
+def design_summaries(params: rfsea_core.ActuatorParams, delay: int) -> dict[str, ia.DesignSummary]:
+    """The linear figures of each case, checked at ``delay`` and one sample more."""
+    return {
+        label: ia.design_summary(label, controller(label, params), params, (delay, delay + 1))
+        for label in CASES
+    }
+
+
+def design_report(
+    params: rfsea_core.ActuatorParams,
+    delay: int,
+    summaries: dict[str, ia.DesignSummary] | None = None,
+) -> str:
+    """The design table and the plant-error table, as text within 100 columns.
+
+    ``summaries``: those of :func:`design_summaries`, if already computed.
+    """
+    if summaries is None:
+        summaries = design_summaries(params, delay)
     lines = [f"Zero-force designs on the full RFSEA model, command delay {delay} ms"]
     header = (
         f"{'case':<10}{'m kg':>7}{'b N s/m':>9}{'Re Z<0 from':>13}{'pole Hz':>9}{'zeta':>7}"
         f"{'Kt range':>14}{'+delay':>8}{'unstable':>11}"
     )
     lines += [header, "-" * len(header)]
-    unstable_cases = {}
-    for label in CASES:
-        ctrl = controller(label, params)
-        s = ia.design_summary(label, ctrl, params, delays=(delay, delay + 1))
-        unstable_cases[label] = s.unstable
+    for label, s in summaries.items():
         passive = "never" if math.isinf(s.passive_up_to_hz) else f"{s.passive_up_to_hz:.1f} Hz"
         if s.margins is None:
             kt, extra = "-", "-"
         else:
             kt = f"{s.margins.torque_gain_low:.2f}-{s.margins.torque_gain_high:.2f}"
             extra = f"{s.margins.delay_ms:.0f} ms"
-        total = len(ia.HAND_COUPLINGS) * (1 + len(ia.PLANT_ERRORS)) * (2 if ctrl else 1)
         lines.append(
             f"{label:<10}{s.mass:>7.1f}{s.damping:>9.1f}{passive:>13}{s.slowest_pole_hz:>9.2f}"
-            f"{s.least_damping_ratio:>7.3f}{kt:>14}{extra:>8}{len(s.unstable):>5} of {total}"
+            f"{s.least_damping_ratio:>7.3f}{kt:>14}{extra:>8}{len(s.unstable):>5} of {s.cases}"
         )
     lines.append(
         f"(m, b: fit of Z over {ia.HAND_BAND_HZ[0]:g}-{ia.HAND_BAND_HZ[1]:g} Hz; pole: the least "
         "damped with a 10 kN/m grip;\n Kt range: torque-constant errors survived; +delay: "
         "extra delay survived;\n unstable: of the grips x plant errors x delays)"
     )
-    for label, cases in unstable_cases.items():
-        for case in cases[:6]:
+    for label, s in summaries.items():
+        for case in s.unstable[:6]:
             lines.append(f"  {label} unstable: {case}")
-        if len(cases) > 6:
-            lines.append(f"  ... and {len(cases) - 6} more")
+        if len(s.unstable) > 6:
+            lines.append(f"  ... and {len(s.unstable) - 6} more")
     lines.append("")
     lines.append(
         "Felt mass [kg] / damping [N s/m] with the plant off Table 1 (controller on Table 1)"
