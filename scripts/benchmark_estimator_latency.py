@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import random
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from local_graph import environment
 
 HERE = Path(__file__).resolve()
 AXES = ("x", "y")
@@ -205,13 +205,7 @@ def role_measurer(duration: float, warmup: float) -> None:
 
 def orchestrate(args: argparse.Namespace) -> None:
     """The whole benchmark: start the four processes, then print the table and the targets."""
-    env = dict(
-        os.environ,
-        # the user's domain if set; else one at random, away from other graphs on this machine
-        ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID") or str(random.randint(0, 101)),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        PYTHONUNBUFFERED="1",
-    )
+    env = dict(environment(), PYTHONUNBUFFERED="1")
     python = sys.executable
     estimator_exe = Path(python).with_name("force_estimator")
     me = [python, str(HERE)]

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -31,30 +30,17 @@ import textwrap
 import threading
 import time
 from collections import defaultdict
-from pathlib import Path
 
-BIN = Path(sys.executable).parent
-
-
-def environment() -> dict[str, str]:
-    """The environment of the processes: ours, on a random localhost-only ROS domain."""
-    env = dict(os.environ)
-    # the user's domain if set; else one at random, away from other graphs on this machine
-    env["ROS_DOMAIN_ID"] = os.environ.get("ROS_DOMAIN_ID") or str(
-        random.SystemRandom().randint(0, 101)
-    )
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
+from local_graph import environment, start_node
 
 
 class Graph:
     """The launch file's processes."""
 
     COMMANDS = {
-        "sim_plant": ["sim_plant", "--ros-args", "-p", "profile:=thesis"],
+        "sim_plant": ["sim_plant", "-p", "profile:=thesis"],
         "driver_x": [
             "actuator_driver",
-            "--ros-args",
             "-p",
             "axis:=x",
             "-p",
@@ -64,7 +50,6 @@ class Graph:
         ],
         "driver_y": [
             "actuator_driver",
-            "--ros-args",
             "-p",
             "axis:=y",
             "-p",
@@ -72,8 +57,8 @@ class Graph:
             "-p",
             "observer:=kalman",
         ],
-        "force_estimator": ["force_estimator", "--ros-args", "-p", "source:=drivers"],
-        "torque_profile": ["torque_profile", "--ros-args"],
+        "force_estimator": ["force_estimator", "-p", "source:=drivers"],
+        "torque_profile": ["torque_profile"],
     }
 
     def __init__(self, env: dict[str, str]) -> None:
@@ -85,13 +70,7 @@ class Graph:
     def start(self, name: str) -> None:
         """Start one of the graph's processes by name (its output captured)."""
         executable, *args = self.COMMANDS[name]
-        self.processes[name] = subprocess.Popen(
-            [str(BIN / executable), *args, "--log-level", "warn"],
-            env=self.env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
+        self.processes[name] = start_node(executable, *args, env=self.env)
 
     def kill(self, name: str) -> None:
         """Kill one of the graph's processes with SIGKILL and wait for it."""

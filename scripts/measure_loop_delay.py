@@ -20,38 +20,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import signal
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
-
-BIN = Path(sys.executable).parent
-
-
-def environment() -> dict[str, str]:
-    """Our environment on a localhost-only ROS domain (the user's, or one at random)."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = os.environ.get("ROS_DOMAIN_ID") or str(
-        random.SystemRandom().randint(0, 101)
-    )
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
-
-
-def start(executable: str, *args: str, env: dict[str, str]) -> subprocess.Popen[str]:
-    """One of the graph's processes, its output captured."""
-    return subprocess.Popen(
-        [str(BIN / executable), "--ros-args", *args, "--log-level", "warn"],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+from local_graph import environment, start_node
 
 
 def main() -> int:
@@ -75,7 +51,7 @@ def main() -> int:
 
     busy = subprocess.Popen(["yes"], stdout=subprocess.DEVNULL) if args.busy else None
     processes = [
-        start(
+        start_node(
             "sim_plant",
             "-p",
             "axes:=[x]",
@@ -87,8 +63,8 @@ def main() -> int:
             "spring_deformation_noise_std:=2e-6",
             env=env,
         ),
-        start("actuator_driver", "-p", "axis:=x", "-p", "autostart:=true", env=env),
-        start("zero_force_controller", "-p", "axes:=[x]", "-p", f"mode:={args.mode}", env=env),
+        start_node("actuator_driver", "-p", "axis:=x", "-p", "autostart:=true", env=env),
+        start_node("zero_force_controller", "-p", "axes:=[x]", "-p", f"mode:={args.mode}", env=env),
     ]
     rclpy.init()
     node = rclpy.create_node("loop_delay_recorder")
