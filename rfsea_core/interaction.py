@@ -131,13 +131,17 @@ def _load_rows(params: ActuatorParams) -> tuple[Matrix, Matrix]:
 
 
 def coupled_plant(params: ActuatorParams, coupling: HandCoupling) -> tuple[Matrix, Matrix]:
-    """Continuous (A, B) of the axis with the hand: inputs [tau_m, x_h, x_h'], model states."""
+    """Continuous (A, B) of the axis with the hand, the model's states.
+
+    Inputs [tau_m, x_h, x_h', f]: the motor torque, the hand's trajectory and
+    an extra force on the load (for the driving-point impedance).
+    """
     mech = continuous_state_space(params)
     position, velocity = _load_rows(params)
     kh, bh = coupling
     force_column = mech.B[:, 1]
     a = mech.A - np.outer(force_column, kh * position + bh * velocity)
-    b = np.column_stack([mech.B[:, 0], kh * force_column, bh * force_column])
+    b = np.column_stack([mech.B[:, 0], kh * force_column, bh * force_column, force_column])
     return a, b
 
 
@@ -174,6 +178,7 @@ def simulate_interaction(
     if delay_samples < 0:
         raise InputError(f"delay_samples must be >= 0, got {delay_samples}")
     a, b = coupled_plant(params, coupling)
+    b = b[:, :3]  # no extra force
     ad, bd = zoh(a, b, dt)
     steps = int(round(motion.duration_s / dt))
     t: Matrix = np.arange(steps, dtype=np.float64) * dt
@@ -282,9 +287,7 @@ def closed_loop(
     error the controller does not know of).
     """
     dt = controller_dt(controller)
-    a, b = coupled_plant(plant, coupling)
-    force = continuous_state_space(plant).B[:, 1:2]
-    ap, bp = zoh(a, np.column_stack([b, force]), dt)  # inputs tau, x_h, x_h', f
+    ap, bp = zoh(*coupled_plant(plant, coupling), dt)  # inputs tau, x_h, x_h', f
     velocity_row = _load_rows(plant)[1]
     if controller is None:
         return ClosedLoop(ap, bp[:, 1:].copy(), velocity_row, np.zeros(4))
@@ -353,11 +356,6 @@ def is_stable(loop: ClosedLoop, coupled: bool) -> bool:
         return bool(np.all(inside))
     at_one = np.abs(z - 1.0) < 1e-6
     return bool(np.all(inside | at_one) and np.count_nonzero(at_one) <= 1)
-
-
-def stability_margin(loop: ClosedLoop) -> float:
-    """1 - the largest pole magnitude (> 0: stable; its size: how far)."""
-    return float(1.0 - np.max(np.abs(poles(loop))))
 
 
 def _response(
