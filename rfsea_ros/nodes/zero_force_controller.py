@@ -72,14 +72,19 @@ def _gain_settings() -> tuple[Setting, ...]:
     return tuple(settings)
 
 
-#: The node's parameters (with the per-axis Table 1 and drive-limit blocks).
-SETTINGS = (
+#: The node's own parameters.
+NODE_SETTINGS = (
     Setting("axes", ["x", "y"], "axes to control", dynamic_typing=True),
     Setting("mode", "spring", "spring (thesis) or estimate", choices=("spring", "estimate")),
     Setting("sample_interval_s", 1e-3, "nominal interval of the joint states, s"),
     Setting("diagnostics_period_s", 1.0, "diagnostics period, s"),
-    *_gain_settings(),
 )
+
+#: The controller's gains and settings, declared with the chosen mode's defaults.
+GAIN_SETTINGS = _gain_settings()
+
+#: Every parameter of the node (with the per-axis Table 1 and drive-limit blocks on top).
+SETTINGS = NODE_SETTINGS + GAIN_SETTINGS
 
 #: Command delays (samples) the design check covers: the separate-process graph's loop
 #: delay is 2 samples (94 %) to 3 (``scripts/measure_loop_delay.py``).
@@ -109,9 +114,9 @@ class ZeroForceControllerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("zero_force_controller", **kwargs)
-        declare_settings(self, SETTINGS[:4])
+        declare_settings(self, NODE_SETTINGS)
         self.mode = str(self.get_parameter("mode").value)
-        declare_settings(self, SETTINGS[4:], defaults=MODE_DEFAULTS[self.mode])
+        declare_settings(self, GAIN_SETTINGS, defaults=MODE_DEFAULTS[self.mode])
         self.axes = axis_list(self.get_parameter("axes").value)
         for axis in self.axes:
             declare_axis_parameters(self, axis, limits=True)
