@@ -20,7 +20,7 @@ from rfsea_core.errors import ParameterError
 from rfsea_ros.bag.errors import BagError
 
 from ..bag.reader import open_reader
-from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.executable import node_main
 from ..ros.parameters import Setting, declare_settings, help_rows, number, reject_unknown_overrides
 from ..ros.transport import data_publisher, latched_qos, sensor_qos
 from . import parameter_names
@@ -174,11 +174,14 @@ def main(argv: list[str] | None = None) -> int:
 
     Returns the exit status.
     """
-    argv = list(sys.argv if argv is None else argv)
-    if wants_help(argv):
-        print_help("bag_player", SUMMARY, help_rows(SETTINGS))
-        return 0
-    return spin_node(BagPlayer, argv, until=lambda node: node.finished)
+    return node_main(
+        "bag_player",
+        SUMMARY,
+        help_rows(SETTINGS),
+        BagPlayer,
+        argv,
+        until=lambda node: node.finished,
+    )
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ from ..ros.estimation import (
     estimator_setting_table,
     estimator_settings,
 )
-from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.executable import node_main
 from ..ros.parameters import (
     Setting,
     ValidatedParameters,
@@ -356,12 +356,9 @@ def main(argv: list[str] | None = None) -> int:
 
     Returns the exit status.
     """
-    argv = list(sys.argv if argv is None else argv)
-    if wants_help(argv):
-        rows = help_rows(SETTINGS) + axis_help_rows()
-        print_help("force_estimator", SUMMARY, rows)
-        return 0
-    return spin_node(ForceEstimator, argv)
+    return node_main(
+        "force_estimator", SUMMARY, help_rows(SETTINGS) + axis_help_rows(), ForceEstimator, argv
+    )
 
 
 if __name__ == "__main__":

@@ -48,7 +48,7 @@ from ..contract import (
 from ..ros.cdr import decode_float64
 from ..ros.dataloop import DataLoop
 from ..ros.diagnostics import OK, WARN, DiagnosticsPublisher, diagnostic_status
-from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.executable import node_main
 from ..ros.parameters import (
     Setting,
     axis_help_rows,
@@ -392,12 +392,9 @@ def main(argv: list[str] | None = None) -> int:
 
     Returns the exit status.
     """
-    argv = list(sys.argv if argv is None else argv)
-    if wants_help(argv):
-        rows = help_rows(SETTINGS) + axis_help_rows(encoder=True)
-        print_help("sim_plant", SUMMARY, rows)
-        return 0
-    return spin_node(SimPlant, argv)
+    return node_main(
+        "sim_plant", SUMMARY, help_rows(SETTINGS) + axis_help_rows(encoder=True), SimPlant, argv
+    )
 
 
 if __name__ == "__main__":

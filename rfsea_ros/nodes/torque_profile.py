@@ -20,7 +20,7 @@ from rfsea_core.errors import ParameterError
 from ..contract import torque_command_topic
 from ..ros.cdr import encode_float64
 from ..ros.dataloop import DataLoop
-from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.executable import node_main
 from ..ros.parameters import (
     Setting,
     axis_help_rows,
@@ -94,11 +94,9 @@ def main(argv: list[str] | None = None) -> int:
 
     Returns the exit status.
     """
-    argv = list(sys.argv if argv is None else argv)
-    if wants_help(argv):
-        print_help("torque_profile", SUMMARY, help_rows(SETTINGS) + axis_help_rows())
-        return 0
-    return spin_node(TorqueProfile, argv)
+    return node_main(
+        "torque_profile", SUMMARY, help_rows(SETTINGS) + axis_help_rows(), TorqueProfile, argv
+    )
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ from ..contract import joint_states_topic, torque_command_topic
 from ..ros.cdr import JointStateDecoder, encode_float64
 from ..ros.dataloop import DataLoop
 from ..ros.diagnostics import OK, WARN, DiagnosticsPublisher, diagnostic_status
-from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.executable import node_main
 from ..ros.parameters import (
     Setting,
     axis_help_rows,
@@ -253,12 +253,13 @@ def main(argv: list[str] | None = None) -> int:
 
     Returns the exit status.
     """
-    argv = list(sys.argv if argv is None else argv)
-    if wants_help(argv):
-        rows = help_rows(SETTINGS) + axis_help_rows(limits=True)
-        print_help("zero_force_controller", SUMMARY, rows)
-        return 0
-    return spin_node(ZeroForceControllerNode, argv)
+    return node_main(
+        "zero_force_controller",
+        SUMMARY,
+        help_rows(SETTINGS) + axis_help_rows(limits=True),
+        ZeroForceControllerNode,
+        argv,
+    )
 
 
 if __name__ == "__main__":

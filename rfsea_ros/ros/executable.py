@@ -205,3 +205,23 @@ def spin_node(
         nodes.extend(created)
 
     return spin(build, argv, until=None if until is None else (lambda: until(nodes[0])))
+
+
+def node_main(
+    executable: str,
+    summary: str,
+    parameters: Iterable[tuple[str, str]],
+    make_node: Callable[[], Any],
+    argv: Sequence[str] | None = None,
+    *,
+    until: Callable[[Any], bool] | None = None,
+) -> int:
+    """A one-node executable: ``--help`` prints ``parameters``, else the node spun until stopped.
+
+    Returns the exit status (see :func:`spin_node`).
+    """
+    arguments = list(sys.argv if argv is None else argv)
+    if wants_help(arguments):
+        print_help(executable, summary, parameters)
+        return 0
+    return spin_node(make_node, arguments, until=until)
