@@ -35,6 +35,7 @@ benchmark: $(INSTALLED)
 	$(PY) scripts/benchmark_zero_force.py || status=1; \
 	$(PY) scripts/benchmark_estimator_latency.py || status=1; \
 	$(PY) scripts/measure_loop_delay.py --busy || status=1; \
+	$(PY) scripts/zero_force_faults.py --busy || status=1; \
 	$(PY) scripts/fault_injection.py --busy || status=1; \
 	exit $$status
 
