@@ -15,10 +15,17 @@ $(INSTALLED): setup.py setup.cfg package.xml
 	$(PY) -m pip install -qq -e ".[ros,test]"
 	@touch $@
 
-# The live simulated stage (10 s at 1 kHz, both axes, motor driven, 50 N at 1 Hz), then the offline
-# comparison of every estimator on the thesis's cases with plots in out/demo/plots.
+# The live simulated stage (10 s at 1 kHz, both axes, motor driven, 50 N at 1 Hz); a simulated hand
+# moving the load with the motor off and under each zero-force controller (what it felt, at the
+# end of each run); then the offline comparison of every estimator on the thesis's cases with plots
+# in out/demo/plots.
 demo: $(INSTALLED)
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/stage --ros-args -p duration_s:=10.0 --log-level warn
+	@for mode in none spring estimate; do \
+	  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/stage --ros-args -p controller:=$$mode \
+	    -p hand:=slow_oscillation -p drive:=false -p axes:=[x] -p duration_s:=5.0 \
+	    -p print_period_s:=1000.0 --log-level warn || exit 1; \
+	done
 	$(VENV)/bin/rfsea demo -o out/demo
 
 # the gates first (lint, formatting, types: ruff.toml, mypy.ini), then the suite

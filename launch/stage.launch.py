@@ -1,13 +1,20 @@
 """The simulated stage as separate processes (the graph the `stage` executable runs in one).
 
-    ros2 launch rfsea_ros stage.launch.py [params_file:=...] [rate_hz:=1000.0] [profile:=thesis]
+    ros2 launch rfsea_ros stage.launch.py [params_file:=...] [rate_hz:=1000.0] [profile:=auto]
                                           [observer:=kalman] [drive:=true] [activate:=true]
+                                          [controller:=none] [hand:=auto]
 
 Every node reads the same parameter file (default: the installed
 config/rfsea.yaml).  Each driver estimates the external force of its axis in
 its own sampling loop (its `observer` parameter), so no sample is lost
 between the encoders and the observer; force_estimator (source:=drivers)
 combines the two into /stage/external_force and offers the tare.
+
+controller:=spring or estimate adds a zero_force_controller, enabled from the
+start, in place of the torque profile, and a simulated hand holding the load
+(hand:=auto is slow_oscillation then, none otherwise; profile:=auto is the
+thesis's force without a controller, none with one); sim_plant's diagnostics
+report the mass and damping the hand feels.
 
 The drivers are lifecycle nodes brought up by launch: configured once their
 process is up, then activated when they reach `inactive` (activate:=false
@@ -74,10 +81,37 @@ def lifecycle_driver(axis, params_file, observer, interval):
 
 
 def generate_launch_description() -> LaunchDescription:
-    """The stage's graph: sim_plant, two lifecycle drivers, force_estimator, torque_profile."""
+    """The stage's graph: sim_plant, two lifecycle drivers, force_estimator, torque_profile.
+
+    With a controller: zero_force_controller instead of torque_profile, and the hand.
+    """
     default_params = os.path.join(get_package_share_directory("rfsea_ros"), "config", "rfsea.yaml")
     params_file = LaunchConfiguration("params_file")
     observer = LaunchConfiguration("observer")
+    controller = LaunchConfiguration("controller")
+    with_controller = ["'", controller, "' != 'none'"]
+    profile = PythonExpression(
+        [
+            "'",
+            LaunchConfiguration("profile"),
+            "' if '",
+            LaunchConfiguration("profile"),
+            "' != 'auto' else ('none' if ",
+            *with_controller,
+            " else 'thesis')",
+        ]
+    )
+    hand = PythonExpression(
+        [
+            "'",
+            LaunchConfiguration("hand"),
+            "' if '",
+            LaunchConfiguration("hand"),
+            "' != 'auto' else ('slow_oscillation' if ",
+            *with_controller,
+            " else 'none')",
+        ]
+    )
     rate = ParameterValue(LaunchConfiguration("rate_hz"), value_type=float)
     interval = ParameterValue(
         PythonExpression(["1.0 / ", LaunchConfiguration("rate_hz")]), value_type=float
@@ -91,8 +125,19 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("rate_hz", default_value="1000.0", description="sample rate, Hz"),
         DeclareLaunchArgument(
             "profile",
-            default_value="thesis",
-            description="scripted external force: none, thesis, slow_push, fast_push, chirp",
+            default_value="auto",
+            description="scripted external force: auto, none, thesis, slow_push, fast_push, chirp",
+        ),
+        DeclareLaunchArgument(
+            "controller",
+            default_value="none",
+            description="zero-force control in place of the torque profile: none, spring, estimate",
+        ),
+        DeclareLaunchArgument(
+            "hand",
+            default_value="auto",
+            description="simulated hand's motion: auto, none, slow_reach, fast_reach, "
+            "slow_oscillation, fast_oscillation, slow_push, fast_push",
         ),
         DeclareLaunchArgument(
             "observer",
@@ -115,7 +160,14 @@ def generate_launch_description() -> LaunchDescription:
         executable="sim_plant",
         name="sim_plant",
         output="screen",
-        parameters=[params_file, {"rate_hz": rate, "profile": LaunchConfiguration("profile")}],
+        parameters=[
+            params_file,
+            {
+                "rate_hz": rate,
+                "profile": ParameterValue(profile, value_type=str),
+                "hand": ParameterValue(hand, value_type=str),
+            },
+        ],
     )
     drivers = [
         action
@@ -135,6 +187,31 @@ def generate_launch_description() -> LaunchDescription:
         name="torque_profile",
         output="screen",
         parameters=[params_file, {"rate_hz": rate}],
-        condition=IfCondition(LaunchConfiguration("drive")),
+        condition=IfCondition(
+            PythonExpression(
+                [
+                    "'",
+                    LaunchConfiguration("drive"),
+                    "'.lower() == 'true' and not (",
+                    *with_controller,
+                    ")",
+                ]
+            )
+        ),
     )
-    return LaunchDescription([*arguments, sim_plant, *drivers, estimator, torque])
+    zero_force = Node(
+        package="rfsea_ros",
+        executable="zero_force_controller",
+        name="zero_force_controller",
+        output="screen",
+        parameters=[
+            params_file,
+            {
+                "mode": ParameterValue(controller, value_type=str),
+                "start_enabled": True,
+                "sample_interval_s": interval,
+            },
+        ],
+        condition=IfCondition(PythonExpression(with_controller)),
+    )
+    return LaunchDescription([*arguments, sim_plant, *drivers, estimator, torque, zero_force])

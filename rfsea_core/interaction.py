@@ -238,21 +238,109 @@ class ApparentImpedance(NamedTuple):
     fit_residual: float  # RMS of d_l - (m a_l + b v_l), N
 
 
+class ImpedanceFit:
+    """Streaming least-squares fit of d_l = m a_l + b v_l (bounded memory).
+
+    It keeps the sums of the normal equations, so that samples may come one
+    at a time (:meth:`add`, a live graph) or as arrays (:meth:`add_many`, a
+    batch run); both feed the same sums and :meth:`result` solves the same
+    2 x 2 system.
+    """
+
+    def __init__(self) -> None:
+        # count, sum aa, av, vv, af, vf, ff, peak |f|, peak |tau|
+        self._sums = [0.0] * 7
+        self._peaks = [0.0, 0.0]
+
+    @property
+    def samples(self) -> int:
+        """Samples taken so far."""
+        return int(self._sums[0])
+
+    def add(self, force: float, velocity: float, acceleration: float, torque: float = 0.0) -> None:
+        """Take one sample: hand force (N), load velocity (m/s), acceleration (m/s^2)."""
+        s = self._sums
+        s[0] += 1.0
+        s[1] += acceleration * acceleration
+        s[2] += acceleration * velocity
+        s[3] += velocity * velocity
+        s[4] += acceleration * force
+        s[5] += velocity * force
+        s[6] += force * force
+        self._peaks[0] = max(self._peaks[0], abs(force))
+        self._peaks[1] = max(self._peaks[1], abs(torque))
+
+    def add_many(
+        self,
+        force: ArrayLike,
+        velocity: ArrayLike,
+        acceleration: ArrayLike,
+        torque: ArrayLike = 0.0,
+    ) -> None:
+        """Take arrays of samples (as many :meth:`add` calls)."""
+        f, v, a = (np.asarray(x, dtype=np.float64) for x in (force, velocity, acceleration))
+        if not (f.shape == v.shape == a.shape):
+            raise InputError(
+                f"force, velocity and acceleration must have one shape, got "
+                f"{f.shape}, {v.shape}, {a.shape}"
+            )
+        if f.size == 0:
+            return
+        s = self._sums
+        for i, value in enumerate((a @ a, a @ v, v @ v, a @ f, v @ f, f @ f), start=1):
+            s[i] += float(value)
+        s[0] += f.size
+        self._peaks[0] = max(self._peaks[0], float(np.max(np.abs(f))))
+        self._peaks[1] = max(self._peaks[1], float(np.max(np.abs(np.asarray(torque)))))
+
+    def result(self) -> ApparentImpedance:
+        """The fitted mass and damping, RMS and peak force, peak torque and the fit's residual.
+
+        Raises InputError with fewer than two samples or without motion.
+        """
+        n, aa, av, vv, af, vf, ff = self._sums
+        det = aa * vv - av * av
+        if n < 2 or not det > 1e-12 * max(aa * vv, 1e-300):
+            raise InputError("the fit needs at least two samples with the load moving")
+        mass = (vv * af - av * vf) / det
+        damping = (aa * vf - av * af) / det
+        # sum of (f - m a - b v)^2 expanded over the sums
+        residual = ff - 2 * (mass * af + damping * vf) + mass * mass * aa
+        residual += 2 * mass * damping * av + damping * damping * vv
+        return ApparentImpedance(
+            float(mass),
+            float(damping),
+            math.sqrt(ff / n),
+            self._peaks[0],
+            self._peaks[1],
+            math.sqrt(max(residual, 0.0) / n),
+        )
+
+
 def apparent_impedance(result: InteractionResult, skip_s: float = 0.2) -> ApparentImpedance:
     """Fit the felt mass and damping over the run after ``skip_s``."""
     keep = result.time >= skip_s
-    a, v, f = result.load_acceleration[keep], result.load_velocity[keep], result.hand_force[keep]
-    design = np.column_stack([a, v])
-    (mass, damping), *_ = np.linalg.lstsq(design, f, rcond=None)
-    residual = f - design @ np.array([mass, damping])
-    return ApparentImpedance(
-        float(mass),
-        float(damping),
-        float(np.sqrt(np.mean(f**2))),
-        float(np.max(np.abs(f))),
-        float(np.max(np.abs(result.motor_torque))),
-        float(np.sqrt(np.mean(residual**2))),
+    fit = ImpedanceFit()
+    fit.add_many(
+        result.hand_force[keep],
+        result.load_velocity[keep],
+        result.load_acceleration[keep],
+        result.motor_torque,
     )
+    return fit.result()
+
+
+class Hand(NamedTuple):
+    """A hand moving along ``motion`` and holding the load through ``coupling``."""
+
+    motion: HandMotion
+    coupling: HandCoupling
+
+    def force(self, t: float, load_position: float, load_velocity: float) -> float:
+        """d_l = Kh (x_h(t) - x_l) + Bh (x_h'(t) - x_l'), N, on the load at time ``t`` s."""
+        position, velocity = self.motion.trajectory(np.array([t], dtype=np.float64))
+        kh, bh = self.coupling
+        return float(kh * (position[0] - load_position) + bh * (velocity[0] - load_velocity))
 
 
 # -- linear analysis -------------------------------------------------------------------------

@@ -182,8 +182,9 @@ class AxisPlant:
         self.sensors = sensors
         self.end_stops = end_stops
         self._rng = np.random.default_rng(seed)
-        self._sub = discretize_zoh(continuous_state_space(params), self.dt / substeps)
-        self._full = discretize_zoh(continuous_state_space(params), self.dt)
+        self._continuous = continuous_state_space(params)
+        self._sub = discretize_zoh(self._continuous, self.dt / substeps)
+        self._full = discretize_zoh(self._continuous, self.dt)
         self._sub_offsets = np.arange(substeps, dtype=np.float64) * (self.dt / substeps)
         self._dt_ns = int(round(self.dt * 1e9))
         self.reset(initial_state)
@@ -248,6 +249,21 @@ class AxisPlant:
     def load_position(self) -> float:
         """True load position x_l = x_s + theta_m / Nm, m."""
         return float(self.state[1] + self.state[0] / self.params.transmission_ratio)
+
+    @property
+    def load_velocity(self) -> float:
+        """True load velocity x_l' = x_s' + theta_m' / Nm, m/s."""
+        return float(self.state[3] + self.state[2] / self.params.transmission_ratio)
+
+    def load_acceleration(self, motor_torque: float, external_force: float) -> float:
+        """True load acceleration x_l'' now under the given torque (N m) and force (N), m/s^2.
+
+        The end stops' force is included while the load touches one.
+        """
+        a, b = self._continuous.A, self._continuous.B
+        inputs = np.array([motor_torque, external_force + self._stop_force()])
+        derivative = a @ self.state + b @ inputs
+        return float(derivative[3] + derivative[2] / self.params.transmission_ratio)
 
     def _stop_force(self) -> float:
         x, n = self.state, self.params.transmission_ratio

@@ -6,7 +6,14 @@ Both axes run the full RFSEA model (:class:`rfsea_core.AxisPlant`) at
 that stamp on) and the load cell on ``/stage/<a>/load_cell`` (true external
 force plus noise); it applies the latest ``/stage/<a>/hw/current_command``
 (A) through the torque constant.  The external force is
-``/stage/applied_force`` (held) plus an optional scripted profile.
+``/stage/applied_force`` (held) plus an optional scripted profile plus,
+with ``hand`` set, a simulated hand: it moves along one of the interaction
+benchmark's motions and holds the load through a grip of
+``hand_stiffness`` and ``hand_damping`` (the load cell sits in that grip).
+Then the node also fits the impedance the hand feels, d_l = m a_l + b v_l
+(from the true load motion), and reports it in its diagnostics and
+:meth:`SimPlant.felt_impedance`: the closed loop of a zero-force controller
+runs in the graph.
 
 It behaves as a real drive would when its master dies: a current command
 older than ``current_watchdog_s`` (steady clock) is replaced by zero, and
@@ -33,7 +40,15 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from rfsea_core.errors import ParameterError, RfseaError
+from rfsea_core.errors import InputError, ParameterError, RfseaError
+from rfsea_core.interaction import (
+    HAND_MOTIONS,
+    ApparentImpedance,
+    Hand,
+    HandCoupling,
+    ImpedanceFit,
+    hand_motion,
+)
 from rfsea_core.plant import AxisPlant, EndStops, SensorModel
 from rfsea_core.scenarios import SCENARIOS
 
@@ -95,6 +110,14 @@ SETTINGS = (
     Setting("publish_clock", False, "publish /clock with the simulation time"),
     Setting("profile", "none", "scripted external force, N", choices=tuple(PROFILES)),
     Setting("profile_period_s", 0.0, "repeat the profile with this period, s (0: once)"),
+    Setting(
+        "hand",
+        "none",
+        "a simulated hand holding the load, moving along this motion",
+        choices=("none", *(m.name for m in HAND_MOTIONS)),
+    ),
+    Setting("hand_stiffness", 2000.0, "the hand's grip stiffness, N/m"),
+    Setting("hand_damping", 50.0, "the hand's grip damping, N s/m"),
     Setting("quantize", True, "round the encoders to whole counts"),
     Setting("motor_angle_noise_std", 0.0, "motor angle noise before quantization, rad"),
     Setting("spring_deformation_noise_std", 0.0, "spring deformation noise, m"),
@@ -136,6 +159,14 @@ class SimPlant(Node):
         self.dt = 1.0 / rate
         self._profile = PROFILES[values["profile"]]
         self._profile_period = number(values["profile_period_s"], "profile_period_s", minimum=0.0)
+        self.hand: Hand | None = None
+        if values["hand"] != "none":
+            coupling = HandCoupling(
+                number(values["hand_stiffness"], "hand_stiffness", positive=True),
+                number(values["hand_damping"], "hand_damping", minimum=0.0),
+            )
+            self.hand = Hand(hand_motion(values["hand"]), coupling)
+        self._felt = {a: ImpedanceFit() for a in axes}
         sensors = SensorModel(
             quantize=False,
             motor_angle_noise_std=values["motor_angle_noise_std"],
@@ -289,6 +320,18 @@ class SimPlant(Node):
     #: Most samples stepped in one tick when catching up.
     MAX_CATCH_UP = 20
 
+    #: Start-up left out of the felt-impedance fit, s.
+    FELT_SKIP_S = 0.2
+
+    def felt_impedance(self, axis: str) -> ApparentImpedance | None:
+        """The impedance the simulated hand has felt on ``axis`` so far (None: no hand, no fit)."""
+        if self.hand is None:
+            return None
+        try:
+            return self._felt[axis].result()
+        except InputError:
+            return None
+
     def _tick(self) -> None:
         due = int((time.monotonic() - self._wall_start) * self._factor / self.dt) + 1
         for _ in range(min(due - self._samples, self.MAX_CATCH_UP)):
@@ -311,7 +354,15 @@ class SimPlant(Node):
             current = self._current[axis]
             torque = self.params[axis].torque_constant * current
             force = self._applied[axis] + scripted
-            sample = self.plants[axis].step(torque, force)
+            plant = self.plants[axis]
+            if self.hand is not None:
+                velocity = plant.load_velocity
+                hand_force = self.hand.force(t, plant.load_position, velocity)
+                force += hand_force
+                if t >= self.FELT_SKIP_S:
+                    acceleration = plant.load_acceleration(torque, force)
+                    self._felt[axis].add(hand_force, velocity, acceleration, torque)
+            sample = plant.step(torque, force)
             angle, deformation = sample.motor_angle, sample.spring_deformation
             geometry = self.geometry[axis]
             if self._quantize:
@@ -382,9 +433,20 @@ class SimPlant(Node):
                     f"{a}_load_position_m": f"{self.plants[a].load_position:.5f}" for a in self.axes
                 },
                 **{f"{a}_applied_force_n": f"{self._applied[a]:.3f}" for a in self.axes},
+                **self._felt_values(),
             },
         )
         self._diagnostics.publish([status])
+
+    def _felt_values(self) -> dict[str, str]:
+        values = {}
+        for axis in self.axes:
+            felt = self.felt_impedance(axis)
+            if felt is not None:
+                values[f"{axis}_felt_mass_kg"] = f"{felt.mass:.2f}"
+                values[f"{axis}_felt_damping_ns_per_m"] = f"{felt.damping:.1f}"
+                values[f"{axis}_hand_peak_force_n"] = f"{felt.peak_force:.2f}"
+        return values
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,7 +4,10 @@ Runs sim_plant, one actuator_driver per axis (configured and activated, each
 estimating the external force in its sampling loop), force_estimator
 (combining the two, and the tare services) and a torque_profile (the
 thesis's 2 A, 8 Hz drive) in one executor, with the scripted external force
-``profile``.  Plant and drivers are connected in-process, as drives on a
+``profile``.  With ``controller:=spring`` or ``estimate`` a
+zero_force_controller, enabled, drives the motors instead of the profile, a
+simulated hand holds the load (``hand``), and the end of the run tells the
+mass and damping the hand felt.  Plant and drivers are connected in-process, as drives on a
 fieldbus are, so no sample is lost between them; every topic of the contract
 is published for the rest of the graph.  While it runs it prints a compact
 live view (true force = the simulated load cell, spring force, estimate, per
@@ -27,6 +30,8 @@ from typing import Any, NamedTuple
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from rfsea_core.interaction import HAND_MOTIONS
+
 from ..ros.estimation import OFFLINE_ONLY, STREAMING_OBSERVERS
 from ..ros.executable import print_help, spin, wants_help
 from ..ros.parameters import (
@@ -43,6 +48,7 @@ from .backends import InProcessPlantBackend
 from .force_estimator import ForceEstimator
 from .sim_plant import PROFILES, SimPlant
 from .torque_profile import TorqueProfile
+from .zero_force_controller import ZeroForceControllerNode
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 
@@ -171,11 +177,33 @@ class Stage(NamedTuple):
     drivers: list[ActuatorDriver]
     estimator: ForceEstimator
     torque: TorqueProfile | None
+    controller: ZeroForceControllerNode | None = None
 
     @property
     def nodes(self) -> list[Node]:
-        """Every node of the stage: plant, drivers, estimator and the torque profile if any."""
-        return [self.plant, *self.drivers, self.estimator, *([self.torque] if self.torque else [])]
+        """Every node of the stage: plant, drivers, estimator, torque profile and controller."""
+        optional = [n for n in (self.torque, self.controller) if n is not None]
+        return [self.plant, *self.drivers, self.estimator, *optional]
+
+
+#: The motion the simulated hand makes when a controller runs and ``hand`` is ``auto``.
+AUTO_HAND = "slow_oscillation"
+
+
+def resolved(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` (defaults for missing ones) with ``auto`` made concrete for the controller.
+
+    Without a controller: the thesis's force profile, no hand.  With one: no
+    scripted force (a force the loop does not resist would carry the load to
+    its end stop) and the hand :data:`AUTO_HAND`.
+    """
+    values = {**{setting.name: setting.default for setting in SETTINGS}, **values}
+    controlled = values["controller"] != "none"
+    if values["profile"] == "auto":
+        values["profile"] = "none" if controlled else "thesis"
+    if values["hand"] == "auto":
+        values["hand"] = AUTO_HAND if controlled else "none"
+    return values
 
 
 def build_stage(values: dict[str, Any]) -> Stage:
@@ -183,6 +211,7 @@ def build_stage(values: dict[str, Any]) -> Stage:
 
     A ``--params-file`` given to the process applies to all of them as usual.
     """
+    values = resolved(values)
     axes = list(values["axes"])
     rate = float(values["rate_hz"])
     plant = SimPlant(
@@ -192,6 +221,9 @@ def build_stage(values: dict[str, Any]) -> Stage:
             Parameter("rate_hz", value=rate),
             Parameter("profile", value=values["profile"]),
             Parameter("profile_period_s", value=float(values["profile_period_s"])),
+            Parameter("hand", value=values["hand"]),
+            Parameter("hand_stiffness", value=float(values["hand_stiffness"])),
+            Parameter("hand_damping", value=float(values["hand_damping"])),
         ],
     )
     drivers = [
@@ -222,13 +254,49 @@ def build_stage(values: dict[str, Any]) -> Stage:
                     axis, stamp, force
                 )
             )
-    torque = None
-    if values["drive"]:
+    torque, controller = None, None
+    if values["controller"] != "none":
+        controller = ZeroForceControllerNode(
+            parameter_overrides=[
+                Parameter("axes", value=axes),
+                Parameter("mode", value=values["controller"]),
+                Parameter("sample_interval_s", value=1.0 / rate),
+                Parameter("start_enabled", value=True),
+            ]
+        )
+    elif values["drive"]:
         torque = TorqueProfile(
             parameter_overrides=[Parameter("axes", value=axes), Parameter("rate_hz", value=rate)]
         )
     plant.start()
-    return Stage(plant, drivers, estimator, torque)
+    return Stage(plant, drivers, estimator, torque, controller)
+
+
+def felt_summary(stage: Stage) -> str:
+    """The impedance the simulated hand felt per axis ("" without a hand)."""
+    plant = stage.plant
+    if plant.hand is None:
+        return ""
+    mode = stage.controller.mode if stage.controller is not None else "no controller"
+    lines = [
+        f"felt by the hand ({plant.hand.motion.name}, grip {plant.hand.coupling.label}; {mode}):",
+        f"{'axis':<5}{'mass':>10}{'damping':>15}{'misfit':>8}{'peak force':>13}{'peak torque':>14}",
+    ]
+    for axis in plant.axes:
+        fit = plant.felt_impedance(axis)
+        if fit is None:
+            lines.append(f"{axis:<5}   (too little motion to fit)")
+            continue
+        misfit = 100 * fit.fit_residual / max(fit.rms_force, 1e-12)
+        lines.append(
+            f"{axis:<5}{fit.mass:>7.1f} kg{fit.damping:>9.0f} N s/m{misfit:>6.0f} %"
+            f"{fit.peak_force:>11.1f} N{fit.peak_torque:>10.3f} N m"
+        )
+    lines.append(
+        "misfit: RMS of the hand force the mass-damper fit leaves unexplained, % of its RMS "
+        "(large with the motor off: the spring and motor sit between)"
+    )
+    return "\n".join(lines)
 
 
 #: The stage's own parameters (a parameter file given to the process reaches every node).
@@ -236,7 +304,18 @@ SETTINGS = (
     Setting("axes", ["x", "y"], "axes", dynamic_typing=True),
     Setting("rate_hz", 1000.0, "sample rate of the whole stage, Hz"),
     Setting("duration_s", 10.0, "run time, s (0: until Ctrl-C)"),
-    Setting("profile", "thesis", "scripted external force", choices=tuple(PROFILES)),
+    Setting(
+        "controller",
+        "none",
+        "zero-force control of the motors (instead of the drive)",
+        choices=("none", "spring", "estimate"),
+    ),
+    Setting(
+        "profile",
+        "auto",
+        "scripted external force (auto: thesis, none with a controller)",
+        choices=("auto", *PROFILES),
+    ),
     Setting("profile_period_s", 0.0, "repeat the profile with this period, s (0: once)"),
     Setting(
         "observer",
@@ -245,7 +324,15 @@ SETTINGS = (
         choices=STREAMING_OBSERVERS,
         note=OFFLINE_ONLY,
     ),
-    Setting("drive", True, "drive the motors (the thesis's 2 A at 8 Hz)"),
+    Setting(
+        "hand",
+        "auto",
+        f"simulated hand's motion (auto: none, {AUTO_HAND} with a controller)",
+        choices=("auto", "none", *(m.name for m in HAND_MOTIONS)),
+    ),
+    Setting("hand_stiffness", 2000.0, "the hand's grip stiffness, N/m"),
+    Setting("hand_damping", 50.0, "the hand's grip damping, N s/m"),
+    Setting("drive", True, "drive the motors (the thesis's 2 A at 8 Hz; off with a controller)"),
     Setting("print_period_s", 0.75, "live view period, s"),
 )
 
@@ -300,10 +387,16 @@ def main(argv: list[str] | None = None) -> int:
         parts.update(
             stage=stage, view=view, end=time.monotonic() + duration if duration > 0 else math.inf
         )
+        shown = resolved(values)
+        motors = (
+            f"{shown['controller']} zero-force control, hand '{shown['hand']}'"
+            if shown["controller"] != "none"
+            else f"motor drive {'on' if shown['drive'] else 'off'}"
+        )
         print(
-            f"stage: axes {', '.join(values['axes'])} at {values['rate_hz']:g} Hz, external force "
-            f"'{values['profile']}', motor drive {'on' if values['drive'] else 'off'}, observer "
-            f"{values['observer']}; {'Ctrl-C to stop' if duration <= 0 else f'{duration:g} s'}",
+            f"stage: axes {', '.join(shown['axes'])} at {shown['rate_hz']:g} Hz, external force "
+            f"'{shown['profile']}', {motors}, observer {shown['observer']}; "
+            f"{'Ctrl-C to stop' if duration <= 0 else f'{duration:g} s'}",
             flush=True,
         )
 
@@ -313,6 +406,9 @@ def main(argv: list[str] | None = None) -> int:
             return
         estimated = {d.axis: d.estimation.stats.accepted for d in stage.drivers if d.estimation}
         print(view.summary(estimated, stage.plant.samples), flush=True)
+        felt = felt_summary(stage)
+        if felt:
+            print(felt, flush=True)
         simulated, wall = stage.plant.simulated_s, stage.plant.wall_s
         print(
             f"simulated {simulated:.2f} s in {wall:.2f} s of wall time "

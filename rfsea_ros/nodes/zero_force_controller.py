@@ -5,17 +5,22 @@ for each axis, with ``mode:=spring`` (the thesis: DOB + PD on Ks x_s) or
 ``mode:=estimate`` (the spring also takes over part of the load's own inertia
 and damping, from the estimated reaction; see ``rfsea_core.control``).  It
 starts disabled: ``/stage/zero_force/enable`` (std_srvs/SetBool) enables and
-disables it.  While disabled nothing is published (another torque source may
-run) and the controllers listen, tracking the torque the drivers report, so
-that enabling is bumpless.  Gains are checked by building the controllers and
-their nominal closed loops with every hand grip first: an unstable design is
-refused with the reason.
+disables it (``start_enabled:=true`` enables it from the start, as the
+``stage`` and the launch file do when asked for a controller).  While
+disabled nothing is published (another torque source may run) and the
+controllers listen, tracking the torque the drivers report, so that enabling
+is bumpless.  When an enabled axis's joint states stop for
+``stale_timeout_s`` (steady clock), it publishes one zero torque command and
+its diagnostics go ERROR; when they return it engages again, bumplessly.
+Gains are checked by building the controllers and their nominal closed loops
+with every hand grip first: an unstable design is refused with the reason.
 """
 
 from __future__ import annotations
 
 import sys
 import threading
+import time
 from dataclasses import fields
 from typing import Any
 
@@ -35,7 +40,7 @@ from rfsea_core.interaction import HAND_COUPLINGS, closed_loop, is_stable
 from ..contract import joint_states_topic, torque_command_topic
 from ..ros.cdr import JointStateDecoder, encode_float64
 from ..ros.dataloop import DataLoop
-from ..ros.diagnostics import OK, WARN, DiagnosticsPublisher, diagnostic_status
+from ..ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, diagnostic_status
 from ..ros.executable import node_main
 from ..ros.parameters import (
     Setting,
@@ -77,6 +82,12 @@ NODE_SETTINGS = (
     Setting("axes", ["x", "y"], "axes to control", dynamic_typing=True),
     Setting("mode", "spring", "spring (thesis) or estimate", choices=("spring", "estimate")),
     Setting("sample_interval_s", 1e-3, "nominal interval of the joint states, s"),
+    Setting("start_enabled", False, "publish torque commands from the start"),
+    Setting(
+        "stale_timeout_s",
+        0.05,
+        "joint states older than this (steady clock): one zero torque command, ERROR, s",
+    ),
     Setting("diagnostics_period_s", 1.0, "diagnostics period, s"),
 )
 
@@ -127,8 +138,13 @@ class ZeroForceControllerNode(Node):
         self.controllers = {
             axis: checked_controller(self.mode, values, axis, dt, overrides) for axis in self.axes
         }
-        self._enabled = False
-        self._engage: set[str] = set()
+        self.stale_timeout_s = number(values["stale_timeout_s"], "stale_timeout_s", positive=True)
+        self._enabled = bool(values["start_enabled"])
+        self._engage: set[str] = set(self.axes) if self._enabled else set()
+        self._received_at = {a: time.monotonic() for a in self.axes}
+        self._stale: set[str] = set()
+        self._commanding: set[str] = set()  # axes with a command out since enabled
+        self._stale_events = {a: 0 for a in self.axes}
         self._lock = threading.Lock()
         self._last_torque: dict[str, float | None] = {a: None for a in self.axes}
         self._received = {a: 0 for a in self.axes}
@@ -152,14 +168,15 @@ class ZeroForceControllerNode(Node):
                 lambda raw, a=axis, d=decode: self._on_joint_state(a, d, raw),
                 sensor_qos(),
             )
+        loop.every(min(self.stale_timeout_s / 4, 0.01), self._check_stale)
         self.create_service(SetBool, "/stage/zero_force/enable", self._on_enable)
         self._diagnostics = DiagnosticsPublisher(self)
         period = number(values["diagnostics_period_s"], "diagnostics_period_s", positive=True)
         self.create_timer(period, self._publish_diagnostics)
         loop.start()  # last: its thread calls into everything set up above
+        state = "enabled" if self._enabled else "disabled: call /stage/zero_force/enable"
         self.get_logger().info(
-            f"{self.mode} zero-force control of axes {', '.join(self.axes)}, disabled: "
-            "call /stage/zero_force/enable"
+            f"{self.mode} zero-force control of axes {', '.join(self.axes)}, {state}"
         )
 
     @property
@@ -180,8 +197,13 @@ class ZeroForceControllerNode(Node):
             self._bad[axis] += 1
             return
         self._received[axis] += 1
+        self._received_at[axis] = time.monotonic()
         controller = self.controllers[axis]
         with self._lock:
+            if axis in self._stale:  # data is back after a zero command: start again from it
+                self._stale.discard(axis)
+                self._engage.add(axis)
+                self.get_logger().warning(f"joint states of axis {axis} back: engaging again")
             enabled = self._enabled
             engage = axis in self._engage
             self._engage.discard(axis)
@@ -199,6 +221,24 @@ class ZeroForceControllerNode(Node):
         if enabled:
             self._pubs[axis].publish(encode_float64(torque))
             self._published[axis] += 1
+            self._commanding.add(axis)
+
+    def _check_stale(self) -> None:
+        now = time.monotonic()
+        for axis in self.axes:
+            if now - self._received_at[axis] <= self.stale_timeout_s:
+                continue
+            with self._lock:
+                if axis not in self._commanding or not self._enabled:
+                    continue
+                self._commanding.discard(axis)
+                self._stale.add(axis)
+            self._pubs[axis].publish(encode_float64(0.0))
+            self._stale_events[axis] += 1
+            self.get_logger().error(
+                f"joint states of axis {axis} stale for {self.stale_timeout_s:g} s: "
+                "zero torque commanded"
+            )
 
     # -- services and diagnostics (the executor) -----------------------------------
     def _on_enable(self, request: Any, response: Any) -> Any:
@@ -207,6 +247,8 @@ class ZeroForceControllerNode(Node):
             self._enabled = bool(request.data)
             if self._enabled and not was:
                 self._engage = set(self.axes)
+            if not self._enabled:
+                self._commanding.clear()
         state = "enabled" if request.data else "disabled"
         response.success = True
         response.message = f"zero-force control {state} ({self.mode}, axes {', '.join(self.axes)})"
@@ -222,7 +264,9 @@ class ZeroForceControllerNode(Node):
             new_fallbacks = status.fallbacks - self._fallbacks_seen[axis]
             self._fallbacks_seen[axis] = status.fallbacks
             level, message = OK, ("enabled" if self._enabled else "disabled (listening)")
-            if self._enabled and received == 0:
+            if self._enabled and axis in self._stale:
+                level, message = ERROR, "joint states stale: zero torque commanded"
+            elif self._enabled and received == 0:
                 level, message = WARN, "enabled, but no joint states"
             elif self.mode == "estimate" and (new_fallbacks or not status.trusted):
                 level, message = WARN, "estimate not trusted: the spring loop alone"
@@ -241,6 +285,7 @@ class ZeroForceControllerNode(Node):
                         "fallbacks": status.fallbacks,
                         "rejected": status.rejected + self._bad[axis],
                         "saturated": status.saturated,
+                        "stale_events": self._stale_events[axis],
                         "torque_limit": controller.settings.torque_limit,
                     },
                 )

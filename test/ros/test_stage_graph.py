@@ -140,3 +140,49 @@ def test_running_stage_keeps_the_topic_contract(graph):
         10,
         "diagnostics from every node",
     )
+
+
+def remove_all(graph) -> None:
+    for node in list(graph.nodes):
+        graph.remove(node)
+
+
+def felt_in_the_stage(graph, controller: str, seconds: float):
+    """Run the stage with a hand (slow oscillation, 2 kN/m, 50 N s/m) and fit what it felt."""
+    stage = build_stage(
+        {
+            "axes": ["x"],
+            "rate_hz": 1000.0,
+            "controller": controller,
+            "hand": "slow_oscillation",
+            "drive": False,
+        }
+    )
+    for node in stage.nodes:
+        graph.add(node)
+    wait_for(lambda: stage.plant.simulated_s > seconds, 4 * seconds + 20, f"{seconds} s simulated")
+    felt = stage.plant.felt_impedance("x")
+    assert felt is not None
+    return felt, stage
+
+
+def test_the_zero_force_loops_close_through_the_graph(graph):
+    # Motor off, the hand drags the load, the spring and the reflected motor (Mr ~ 405 kg,
+    # Br ~ 3900 N s/m in total): at 0.5 Hz through a 2 kN/m grip it feels far more damping
+    # than the load's own 200 N s/m (the mass is not resolved at 0.5 Hz: the spring sits
+    # between).  The thesis's spring loop leaves about the load's own impedance; the estimate
+    # loop takes part of that away too (issue targets: spring <= 40 kg and <= 260 N s/m,
+    # estimate below the spring loop).
+    off, _ = felt_in_the_stage(graph, "none", 3.0)
+    remove_all(graph)
+    spring, stage = felt_in_the_stage(graph, "spring", 3.0)
+    assert stage.controller is not None and stage.controller.enabled
+    assert stage.torque is None  # the controller, not the drive profile, commands the motor
+    remove_all(graph)
+    estimate, _ = felt_in_the_stage(graph, "estimate", 3.0)
+    load_mass, load_damping = PARAMS.load_mass, PARAMS.load_damping
+    assert off.damping > 5 * load_damping
+    assert 0.7 * load_mass < spring.mass <= 40.0 and 0.7 * load_damping < spring.damping <= 260.0
+    assert estimate.mass < 0.9 * spring.mass and estimate.damping < 0.75 * spring.damping
+    for felt in (spring, estimate):
+        assert felt.peak_torque <= 0.068 + 1e-9 and felt.peak_force < 140.0

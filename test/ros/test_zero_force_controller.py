@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -91,3 +92,33 @@ def test_an_unstable_design_is_refused_before_anything_starts(ros_context):
                 Parameter("mass_compensation", value=0.9),
             ]
         )
+
+
+def test_stale_joint_states_give_one_zero_command_then_recover(graph):
+    # enabled from the start; the spring pushed 0.1 mm: the controller commands torque
+    node, probe, publisher, _ = start(graph, start_enabled=True, stale_timeout_s=0.05)
+    probe.record("/diagnostics", DiagnosticArray)
+    feed(publisher, 0, 300, 1e-4, 0.0)
+    wait_for(lambda: probe.count("/stage/x/torque_command") >= 250, 10, "commands while fed")
+    assert any(abs(m.data) > 1e-4 for m in probe.get("/stage/x/torque_command"))
+    before = probe.count("/stage/x/torque_command")
+    time.sleep(0.5)  # the joint states stop
+    after = probe.get("/stage/x/torque_command")[before:]
+    assert [m.data for m in after] == [0.0]  # exactly one command, zero
+    wait_for(
+        lambda: any(
+            s.name == "rfsea zero_force x" and s.level == DiagnosticStatus.ERROR
+            for m in probe.get("/diagnostics")
+            for s in m.status
+        ),
+        5,
+        "diagnostics ERROR while stale",
+    )
+    # data returns: commands again, starting from the torque the driver reports (zero)
+    feed(publisher, 800, 300, 1e-4, 0.0)
+    wait_for(
+        lambda: probe.count("/stage/x/torque_command") >= before + 1 + 250, 10, "commands again"
+    )
+    resumed = [m.data for m in probe.get("/stage/x/torque_command")[before + 1 :]]
+    assert abs(resumed[0]) < 0.01, resumed[:5]
+    assert all(abs(v) <= 0.068 for v in resumed)
