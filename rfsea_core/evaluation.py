@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .factory import make_observer
+from .model import continuous_state_space
 from .params import ActuatorParams
 from .plant import SimulationResult
 
@@ -84,3 +85,42 @@ def rms_table(title: str, rows: Sequence[tuple[str, Mapping[str, float]]]) -> st
     for label, rms in rows:
         lines.append(f"{label:<{first}}" + "".join(f"{rms[k]:>{column}.3f}" for k in COMPARED))
     return "\n".join(lines)
+
+
+class LoadMotion(NamedTuple):
+    """The load's true motion over a simulated record and the terms of its equation (12).
+
+    By eq. (12), d_l - Ks x_s = (Ml a_l + Bl v_l) + (Ms a_s + Bs v_s): the gap
+    between the external force and the spring force is the load's reaction
+    plus the spring carriage's own.
+    """
+
+    velocity: NDArray[np.float64]  # x_l', m/s
+    acceleration: NDArray[np.float64]  # x_l'', m/s^2
+    damping_force: NDArray[np.float64]  # Bl x_l', N
+    inertia_force: NDArray[np.float64]  # Ml x_l'', N
+    carriage_force: NDArray[np.float64]  # Ms x_s'' + Bs x_s', N
+    gap: NDArray[np.float64]  # external force - Ks x_s (true spring force), N
+
+
+def load_motion(result: SimulationResult, params: ActuatorParams) -> LoadMotion:
+    """The load's velocity and acceleration from the record's true states and inputs.
+
+    Accelerations come from the model's derivative at each sample (torque and
+    external force as applied from that sample on), not from differences.
+    """
+    model = continuous_state_space(params)
+    inputs = np.column_stack([result.motor_torque, result.external_force])
+    derivative = result.states @ model.A.T + inputs @ model.B.T
+    n = params.transmission_ratio
+    velocity = result.states[:, 3] + result.states[:, 2] / n
+    acceleration = derivative[:, 3] + derivative[:, 2] / n
+    carriage = params.spring_mass * derivative[:, 3] + params.spring_damping * result.states[:, 3]
+    return LoadMotion(
+        velocity,
+        acceleration,
+        params.load_damping * velocity,
+        params.load_mass * acceleration,
+        carriage,
+        result.external_force - params.spring_stiffness * result.states[:, 1],
+    )

@@ -33,7 +33,7 @@ from .control import INNER_INPUTS, ZeroForceController
 from .errors import InputError
 from .model import continuous_state_space, zoh
 from .params import ActuatorParams
-from .plant import quantize
+from .plant import SimulationResult, quantize
 
 Matrix = NDArray[np.float64]
 
@@ -157,6 +157,27 @@ class InteractionResult(NamedTuple):
     spring_force: Matrix  # Ks x_s (true)
     saturated: Matrix  # bool: the controller clipped its torque
     torque_limit: float
+    motor_angle: Matrix  # theta_m as the encoder read it (quantized unless asked not to), rad
+    spring_deformation: Matrix  # x_s as the encoder read it, m
+    states: Matrix  # (n, 4) true [theta_m, x_s, theta_m', x_s'] at each sample
+
+    def as_simulation(self) -> SimulationResult:
+        """The run as a plant simulation: encoders, applied torque, load cell = hand force.
+
+        So that an interaction run can be written as a bag and replayed like any
+        scenario (the hand force is the true external force, and the load cell's
+        reading, without noise).
+        """
+        stamps = np.round(self.time * 1e9).astype(np.int64)
+        return SimulationResult(
+            stamps_ns=stamps,
+            motor_angle=self.motor_angle.copy(),
+            spring_deformation=self.spring_deformation.copy(),
+            motor_torque=self.motor_torque.copy(),
+            load_cell=self.hand_force.copy(),
+            external_force=self.hand_force.copy(),
+            states=self.states.copy(),
+        )
 
 
 def simulate_interaction(
@@ -191,12 +212,16 @@ def simulate_interaction(
     if controller is not None:
         controller.reset()
     rows = np.empty((steps, 6))
+    measured = np.empty((steps, 2))
+    states = np.empty((steps, 4))
     saturated = np.zeros(steps, dtype=bool)
     for k in range(steps):
         angle, deformation = x[0], x[1]
         if quantize_encoders:
             angle = float(quantize(angle, params.motor_angle_quantum))
             deformation = float(quantize(deformation, params.spring_deformation_quantum))
+        measured[k] = angle, deformation
+        states[k] = x
         if controller is None:
             applied = 0.0
         else:
@@ -223,7 +248,18 @@ def simulate_interaction(
     limit = controller.settings.torque_limit if controller is not None else 0.0
     position, velocity, acceleration, hand, torque, spring = (rows[:, i].copy() for i in range(6))
     return InteractionResult(
-        t, position, velocity, acceleration, hand, torque, spring, saturated, limit
+        t,
+        position,
+        velocity,
+        acceleration,
+        hand,
+        torque,
+        spring,
+        saturated,
+        limit,
+        measured[:, 0].copy(),
+        measured[:, 1].copy(),
+        states,
     )
 
 

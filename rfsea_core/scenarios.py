@@ -9,7 +9,16 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from .control import make_controller
 from .errors import ParameterError
+from .interaction import (
+    Hand,
+    HandCoupling,
+    HandMotion,
+    hand_motion,
+    minimum_jerk,
+    simulate_interaction,
+)
 from .params import ActuatorParams
 from .plant import SensorModel, SimulationResult, simulate
 
@@ -43,15 +52,30 @@ def chirp(amplitude: float, start_hz: float, stop_hz: float, duration_s: float) 
     )
 
 
+def no_force(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Zero at every time (a scenario whose force comes from a hand)."""
+    return np.zeros_like(np.asarray(t, dtype=np.float64))
+
+
 @dataclass(frozen=True)
 class Scenario:
-    """A named simulation: external force and motor current profiles and a duration."""
+    """A named simulation: external force and motor current profiles and a duration.
+
+    With a ``hand`` the external force is the hand's (it moves along its
+    motion and holds the load through its grip, :mod:`rfsea_core.interaction`)
+    and the motor is off (``controller`` None) or driven by a zero-force
+    controller of that mode whose command applies ``delay_samples`` later;
+    ``external_force`` and ``motor_current`` are then unused.
+    """
 
     name: str
     description: str
     external_force: Profile
     motor_current: Profile | None
     duration_s: float
+    hand: Hand | None = None
+    controller: str | None = None
+    delay_samples: int = 1
 
     def run(
         self,
@@ -62,7 +86,25 @@ class Scenario:
         sensors: SensorModel | None = None,
         seed: int = 0,
     ) -> SimulationResult:
-        """Simulate the scenario on one axis (motor current times the torque constant)."""
+        """Simulate the scenario on one axis (motor current times the torque constant).
+
+        A hand scenario's encoders are quantized or exact as asked; it has no
+        sensor noise (``sensors`` and ``seed`` apply to the others).
+        """
+        if self.hand is not None:
+            controller = (
+                None if self.controller is None else make_controller(self.controller, params, dt)
+            )
+            run = simulate_interaction(
+                params,
+                controller,
+                self.hand.motion,
+                self.hand.coupling,
+                dt=dt,
+                delay_samples=self.delay_samples,
+                quantize_encoders=quantize if sensors is None else sensors.quantize,
+            )
+            return run.as_simulation()
         sensors = sensors or SensorModel(quantize=quantize)
         current = self.motor_current
         torque = 0.0 if current is None else (lambda t: params.torque_constant * current(t))
@@ -80,6 +122,20 @@ class Scenario:
 #: 1 Hz, 50 N external force; 8 Hz, 2 A motor drive (Sec. 4.3, Figs. 11-14).
 THESIS_FORCE = sinusoid(50.0, 1.0)
 THESIS_DRIVE = sinusoid(2.0, 8.0)
+
+#: The hand's grip in the zero-force scenarios: a firm grip on the handle.
+ZERO_FORCE_GRIP = HandCoupling(5000.0, 100.0)
+
+#: The hand's motions of the zero-force scenarios (thesis Figs. 17-18): the slow push is the
+#: interaction benchmark's; the fast one is quicker than the benchmark's so that, as in the
+#: thesis (45 N, -1.04 m/s^2), the load's inertia dominates the gap (the drive's 0.068 N m
+#: then saturates at the push's start and end).
+ZERO_FORCE_PUSHES = {
+    "slow": hand_motion("slow_push"),
+    "fast": HandMotion(
+        "thesis_fast_push", "-2 cm in 0.25 s (min. jerk)", 1.2, minimum_jerk(-0.02, 0.3, 0.25)
+    ),
+}
 
 SCENARIOS: dict[str, Scenario] = {
     "thesis_no_drive": Scenario(
@@ -116,6 +172,24 @@ SCENARIOS: dict[str, Scenario] = {
         THESIS_DRIVE,
         4.0,
     ),
+    **{
+        f"zero_force_{speed}_push{suffix}": Scenario(
+            f"zero_force_{speed}_push{suffix}",
+            f"Sec. 5.2, Fig. {figure}: {speed} hand push, "
+            f"{motion.description.split(': ')[-1]} through a {ZERO_FORCE_GRIP.label} grip, {loop}",
+            no_force,
+            None,
+            motion.duration_s,
+            hand=Hand(motion, ZERO_FORCE_GRIP),
+            controller=mode,
+        )
+        for speed, figure in (("slow", 17), ("fast", 18))
+        for motion in (ZERO_FORCE_PUSHES[speed],)
+        for suffix, mode, loop in (
+            ("", "spring", "thesis's zero-force loop"),
+            ("_estimate", "estimate", "estimate loop"),
+        )
+    },
 }
 
 

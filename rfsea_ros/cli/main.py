@@ -427,6 +427,7 @@ def _demo(args: argparse.Namespace) -> int:
     """The offline demo: the thesis's simulation table, a replay through a bag, the plots."""
     from ..bag.replayer import replay
     from ..bag.simulated import write_simulation_bag
+    from .experiments import thesis_experiments
     from .plots import bode_figure, estimation_figure, pole_zero_figure
 
     out = args.output_dir
@@ -474,9 +475,15 @@ def _demo(args: argparse.Namespace) -> int:
         progress=progress_bar(quiet=True),
     )
     print(report.table())
+    print()
+    print(thesis_experiments(params, dt, out / "plots"))
     bode_figure(params, out / "plots" / "bode.png")
     pole_zero_figure(params, out / "plots" / "pole_zero.png")
-    print(f"\nplots: {out / 'plots'}/ (bode.png, pole_zero.png, one per simulated case)")
+    print(
+        f"\nplots: {out / 'plots'}/ (bode.png, pole_zero.png, one per simulated case; "
+        "thesis_no_drive and thesis_drive are Figs. 15-16's cases 1-2, fig17_*, fig18_* are "
+        "case 3)"
+    )
     print(f"bags:  {bag}, {report.output}")
     return 0
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from rfsea_core.evaluation import LABELS, SETTLE_S
+from rfsea_core.evaluation import LABELS, SETTLE_S, LoadMotion
 from rfsea_core.model import load_position_per_torque, transfer_functions
 from rfsea_core.params import ActuatorParams
 
@@ -286,6 +286,81 @@ def estimation_figure(
     error_ax.set_xlabel("time [s] (shaded: start-up, left out of the RMS figures)")
     error_ax.legend(**LEGEND)
     error_ax.set_xlim(times[0], times[-1])
+    return _save(fig, path)
+
+
+class ZeroForceRun(NamedTuple):
+    """One zero-force run for :func:`zero_force_figure`."""
+
+    title: str
+    times: NDArray[np.float64]
+    load_cell: NDArray[np.float64]
+    estimates: Mapping[str, NDArray[np.float64]]  # "spring", "lfo", "kalman"
+    motion: LoadMotion
+    instant_s: float  # the instant the thesis explains (peak velocity or acceleration)
+
+
+def zero_force_figure(runs: list[ZeroForceRun], title: str, path: str | Path) -> Path:
+    """Force estimation under zero-force control (as the thesis's Figs. 17-18), runs side by side.
+
+    Per run (a column): top, the load cell, the spring force, the load
+    force observer and the Kalman estimate; middle, the gap between load cell
+    and spring force against its explanation by eq. (12), Bl v and Ml a (and
+    their sum with the spring carriage's own terms); bottom, the load's velocity
+    and acceleration.  A vertical line marks the instant the thesis explains.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(
+        3,
+        len(runs),
+        figsize=(7 * len(runs), 9),
+        sharex="col",
+        squeeze=False,
+        layout="constrained",
+        gridspec_kw={"height_ratios": [3, 2.4, 2]},
+    )
+    for column, run in enumerate(runs):
+        force_ax, gap_ax, motion_ax = axes[:, column]
+        for ax in axes[:, column]:
+            ax.axvline(run.instant_s, color="0.4", lw=0.8, ls=":")
+        force_ax.plot(run.times, run.load_cell, label="load cell", **TRUTH_STYLE)
+        for kind in ("spring", "lfo", "kalman"):
+            force_ax.plot(
+                run.times,
+                run.estimates[kind],
+                color=COLORS[kind],
+                lw=WIDTHS.get(kind, WIDTH) if kind != "kalman" else 2.0,
+                label=LABELS.get(kind, kind),
+            )
+        force_ax.set_title(run.title)
+        force_ax.set_ylabel("force [N]")
+        m = run.motion
+        gap_ax.plot(run.times, m.gap, color="black", lw=1.4, label="load cell - spring force")
+        gap_ax.plot(run.times, m.damping_force, color="tab:olive", label="Bl v")
+        gap_ax.plot(run.times, m.inertia_force, color="tab:cyan", label="Ml a")
+        gap_ax.plot(
+            run.times,
+            m.damping_force + m.inertia_force + m.carriage_force,
+            color="tab:pink",
+            ls="--",
+            label="Ml a + Bl v + Ms a_s + Bs v_s (eq. 12)",
+        )
+        gap_ax.set_ylabel("force [N]")
+        motion_ax.plot(run.times, m.velocity, color="tab:brown", label="load velocity [m/s]")
+        accel_ax = motion_ax.twinx()
+        accel_ax.plot(
+            run.times, m.acceleration, color="tab:gray", lw=0.9, label="load acceleration [m/s²]"
+        )
+        motion_ax.set_ylabel("velocity [m/s]")
+        accel_ax.set_ylabel("acceleration [m/s²]")
+        motion_ax.set_xlabel("time [s]")
+        if column == len(runs) - 1:
+            force_ax.legend(**LEGEND)
+            gap_ax.legend(**LEGEND)
+            handles = motion_ax.get_lines()[1:] + accel_ax.get_lines()
+            motion_ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.12, 1.0))
+        motion_ax.set_xlim(run.times[0], run.times[-1])
+    fig.suptitle(title)
     return _save(fig, path)
 
 

@@ -7,6 +7,7 @@ import pytest
 from scipy import integrate, signal
 
 from rfsea_core import ActuatorParams, ParameterError, SensorModel
+from rfsea_core.evaluation import load_motion
 from rfsea_core.scenarios import (
     SCENARIOS,
     THESIS_DRIVE,
@@ -134,3 +135,56 @@ def test_unknown_scenario_is_refused(name):
         ParameterError, match=f"unknown scenario {name!r}; choose one of thesis_no_drive"
     ):
         scenario(name)
+
+
+# -- Sec. 5.2: zero-force control under a hand push ---------------------------------------
+
+ZERO_FORCE = [name for name in SCENARIOS if name.startswith("zero_force_")]
+
+
+@pytest.mark.parametrize("name", ZERO_FORCE)
+def test_zero_force_scenarios_drive_the_motor_within_its_limit(name):
+    p = ActuatorParams()
+    sim = scenario(name).run(p)
+    assert np.max(np.abs(sim.motor_torque)) <= 0.068 + 1e-12
+    assert np.max(np.abs(sim.motor_torque)) > 0.01  # the controller, not the motor off
+    np.testing.assert_array_equal(sim.load_cell, sim.external_force)  # the hand's force
+    counts = sim.motor_angle / p.motor_angle_quantum
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
+
+
+def test_the_load_motion_is_the_derivative_of_the_load_position():
+    # independent of the model's derivative: differences of the states' load position
+    p = ActuatorParams()
+    sim = scenario("zero_force_fast_push").run(p, dt=1e-3, quantize=False)
+    motion = load_motion(sim, p)
+    n = p.transmission_ratio
+    position = sim.states[:, 1] + sim.states[:, 0] / n
+    inner = slice(5, -5)
+    np.testing.assert_allclose(
+        motion.velocity[inner], np.gradient(position, 1e-3)[inner], atol=2e-3
+    )
+    np.testing.assert_allclose(
+        motion.acceleration[inner], np.gradient(motion.velocity, 1e-3)[inner], atol=0.1
+    )
+    # eq. (12): the gap is the load's and the carriage's reaction
+    np.testing.assert_allclose(
+        motion.gap,
+        motion.inertia_force + motion.damping_force + motion.carriage_force,
+        atol=1e-6 * np.max(np.abs(motion.gap)),
+    )
+
+
+def test_the_theses_explanations_of_the_gap_hold_in_the_pushes():
+    """Sec. 5.2: slow push, the gap is about Bl v; fast push, Ml a is most of it."""
+    p = ActuatorParams()
+    slow = load_motion(scenario("zero_force_slow_push").run(p), p)
+    k = int(np.argmax(np.abs(slow.velocity)))
+    assert -0.05 < slow.velocity[k] < -0.025  # the thesis: about -0.03 m/s
+    assert slow.damping_force[k] == pytest.approx(slow.gap[k], rel=0.1)
+    assert abs(slow.inertia_force[k]) < 0.1 * abs(slow.gap[k])
+    fast = load_motion(scenario("zero_force_fast_push").run(p), p)
+    k = int(np.argmax(np.abs(fast.gap)))
+    assert fast.acceleration[k] == pytest.approx(-1.04, rel=0.15)  # the thesis's instant
+    assert abs(fast.inertia_force[k]) > 2 * abs(fast.damping_force[k])
+    assert abs(fast.inertia_force[k]) > 0.5 * abs(fast.gap[k])

@@ -15,7 +15,31 @@ from rfsea_ros.bag.replayer import replay
 from test.tools.bagread import read_all, stamp_ns
 
 BAGS = Path(__file__).resolve().parents[2] / "bags"
-LENGTHS = {"thesis_drive": 3000, "fast_push": 1500}
+LENGTHS = {
+    "thesis_no_drive": 3000,
+    "thesis_drive": 3000,
+    "fast_push": 1500,
+    "zero_force_slow_push": 2500,
+    "zero_force_fast_push": 1200,
+    "zero_force_slow_push_estimate": 2500,
+    "zero_force_fast_push_estimate": 1200,
+}
+
+
+def make_bags_scenarios() -> list[str]:
+    """The scenarios the Makefile's ``bags`` target simulates (the README's command)."""
+    makefile = (BAGS.parent / "Makefile").read_text()
+    [line] = [line for line in makefile.splitlines() if "rfsea simulate" in line]
+    words = line.split("rfsea simulate", 1)[1].split()
+    return words[: words.index("--axes")]
+
+
+def test_every_committed_bag_is_documented_and_made_by_make_bags():
+    committed = {p.name for p in BAGS.iterdir() if p.is_dir()}
+    assert committed == set(LENGTHS) == set(make_bags_scenarios())
+    readme = (BAGS / "README.md").read_text()
+    for name in committed:
+        assert f"`{name}/`" in readme, name
 
 
 @pytest.mark.parametrize("name", sorted(LENGTHS))
@@ -51,8 +75,7 @@ def test_bags_are_reproducible_from_the_documented_command(tmp_path):
             "-m",
             "rfsea_ros.cli",
             "simulate",
-            "thesis_drive",
-            "fast_push",
+            *make_bags_scenarios(),
             "--axes",
             "x",
             "-o",
