@@ -280,22 +280,32 @@ class ImpedanceFit:
     It keeps the sums of the normal equations, so that samples may come one
     at a time (:meth:`add`, a live graph) or as arrays (:meth:`add_many`, a
     batch run); both feed the same sums and :meth:`result` solves the same
-    2 x 2 system.
+    2 x 2 system.  With ``memory_samples`` the sums forget: each new sample
+    multiplies the old ones by 1 - 1/memory_samples (a fit over roughly the
+    last that many samples, for a live view); the peaks never forget.
     """
 
-    def __init__(self) -> None:
-        # count, sum aa, av, vv, af, vf, ff, peak |f|, peak |tau|
+    def __init__(self, memory_samples: float | None = None) -> None:
+        if memory_samples is not None and not memory_samples >= 1.0:
+            raise InputError(f"memory_samples must be >= 1, got {memory_samples!r}")
+        self._keep = 1.0 if memory_samples is None else 1.0 - 1.0 / memory_samples
+        # count (weighted), sum aa, av, vv, af, vf, ff; then peak |f|, peak |tau|
         self._sums = [0.0] * 7
         self._peaks = [0.0, 0.0]
+        self._taken = 0
 
     @property
     def samples(self) -> int:
         """Samples taken so far."""
-        return int(self._sums[0])
+        return self._taken
 
     def add(self, force: float, velocity: float, acceleration: float, torque: float = 0.0) -> None:
         """Take one sample: hand force (N), load velocity (m/s), acceleration (m/s^2)."""
         s = self._sums
+        if self._keep != 1.0:
+            for i in range(7):
+                s[i] *= self._keep
+        self._taken += 1
         s[0] += 1.0
         s[1] += acceleration * acceleration
         s[2] += acceleration * velocity
@@ -323,9 +333,19 @@ class ImpedanceFit:
         if f.size == 0:
             return
         s = self._sums
-        for i, value in enumerate((a @ a, a @ v, v @ v, a @ f, v @ f, f @ f), start=1):
+        if self._keep != 1.0:  # the newest sample weighs 1, the one before keep, ...
+            weights = self._keep ** np.arange(f.size - 1, -1, -1, dtype=np.float64)
+            for i in range(7):
+                s[i] *= self._keep**f.size
+            wa, wv = weights * a, weights * v
+            products = (wa @ a, wa @ v, wv @ v, wa @ f, wv @ f, (weights * f) @ f)
+            s[0] += float(weights.sum())
+        else:
+            products = (a @ a, a @ v, v @ v, a @ f, v @ f, f @ f)
+            s[0] += f.size
+        for i, value in enumerate(products, start=1):
             s[i] += float(value)
-        s[0] += f.size
+        self._taken += f.size
         self._peaks[0] = max(self._peaks[0], float(np.max(np.abs(f))))
         self._peaks[1] = max(self._peaks[1], float(np.max(np.abs(np.asarray(torque)))))
 
@@ -336,7 +356,7 @@ class ImpedanceFit:
         """
         n, aa, av, vv, af, vf, ff = self._sums
         det = aa * vv - av * av
-        if n < 2 or not det > 1e-12 * max(aa * vv, 1e-300):
+        if self._taken < 2 or not det > 1e-12 * max(aa * vv, 1e-300):
             raise InputError("the fit needs at least two samples with the load moving")
         mass = (vv * af - av * vf) / det
         damping = (aa * vf - av * af) / det

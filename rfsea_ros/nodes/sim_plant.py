@@ -167,6 +167,8 @@ class SimPlant(Node):
             )
             self.hand = Hand(hand_motion(values["hand"]), coupling)
         self._felt = {a: ImpedanceFit() for a in axes}
+        memory = self.FELT_MEMORY_S / self.dt
+        self._felt_recent = {a: ImpedanceFit(memory_samples=memory) for a in axes}
         sensors = SensorModel(
             quantize=False,
             motor_angle_noise_std=values["motor_angle_noise_std"],
@@ -323,12 +325,20 @@ class SimPlant(Node):
     #: Start-up left out of the felt-impedance fit, s.
     FELT_SKIP_S = 0.2
 
-    def felt_impedance(self, axis: str) -> ApparentImpedance | None:
-        """The impedance the simulated hand has felt on ``axis`` so far (None: no hand, no fit)."""
+    #: The diagnostics' felt impedance is over roughly the last this many seconds.
+    FELT_MEMORY_S = 5.0
+
+    def felt_impedance(self, axis: str, recent: bool = False) -> ApparentImpedance | None:
+        """The impedance the simulated hand has felt on ``axis`` (None: no hand, no fit).
+
+        Over the whole run, or with ``recent`` over about the last
+        :data:`FELT_MEMORY_S` (what the diagnostics show: a controller
+        enabled later is then seen alone).
+        """
         if self.hand is None:
             return None
         try:
-            return self._felt[axis].result()
+            return (self._felt_recent if recent else self._felt)[axis].result()
         except InputError:
             return None
 
@@ -362,6 +372,7 @@ class SimPlant(Node):
                 if t >= self.FELT_SKIP_S:
                     acceleration = plant.load_acceleration(torque, force)
                     self._felt[axis].add(hand_force, velocity, acceleration, torque)
+                    self._felt_recent[axis].add(hand_force, velocity, acceleration, torque)
             sample = plant.step(torque, force)
             angle, deformation = sample.motor_angle, sample.spring_deformation
             geometry = self.geometry[axis]
@@ -441,7 +452,7 @@ class SimPlant(Node):
     def _felt_values(self) -> dict[str, str]:
         values = {}
         for axis in self.axes:
-            felt = self.felt_impedance(axis)
+            felt = self.felt_impedance(axis, recent=True)
             if felt is not None:
                 values[f"{axis}_felt_mass_kg"] = f"{felt.mass:.2f}"
                 values[f"{axis}_felt_damping_ns_per_m"] = f"{felt.damping:.1f}"

@@ -77,3 +77,30 @@ def test_the_plants_load_velocity_and_acceleration_match_its_own_motion() -> Non
     np.testing.assert_allclose(
         np.array(accelerations)[inner], numeric_acceleration[inner], atol=2e-2 * scale_a
     )
+
+
+def test_a_forgetting_fit_follows_a_change_and_weighs_as_it_says(rng) -> None:
+    # the first half is one impedance, the second another: a fit over the last ~500
+    # samples sees the second one only; one by one equals in chunks
+    n = 4000
+    velocity = rng.normal(0.0, 0.1, n)
+    acceleration = rng.normal(0.0, 1.0, n)
+    mass = np.where(np.arange(n) < n // 2, 80.0, 20.0)
+    force = mass * acceleration + 150.0 * velocity
+    single, chunked = ia.ImpedanceFit(memory_samples=500), ia.ImpedanceFit(memory_samples=500)
+    for f, v, a in zip(force, velocity, acceleration):
+        single.add(f, v, a)
+    for part in np.array_split(np.arange(n), 9):
+        chunked.add_many(force[part], velocity[part], acceleration[part])
+    # independent: weighted least squares with weights (1 - 1/500)^age
+    weights = (1 - 1 / 500) ** np.arange(n - 1, -1, -1)
+    design = np.column_stack([acceleration, velocity]) * np.sqrt(weights)[:, None]
+    (m, b), *_ = np.linalg.lstsq(design, force * np.sqrt(weights), rcond=None)
+    for fit in (single.result(), chunked.result()):
+        assert fit.mass == pytest.approx(m, rel=1e-9) and fit.damping == pytest.approx(b, rel=1e-9)
+    assert m == pytest.approx(20.0, rel=0.1)  # the old half weighs e^-4 and less
+    whole = ia.ImpedanceFit()
+    whole.add_many(force, velocity, acceleration)
+    assert 40.0 < whole.result().mass < 60.0  # the whole run mixes the two
+    with pytest.raises(InputError, match="memory_samples"):
+        ia.ImpedanceFit(memory_samples=0.5)
