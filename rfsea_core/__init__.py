@@ -8,6 +8,8 @@ Pure Python (numpy/scipy); no ROS imports.  The stable API::
     forces = obs.run(theta_m, x_s, tau_m)            # or stamps_ns=...
     ctrl = make_controller("estimate", params, dt=1e-3)  # or "spring"
     tau = ctrl.update(theta_m, x_s)                  # or stamp_ns=..., tau_applied=...
+    frf = estimate_frequency_response(tau_m, theta_m, x_s, dt)   # a calibration record
+    fitted = fit_parameters(frf, params).params      # Jm ... Ks identified, +- fitted.std
 """
 
 from .control import (
@@ -19,6 +21,21 @@ from .control import (
 )
 from .errors import InputError, ParameterError, RfseaError, SampleRejected
 from .factory import OBSERVER_KINDS, make_observer
+from .identification import (
+    IDENTIFIED,
+    CalibrationExcitation,
+    FrequencyResponse,
+    Identification,
+    TimeDomainCheck,
+    TuningCurve,
+    calibration_excitation,
+    check_calibration_record,
+    check_coherence,
+    estimate_frequency_response,
+    fit_parameters,
+    time_domain_check,
+    tune_force_bandwidth,
+)
 from .kalman import (
     KalmanDesign,
     KalmanObserver,
@@ -46,6 +63,19 @@ from .plant import (
 )
 
 __all__ = [
+    "IDENTIFIED",
+    "CalibrationExcitation",
+    "FrequencyResponse",
+    "Identification",
+    "TimeDomainCheck",
+    "TuningCurve",
+    "calibration_excitation",
+    "check_calibration_record",
+    "check_coherence",
+    "estimate_frequency_response",
+    "fit_parameters",
+    "time_domain_check",
+    "tune_force_bandwidth",
     "CONTROLLER_MODES",
     "ControllerSettings",
     "ControllerStatus",

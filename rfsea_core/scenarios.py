@@ -1,7 +1,8 @@
-"""Force and torque profiles, and the thesis's Sec. 4.3 simulation scenarios."""
+"""Force and torque profiles, the thesis's Sec. 4.3 simulation scenarios, and a calibration run."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -9,7 +10,9 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from .command_guard import DriveLimits
 from .errors import ParameterError
+from .identification import calibration_excitation
 from .params import ActuatorParams
 from .plant import SensorModel, SimulationResult, simulate
 
@@ -45,13 +48,24 @@ def chirp(amplitude: float, start_hz: float, stop_hz: float, duration_s: float) 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A named simulation: external force and motor current profiles and a duration."""
+    """A named simulation: external force and motor current profiles and a duration.
+
+    ``motor_torque`` (N m), when given, drives the motor instead of
+    ``motor_current`` (A, times the torque constant).
+    """
 
     name: str
     description: str
     external_force: Profile
     motor_current: Profile | None
     duration_s: float
+    motor_torque: Profile | None = None
+
+    def with_duration(self, duration_s: float) -> "Scenario":
+        """The same scenario run for ``duration_s`` seconds."""
+        if not (math.isfinite(duration_s) and duration_s > 0.0):
+            raise ParameterError(f"duration must be > 0 s, got {duration_s!r}")
+        return dataclasses.replace(self, duration_s=float(duration_s))
 
     def run(
         self,
@@ -65,7 +79,11 @@ class Scenario:
         """Simulate the scenario on one axis (motor current times the torque constant)."""
         sensors = sensors or SensorModel(quantize=quantize)
         current = self.motor_current
-        torque = 0.0 if current is None else (lambda t: params.torque_constant * current(t))
+        torque: Profile | float = 0.0
+        if self.motor_torque is not None:
+            torque = self.motor_torque
+        elif current is not None:
+            torque = lambda t: params.torque_constant * current(t)  # noqa: E731
         return simulate(
             params,
             int(round(self.duration_s / dt)),
@@ -80,6 +98,19 @@ class Scenario:
 #: 1 Hz, 50 N external force; 8 Hz, 2 A motor drive (Sec. 4.3, Figs. 11-14).
 THESIS_FORCE = sinusoid(50.0, 1.0)
 THESIS_DRIVE = sinusoid(2.0, 8.0)
+
+#: The calibration excitation of a Table 1 stage with the default drive limits (peak 80 % of
+#: the 5 A current limit times Kt, travel within the default 0.1 m), for ``rfsea identify``.
+CALIBRATION_TORQUE = calibration_excitation(
+    ActuatorParams(),
+    DriveLimits().max_torque(ActuatorParams().torque_constant),
+    DriveLimits().travel_limit,
+)
+
+
+def _no_force(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.zeros_like(np.asarray(t, dtype=np.float64))
+
 
 SCENARIOS: dict[str, Scenario] = {
     "thesis_no_drive": Scenario(
@@ -115,6 +146,16 @@ SCENARIOS: dict[str, Scenario] = {
         chirp(20.0, 0.5, 10.0, 4.0),
         THESIS_DRIVE,
         4.0,
+    ),
+    "calibration": Scenario(
+        "calibration",
+        f"identification run, load free: multisine torque {CALIBRATION_TORQUE.min_frequency_hz:g}-"
+        f"{CALIBRATION_TORQUE.max_frequency_hz:g} Hz, period {CALIBRATION_TORQUE.period_s:g} s, "
+        f"peak {CALIBRATION_TORQUE.peak_torque * 1e3:.1f} mN m (rfsea identify)",
+        _no_force,
+        None,
+        30.0,
+        motor_torque=CALIBRATION_TORQUE,
     ),
 }
 

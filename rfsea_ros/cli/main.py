@@ -3,6 +3,8 @@
     rfsea replay INPUT_BAG -o OUTPUT_BAG [--observer kalman] [--params FILE]
     rfsea simulate [SCENARIO ...] -o DIR       thesis Sec. 4.3 scenarios and more, as bags
     rfsea analyze -o DIR                       Bode plots (Figs. 6-8), pole-zero map (Fig. 9)
+    rfsea identify BAG -o PARAMS.yaml          fit Table 1 to a calibration bag
+    rfsea tune BAG [--params FILE]             the observer's force bandwidth from a load cell
     rfsea demo -o DIR                          simulate, replay, print the comparison, plot
 
 Errors a user can cause end with a one-line reason and exit status 1 (2 for
@@ -157,6 +159,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--dt", type=float, default=1e-3, help="sample interval, s (default 0.001)")
     p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="run every scenario for S seconds instead of its own duration",
+    )
+    p.add_argument(
         "--seed",
         type=int,
         default=0,
@@ -200,6 +208,87 @@ def build_parser() -> argparse.ArgumentParser:
         help="command delay in samples (default 2, the live graph's; see measure_loop_delay.py)",
     )
     p.set_defaults(run=_design)
+
+    p = sub.add_parser(
+        "identify",
+        help="fit the axis parameters (Jm ... Ks) to a calibration bag, write a parameter file",
+        formatter_class=paragraphs,
+        description=_wrapped(
+            "Estimate the frequency responses from the motor torque to the motor angle and the "
+            "spring deformation in a calibration bag (the 'calibration' excitation, load free: "
+            "rfsea simulate calibration, or torque_profile -p profile:=calibration on the "
+            "stage), fit Jm, Bm, Ml, Bl, Ms, Bs and Ks with an uncertainty each (Nm and the "
+            "torque scale given), check the fit by simulating the bag's torque, and write "
+            "PARAMS.yaml in the ROS 2 parameter-file layout that every node, rfsea replay "
+            "--params and load_params read.  Prints the table, draws the measured responses "
+            "with the model's (PARAMS_<axis>_frf.png beside PARAMS.yaml).",
+            "A bag with clipped torque, the load at the end of its travel, too short a record "
+            "or too little excitation is refused with what to change in the run.  Axes not "
+            "identified are copied from --params (default Table 1) into PARAMS.yaml.",
+        ),
+    )
+    p.add_argument("bag", type=Path, metavar="BAG", help="the calibration bag (a directory)")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="PARAMS.yaml",
+        help="the parameter file to write",
+    )
+    p.add_argument(
+        "--axis",
+        choices=("x", "y"),
+        action="append",
+        help="identify this axis only (repeat for both; default: every axis in the bag)",
+    )
+    p.add_argument(
+        "--fix",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="hold a parameter at a known value, e.g. load_mass=27 or Ml=27 (repeat)",
+    )
+    _add_params(p)
+    p.add_argument(
+        "--period",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="period of the excitation, s (default 2, that of the calibration profile)",
+    )
+    p.add_argument(
+        "--fade-in",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="fade-in of the excitation, s (default 1); it and one period are left out",
+    )
+    p.add_argument(
+        "--travel",
+        type=float,
+        metavar="M",
+        help="load travel to either end from the start, m (default: limits.travel_limit, 0.1)",
+    )
+    p.add_argument("--no-plot", action="store_true", help="no figure")
+    _add_topics(p, "of the bag's topics")
+    p.add_argument("--overwrite", action="store_true", help="replace PARAMS.yaml if it exists")
+    p.set_defaults(run=_identify)
+
+    p = sub.add_parser(
+        "tune",
+        help="the default observer's force_bandwidth_hz with the least error against a load cell",
+        description="Run the default observer (kalman) over a bag with a load cell and an "
+        "external force, for force bandwidths from 2 to 150 Hz, and print the RMS error "
+        "against the load cell for each and the best one.",
+    )
+    p.add_argument("bag", type=Path, metavar="BAG", help="a bag with joint states and a load cell")
+    p.add_argument(
+        "--axis", choices=("x", "y"), action="append", help="tune this axis only (repeat)"
+    )
+    _add_params(p)
+    _add_topics(p, "of the bag's topics")
+    p.set_defaults(run=_tune)
 
     p = sub.add_parser(
         "demo",
@@ -347,6 +436,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from ..bag.simulated import write_simulation_bag
 
     chosen = [scenario(name) for name in args.scenarios]
+    if args.duration is not None:
+        chosen = [sc.with_duration(args.duration) for sc in chosen]
     topics = _topics(args)
     params = {axis: rfsea_core.load_params(args.params, axis) for axis in args.axes}
     output_directory(args.output_dir)
@@ -420,6 +511,94 @@ def _design(args: argparse.Namespace) -> int:
     output_directory(args.output_dir)
     print(design_report(params, args.delay))
     print(impedance_figure(params, args.delay, args.output_dir / "impedance.png"))
+    return 0
+
+
+def _identify(args: argparse.Namespace) -> int:
+    from . import identify as cli
+
+    fixed = cli.parse_fixed(args.fix)
+    for name, value in (("--period", args.period), ("--fade-in", args.fade_in)):
+        if not (value >= 0.0 and value < 1e6) or (name == "--period" and value == 0.0):
+            raise InputError(f"{name} must be a positive number of seconds, got {value!r}")
+    if args.travel is not None and not (0.0 < args.travel < 100.0):
+        raise InputError(f"--travel must be a positive length in m, got {args.travel!r}")
+    output = args.output.expanduser()
+    if output.exists() and (output.is_dir() or not args.overwrite):
+        cli.write_parameter_file(output, "", overwrite=args.overwrite, axes=())  # its refusal
+    bag, axes = cli.read_axes(args.bag, args.axis, _topics(args))
+    base = args.params if args.params is not None else "Table 1"
+    nominal = {axis: rfsea_core.load_params(args.params, axis) for axis in ("x", "y")}
+    found = {}
+    for axis in axes:
+        record = cli.uniform_record(bag, axis)
+        travel = args.travel if args.travel is not None else cli.default_travel(args.params, axis)
+        try:
+            found[axis] = cli.identify_axis(
+                record,
+                nominal[axis],
+                fixed=fixed,
+                travel_m=travel,
+                period_s=args.period,
+                fade_in_s=args.fade_in,
+            )
+        except InputError as err:
+            raise InputError(f"axis {axis}: {err}") from None
+    for axis, result in found.items():
+        print(cli.identification_table(result))
+        print(_tuning_note(cli, result.record, result.result.params, args))
+    params = {axis: found[axis].result.params if axis in found else nominal[axis] for axis in "xy"}
+    notes = {
+        axis: (
+            f"identified from {args.bag.name}"
+            + (f", fixed {', '.join(found[axis].result.fixed)}" if found[axis].result.fixed else "")
+            if axis in found
+            else f"not identified: copied from {base}"
+        )
+        for axis in "xy"
+    }
+    header = [
+        f"rfsea identify {args.bag.name}: Jm, Bm, Ml, Bl, Ms, Bs, Ks fitted to the bag's frequency "
+        "responses;",
+        f"transmission ratio, torque constant and encoder quanta as given ({base}).",
+        "ROS 2 parameter-file layout: --ros-args --params-file, rfsea replay --params.",
+    ]
+    text = cli.parameter_file_text(
+        params, notes, header, {axis: found[axis].result.std for axis in found}
+    )
+    print(f"wrote {cli.write_parameter_file(output, text, overwrite=args.overwrite, axes='xy')}")
+    if not args.no_plot:
+        for axis, result in found.items():
+            figure = output.with_name(f"{output.stem}_{axis}_frf.png")
+            print(f"wrote {cli.frf_figure(result, figure)}")
+    return 0
+
+
+def _tuning_note(cli: Any, record: Any, params: rfsea_core.ActuatorParams, args: Any) -> str:
+    """The tuning curve if the bag's load cell reads a force, else what tuning would need."""
+    if record.load_cell is None:
+        return (
+            f"observer tuning: the bag has no load cell for axis {record.axis}; with a run that "
+            "has one and an external force, 'rfsea tune BAG --params PARAMS.yaml' picks "
+            "force_bandwidth_hz"
+        )
+    try:
+        return cli.tuning_table(cli.tune_record(record, params), record.axis)
+    except InputError as err:
+        return (
+            f"observer tuning: {err}; run 'rfsea tune BAG --params {args.output}' on such a "
+            "run (the default force_bandwidth_hz is 20 Hz until then)"
+        )
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from . import identify as cli
+
+    bag, axes = cli.read_axes(args.bag, args.axis, _topics(args))
+    for axis in axes:
+        record = cli.uniform_record(bag, axis)
+        params = rfsea_core.load_params(args.params, axis)
+        print(cli.tuning_table(cli.tune_record(record, params), axis))
     return 0
 
 

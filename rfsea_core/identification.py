@@ -1,0 +1,789 @@
+"""Identifying an RFSEA axis from its own data: calibration excitation, FRFs, fit, checks.
+
+A lab's stage has its own springs, load and motor, so Table 1 is only a
+starting point.  This module turns a calibration run (motor-torque
+excitation, load free, the two encoders) into the axis parameters, as the
+thesis verified its model by frequency responses (Sec. 3, Figs. 6-8).
+
+**Excitation.**  :class:`CalibrationExcitation` is a periodic multisine:
+every frequency line ``k / period_s`` from ``min_frequency_hz`` to
+``max_frequency_hz`` with the same amplitude and Schroeder phases
+(``phi_k = -pi k (k - 1) / K``, a crest factor near 1.7), faded in over
+``fade_in_s``.  Periodic because then a Welch estimate with rectangular
+segments of one period each has no leakage at all (each segment holds whole
+periods of every line) and the record's lines are the model's lines exactly;
+a chirp or PRBS needs a tapered window, which smears the lightly damped
+spring mode (~10 Hz, a half-power band of about 1 Hz) over neighbouring bins.
+Open loop (no position hold) because a feedback loop makes the applied torque
+depend on the encoders' quantization error and biases the FRF estimate H1;
+the load does not run away: the damping (Bm + Bl/Nm^2, a 0.1 s time
+constant with Table 1) stops the drift of a zero-mean torque, and the
+lowest line and the amplitude are chosen (:func:`calibration_excitation`)
+so that the predicted load travel stays within a fraction of the stage's
+travel, with the peak torque within the drive's limit.
+
+**Model** (eqs. 14-18, dl = 0).  With the impedances pm = Jm s^2 + Bm s,
+pl = Ml s^2 + Bl s, ps = Ms s^2 + Bs s + Ks::
+
+    theta_m / tau_m = 1 / (pm + pl ps / (Nm^2 (pl + ps)))            (motor angle)
+    x_s / tau_m     = -(1 / Nm) pl / (pl + ps) * theta_m / tau_m      (spring deformation)
+
+**Identifiability.**  The ratio of the two, -Nm x_s / theta_m = pl / (pl + ps),
+fixes Ml, Bl, Ms, Bs relative to Ks; the motor-angle response then fixes Jm,
+Bm and the scale Ks / Nm^2.  So with the transmission ratio Nm given (it
+cannot be told apart from the spring encoder's scale), all seven of Jm, Bm,
+Ml, Bl, Ms, Bs, Ks are identifiable, on the torque scale of the recorded
+effort.  The joint states carry torque as Kt times the drive's current: if
+Kt is off by a factor k, every identified value is off by 1/k (every
+impedance scales together, the ratio does not see it).  Kt itself needs a
+force reference (a load cell) and is not fitted here; ``fixed`` holds any
+parameter known better from elsewhere (a weighed load, a data sheet).
+
+**Fit.**  A linear least-squares start (Levy's method on the ratio, then on
+the motor response), then nonlinear least squares
+(:func:`scipy.optimize.least_squares`) on the complex log of model over
+measurement of both FRFs (log magnitude and phase error), each line weighted
+by its coherence, over the logarithms of the free parameters.  The Jacobian
+at the solution, scaled by the residual variance, gives the covariance and
+so the standard uncertainty of each parameter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InputError, ParameterError
+from .model import zoh
+from .params import ActuatorParams
+from .validation import check_interval, finite_number, positive_number
+
+#: The parameters :func:`fit_parameters` identifies, in the order of its vectors.
+IDENTIFIED = (
+    "motor_inertia",
+    "motor_damping",
+    "load_mass",
+    "load_damping",
+    "spring_mass",
+    "spring_damping",
+    "spring_stiffness",
+)
+
+#: Thesis symbols of :data:`IDENTIFIED`, for tables.
+SYMBOLS = dict(zip(IDENTIFIED, ("Jm", "Bm", "Ml", "Bl", "Ms", "Bs", "Ks")))
+
+
+@dataclass(frozen=True)
+class CalibrationExcitation:
+    """A periodic multisine motor torque for identification (see the module docstring).
+
+    Attributes
+    ----------
+    peak_torque : float
+        Largest torque magnitude of the signal, N m.
+    period_s : float
+        Period, s; the frequency lines are multiples of ``1 / period_s``.
+    min_frequency_hz, max_frequency_hz : float
+        Band of the excited lines, Hz.
+    fade_in_s : float
+        Raised-cosine fade-in at the start, s (0: none).
+    """
+
+    peak_torque: float = 0.05
+    period_s: float = 2.0
+    min_frequency_hz: float = 0.5
+    max_frequency_hz: float = 40.0
+    fade_in_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        positive_number(self.peak_torque, "peak_torque")
+        positive_number(self.period_s, "period_s")
+        positive_number(self.min_frequency_hz, "min_frequency_hz")
+        positive_number(self.max_frequency_hz, "max_frequency_hz")
+        finite_number(self.fade_in_s, "fade_in_s", minimum=0.0)
+        if self.min_frequency_hz < 1.0 / self.period_s - 1e-9:
+            raise ParameterError(
+                f"min_frequency_hz ({self.min_frequency_hz:g} Hz) must be at least "
+                f"1 / period_s ({1.0 / self.period_s:g} Hz)"
+            )
+        if self.line_numbers.size < 3:
+            raise ParameterError(
+                "the excitation needs at least 3 frequency lines between min_frequency_hz "
+                f"and max_frequency_hz at a spacing of 1 / period_s = {1 / self.period_s:g} Hz"
+            )
+
+    @property
+    def line_numbers(self) -> NDArray[np.int64]:
+        """Harmonic numbers k of the excited lines (frequency k / period_s)."""
+        first = math.ceil(self.min_frequency_hz * self.period_s - 1e-9)
+        last = math.floor(self.max_frequency_hz * self.period_s + 1e-9)
+        return np.arange(first, last + 1, dtype=np.int64)
+
+    @property
+    def frequencies_hz(self) -> NDArray[np.float64]:
+        """Frequencies of the excited lines, Hz."""
+        return self.line_numbers / self.period_s
+
+    def _phases(self) -> NDArray[np.float64]:
+        count = self.line_numbers.size
+        k = np.arange(1, count + 1, dtype=np.float64)
+        return -math.pi * k * (k - 1.0) / count
+
+    def _unit_peak(self) -> float:
+        """Peak of the unscaled sum of unit sines over one period (sampled finely)."""
+        t = np.linspace(0.0, self.period_s, 20 * int(self.max_frequency_hz * self.period_s) + 1)
+        return float(np.max(np.abs(self._sum(t))))
+
+    def _sum(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        omega = 2.0 * math.pi * self.frequencies_hz
+        phases = self._phases()
+        t = np.asarray(t, dtype=np.float64)
+        flat = t.reshape(-1)
+        total = np.zeros(flat.shape)
+        for w, phi in zip(omega, phases):
+            total += np.sin(w * flat + phi)
+        return total.reshape(t.shape)
+
+    @property
+    def line_amplitude(self) -> float:
+        """Torque amplitude of every line, N m."""
+        return self.peak_torque / self._unit_peak()
+
+    def __call__(self, t: ArrayLike) -> NDArray[np.float64]:
+        """The motor torque at times ``t`` (s, from the start of the run), N m."""
+        times = np.asarray(t, dtype=np.float64)
+        torque = self.line_amplitude * self._sum(times)
+        if self.fade_in_s > 0.0:
+            ramp = np.clip(times / self.fade_in_s, 0.0, 1.0)
+            torque = torque * 0.5 * (1.0 - np.cos(math.pi * ramp))
+        return np.where(times < 0.0, 0.0, torque)
+
+    def settle_s(self) -> float:
+        """Time from the start after which the response is periodic: the fade-in and one period."""
+        return self.fade_in_s + self.period_s
+
+
+def predicted_travel(
+    params: ActuatorParams, excitation: CalibrationExcitation, margin: float = 1.5
+) -> float:
+    """Peak load travel of the excitation's steady state on ``params`` (times ``margin``), m.
+
+    The periodic load position sum_k A |G_l(f_k)| sin(...) of eq. (14)'s
+    x_l / tau_m, with ``margin`` for a stage whose damping is below the nominal
+    one (travel at low frequency goes as 1 / damping).
+    """
+    from .model import transfer_functions
+
+    g = transfer_functions(params, excitation.frequencies_hz).load_position_per_torque
+    t = np.linspace(0.0, excitation.period_s, 4000, endpoint=False)
+    omega = 2.0 * math.pi * excitation.frequencies_hz
+    phases = excitation._phases()
+    x = np.zeros_like(t)
+    for w, phi, gain in zip(omega, phases, g):
+        x += abs(gain) * np.sin(w * t + phi + np.angle(gain))
+    x *= excitation.line_amplitude
+    return float(margin * (np.max(x) - np.min(x)))
+
+
+def calibration_excitation(
+    params: ActuatorParams,
+    max_torque: float,
+    travel_m: float,
+    *,
+    torque_fraction: float = 0.8,
+    period_s: float = 2.0,
+    min_frequency_hz: float = 0.5,
+    max_frequency_hz: float = 40.0,
+    fade_in_s: float = 1.0,
+) -> CalibrationExcitation:
+    """The excitation for a stage: peak torque within the drive, travel within the stops.
+
+    Parameters
+    ----------
+    params : ActuatorParams
+        The nominal model (Table 1, or a previous identification).
+    max_torque : float
+        The drive's torque limit, N m (``DriveLimits.max_torque(Kt)``).
+    travel_m : float
+        Load travel from the start position to either end, m.
+    torque_fraction : float
+        Peak torque as a fraction of ``max_torque`` (the rest is headroom).
+
+    The peak torque is ``torque_fraction * max_torque``, lowered if the
+    predicted load travel (:func:`predicted_travel`, with its margin) would
+    exceed half of ``travel_m`` either way of the start position.
+    """
+    positive_number(max_torque, "max_torque")
+    positive_number(travel_m, "travel_m")
+    if not 0.0 < torque_fraction <= 1.0:
+        raise ParameterError(f"torque_fraction must be in (0, 1], got {torque_fraction!r}")
+    excitation = CalibrationExcitation(
+        torque_fraction * max_torque, period_s, min_frequency_hz, max_frequency_hz, fade_in_s
+    )
+    swing = predicted_travel(params, excitation)  # peak to peak, with margin
+    allowed = travel_m  # peak-to-peak swing around the start: half the travel either way
+    if swing > allowed:
+        excitation = CalibrationExcitation(
+            excitation.peak_torque * allowed / swing,
+            period_s,
+            min_frequency_hz,
+            max_frequency_hz,
+            fade_in_s,
+        )
+    return excitation
+
+
+class FrequencyResponse(NamedTuple):
+    """Measured frequency responses of one axis at the excited lines.
+
+    Attributes
+    ----------
+    frequencies_hz : ndarray
+        The lines, Hz.
+    motor_angle_per_torque, spring_deformation_per_torque : ndarray of complex
+        H1 estimates (cross spectrum over input spectrum), rad/(N m) and m/(N m).
+    motor_angle_coherence, spring_deformation_coherence : ndarray
+        Magnitude-squared coherence of each with the torque (0 to 1).
+    segments : int
+        Number of averaged segments.
+    dt : float
+        Sample interval of the record, s.
+    """
+
+    frequencies_hz: NDArray[np.float64]
+    motor_angle_per_torque: NDArray[np.complex128]
+    spring_deformation_per_torque: NDArray[np.complex128]
+    motor_angle_coherence: NDArray[np.float64]
+    spring_deformation_coherence: NDArray[np.float64]
+    segments: int
+    dt: float
+
+
+#: Fewest segments (periods) a frequency response is averaged over.
+MIN_SEGMENTS = 4
+
+#: Coherence every used line must reach, and the share of the lines that must reach it.
+MIN_COHERENCE = 0.9
+MIN_COHERENT_SHARE = 0.6
+
+
+def estimate_frequency_response(
+    motor_torque: ArrayLike,
+    motor_angle: ArrayLike,
+    spring_deformation: ArrayLike,
+    dt: float,
+    *,
+    segment_s: float = 2.0,
+    settle_s: float = 3.0,
+    min_frequency_hz: float = 0.0,
+    max_frequency_hz: float = math.inf,
+) -> FrequencyResponse:
+    """Welch estimates (``scipy.signal.csd``, rectangular segments) of both FRFs.
+
+    The record after ``settle_s`` is cut into segments of ``segment_s`` (one
+    period of the excitation: no leakage, see the module docstring); each
+    segment's mean is removed.  Lines are the bins whose torque power is at
+    least 1e-3 of the strongest, within the band given.  The coherence of each
+    line is the lower of the usual one (between segments) and the share of
+    the output power above the noise floor, the median output power of the
+    unexcited bins: a quantized periodic record repeats its quantization error
+    in every segment, which the usual coherence cannot see.
+
+    Raises
+    ------
+    InputError
+        Signals of different lengths, too short a record (fewer than
+        :data:`MIN_SEGMENTS` segments after ``settle_s``), or no torque.
+    """
+    from scipy import signal  # local: scipy.signal takes most of a second to import
+
+    dt = check_interval(dt)
+    u, theta, xs = (
+        np.asarray(v, dtype=np.float64) for v in (motor_torque, motor_angle, spring_deformation)
+    )
+    if not (u.shape == theta.shape == xs.shape) or u.ndim != 1:
+        raise InputError(
+            "motor_torque, motor_angle and spring_deformation must be 1-D arrays of one length, "
+            f"got shapes {u.shape}, {theta.shape}, {xs.shape}"
+        )
+    per_segment = int(round(segment_s / dt))
+    start = int(round(settle_s / dt))
+    usable = u.size - start
+    segments = usable // per_segment if per_segment > 0 else 0
+    if segments < MIN_SEGMENTS:
+        needed = settle_s + MIN_SEGMENTS * segment_s
+        raise InputError(
+            f"record too short: {u.size * dt:.1f} s, of which {max(usable, 0) * dt:.1f} s after "
+            f"the first {settle_s:g} s; record at least {needed:g} s of the calibration "
+            f"excitation ({MIN_SEGMENTS} periods of {segment_s:g} s after the fade-in)"
+        )
+    stop = start + segments * per_segment
+    u, theta, xs = u[start:stop], theta[start:stop], xs[start:stop]
+    if not np.any(u != u[0]):
+        raise InputError("the motor torque is constant: the bag holds no excitation")
+    fs = 1.0 / dt
+
+    def spectrum(
+        first: NDArray[np.float64], second: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.complex128]]:
+        f, p = signal.csd(
+            first,
+            second,
+            fs=fs,
+            window="boxcar",
+            nperseg=per_segment,
+            noverlap=0,
+            detrend="constant",
+        )
+        return np.asarray(f, dtype=np.float64), np.asarray(p, dtype=np.complex128)
+
+    f, _ = spectrum(u, u)
+    _, put = spectrum(u, theta)
+    _, pux = spectrum(u, xs)
+    puu, ptt, pxx = (spectrum(v, v)[1].real for v in (u, theta, xs))
+    strongest = np.max(puu[1:]) if puu.size > 1 else 0.0
+    lines = (
+        (f > 0.0)
+        & (f >= min_frequency_hz)
+        & (f <= max_frequency_hz)
+        & (puu >= 1e-3 * strongest)
+        & (strongest > 0.0)
+    )
+    if not np.any(lines):
+        raise InputError("no excited frequency lines in the band: the torque carries no excitation")
+    # the unexcited bins hold the noise and distortion floor (quantization is close to white);
+    # an error that repeats every period (a quantized periodic signal) is invisible to the
+    # coherence between segments, but not to the floor
+    unexcited = (f > 0.0) & (puu < 1e-6 * strongest)
+    floors = [float(np.median(p[unexcited])) if np.any(unexcited) else 0.0 for p in (ptt, pxx)]
+    coherences = []
+    for cross, output, floor in ((put, ptt, floors[0]), (pux, pxx, floors[1])):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            between = np.abs(cross[lines]) ** 2 / (puu[lines] * output[lines])
+            against_floor = output[lines] / (output[lines] + floor)
+        coherences.append(np.nan_to_num(np.minimum(between, against_floor), nan=0.0))
+    return FrequencyResponse(
+        frequencies_hz=f[lines],
+        motor_angle_per_torque=put[lines] / puu[lines],
+        spring_deformation_per_torque=pux[lines] / puu[lines],
+        motor_angle_coherence=coherences[0],
+        spring_deformation_coherence=coherences[1],
+        segments=int(segments),
+        dt=dt,
+    )
+
+
+def sampled_response(
+    params: ActuatorParams, frequencies_hz: ArrayLike, dt: float
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    """theta_m / tau_m and x_s / tau_m of the axis as a record at ``dt`` measures them.
+
+    The zero-order-hold discretization of eq. (14) with dl = 0 (see
+    :func:`_sampled_response`), at ``frequencies_hz`` below the Nyquist frequency.
+    """
+    values = np.array([getattr(params, name) for name in IDENTIFIED])
+    f = np.asarray(frequencies_hz, dtype=np.float64)
+    return _sampled_response(values, params.transmission_ratio, f, check_interval(dt))
+
+
+def _sampled_response(
+    values: NDArray[np.float64], nm: float, frequencies_hz: NDArray[np.float64], dt: float
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    """Both FRFs of the sampled axis from a vector of :data:`IDENTIFIED` values.
+
+    What a record at ``dt`` measures: the torque held over each sample
+    (zero-order hold) and the encoders read at the sample stamps (the
+    package's timing, :mod:`rfsea_core.plant`), so the response is
+    C (z I - Ad)^-1 Bd at z = exp(j 2 pi f dt) of the exact ZOH
+    discretization, not eq. (14) at s = j 2 pi f: at 10 Hz and 1 kHz the two
+    differ by 5 degrees of phase, as much as the damping shows.
+    """
+    jm, bm, ml, bl, ms, bs, ks = values
+    mass = np.array([[jm + ml / nm**2, ml / nm], [ml / nm, ms + ml]])
+    damping = np.array([[bm + bl / nm**2, bl / nm], [bl / nm, bs + bl]])
+    inverse_mass = np.linalg.inv(mass)
+    a = np.zeros((4, 4))
+    a[0:2, 2:4] = np.eye(2)
+    a[2:4, 1] = -inverse_mass[:, 1] * ks
+    a[2:4, 2:4] = -inverse_mass @ damping
+    b = np.zeros((4, 1))
+    b[2:4, 0] = inverse_mass[:, 0]
+    ad, bd = zoh(a, b, dt)
+    z = np.exp(2j * math.pi * np.asarray(frequencies_hz) * dt)
+    resolvent = z[:, None, None] * np.eye(4) - ad
+    states = np.linalg.solve(resolvent, np.broadcast_to(bd, (z.size, 4, 1)))
+    return states[:, 0, 0], states[:, 1, 0]
+
+
+def linear_start(response: FrequencyResponse, transmission_ratio: float) -> NDArray[np.float64]:
+    """Values of :data:`IDENTIFIED` by two linear least-squares fits (Levy's method).
+
+    The ratio a = -Nm x_s / theta_m = pl / (pl + ps) gives
+    a (1 + (Ml + Ms)/Ks s^2 + (Bl + Bs)/Ks s) = Ml/Ks s^2 + Bl/Ks s, linear in
+    the four ratios to Ks; then 1 / (theta_m / tau_m) = Jm s^2 + Bm s + Ks/Nm^2 g(s)
+    with g = pl ps / (Ks (pl + ps)) known, linear in Jm, Bm and Ks.  Weighted
+    by coherence like the nonlinear fit.  Negative results are replaced by
+    small positive values (the nonlinear fit works on logarithms).
+    """
+    nm = transmission_ratio
+    s = 2j * math.pi * response.frequencies_hz
+    weight = _weights(response)
+    ratio = -nm * response.spring_deformation_per_torque / response.motor_angle_per_torque
+    # a = u1 s^2 (1 - a) - u2 a s^2 + u3 s (1 - a) - u4 a s, u = [Ml, Ms, Bl, Bs] / Ks
+    columns = (
+        np.stack([s**2 * (1 - ratio), -ratio * s**2, s * (1 - ratio), -ratio * s], axis=1)
+        * weight[1][:, None]
+    )
+    rhs = ratio * weight[1]
+    u = _real_lstsq(columns, rhs)
+    ml_k, ms_k, bl_k, bs_k = np.maximum(u, [1e-9, 1e-9, 1e-9, 1e-9])
+    g = (ml_k * s**2 + bl_k * s) * (ms_k * s**2 + bs_k * s + 1.0)
+    g = g / ((ml_k + ms_k) * s**2 + (bl_k + bs_k) * s + 1.0)
+    # undo the hold and the sampling to first order: H_sampled ~ G(s) sinc(w dt/2) exp(-s dt/2)
+    half = math.pi * response.frequencies_hz * response.dt
+    inverse = np.sinc(half / math.pi) * np.exp(-1j * half) / response.motor_angle_per_torque
+    columns = np.stack([s**2, s, g / nm**2], axis=1)
+    # relative weighting: the inverse response spans decades, divide each row by its size
+    scale = weight[0] / np.abs(inverse)
+    jm, bm, ks = _real_lstsq(columns * scale[:, None], inverse * scale)
+    ks = max(ks, 1.0)
+    values = np.array([jm, bm, ml_k * ks, bl_k * ks, ms_k * ks, bs_k * ks, ks])
+    return np.asarray(np.maximum(values, 1e-12), dtype=np.float64)
+
+
+def _real_lstsq(columns: NDArray[Any], rhs: NDArray[Any]) -> NDArray[np.float64]:
+    """Real x minimizing |columns x - rhs| over complex rows (real and imaginary parts stacked)."""
+    a = np.concatenate([columns.real, columns.imag])
+    b = np.concatenate([rhs.real, rhs.imag])
+    norms = np.linalg.norm(a, axis=0)
+    norms[norms == 0.0] = 1.0
+    x, *_ = np.linalg.lstsq(a / norms, b, rcond=None)
+    return np.asarray(x / norms, dtype=np.float64)
+
+
+#: Largest coherence used in the weights: a noise-free record would otherwise weigh infinitely.
+COHERENCE_CEILING = 1.0 - 1e-10
+
+
+def _weights(response: FrequencyResponse) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Weights of the log-residuals of each line: 1 / their standard deviation (Bendat & Piersol).
+
+    The relative random error of an H1 estimate is sqrt((1 - g^2) / (2 n g^2))
+    for coherence g^2 over n segments (Bendat & Piersol); the segments are not
+    counted here because the floor part of the coherence does not average
+    out (it repeats every period), and the fit scales the covariance by the
+    residuals anyway.
+    """
+    out = []
+    for coherence in (response.motor_angle_coherence, response.spring_deformation_coherence):
+        g2 = np.clip(coherence, 1e-6, COHERENCE_CEILING)
+        out.append(np.sqrt(2.0 * g2 / (1.0 - g2)))
+    return out[0], out[1]
+
+
+class Identification(NamedTuple):
+    """The result of :func:`fit_parameters`.
+
+    Attributes
+    ----------
+    params : ActuatorParams
+        The nominal parameters with the identified values in place.
+    std : dict
+        Standard uncertainty (one sigma) of each identified value, same unit; 0 for fixed ones.
+    fixed : tuple of str
+        The parameters held at given values.
+    correlation : ndarray
+        Correlation matrix of the free parameters' logarithms (order of :data:`IDENTIFIED`
+        without the fixed ones).
+    residual_rms : float
+        RMS of the weighted log-residuals (about 1 if the coherence tells the noise).
+    lines : int
+        Frequency lines used.
+    """
+
+    params: ActuatorParams
+    std: dict[str, float]
+    fixed: tuple[str, ...]
+    correlation: NDArray[np.float64]
+    residual_rms: float
+    lines: int
+
+
+def fit_parameters(
+    response: FrequencyResponse,
+    nominal: ActuatorParams,
+    fixed: Mapping[str, float] | None = None,
+) -> Identification:
+    """Fit :data:`IDENTIFIED` to measured FRFs; the other fields of ``nominal`` are kept.
+
+    Parameters
+    ----------
+    response : FrequencyResponse
+        From :func:`estimate_frequency_response`.
+    nominal : ActuatorParams
+        Gives the transmission ratio Nm, the torque constant, the encoder quanta.
+    fixed : mapping, optional
+        Parameters of :data:`IDENTIFIED` held at these values (SI units).
+
+    Raises
+    ------
+    ParameterError
+        A fixed name that is not identified here, or a value that is not positive.
+    InputError
+        Too few lines for the free parameters.
+    """
+    from scipy import optimize
+
+    fixed = dict(fixed or {})
+    for name, value in fixed.items():
+        if name not in IDENTIFIED:
+            raise ParameterError(
+                f"cannot fix {name!r}: the identified parameters are {', '.join(IDENTIFIED)}"
+            )
+        positive_number(value, name)
+    free = [k for k, name in enumerate(IDENTIFIED) if name not in fixed]
+    if not free:
+        raise ParameterError("every identified parameter is fixed: nothing left to fit")
+    lines = response.frequencies_hz.size
+    if 4 * lines < len(free) + 1:
+        raise InputError(f"{lines} frequency lines cannot determine {len(free)} parameters")
+    nm = nominal.transmission_ratio
+    start = linear_start(response, nm)
+    for name, value in fixed.items():
+        start[IDENTIFIED.index(name)] = value
+    frequencies = response.frequencies_hz
+    dt = response.dt
+    w_motor, w_spring = _weights(response)
+    measured_motor = response.motor_angle_per_torque
+    measured_spring = response.spring_deformation_per_torque
+
+    def residuals(log_free: NDArray[np.float64]) -> NDArray[np.float64]:
+        values = start.copy()
+        values[free] = np.exp(log_free)
+        motor, spring = _sampled_response(values, nm, frequencies, dt)
+        e_motor = np.log(motor / measured_motor) * w_motor
+        e_spring = np.log(spring / measured_spring) * w_spring
+        return np.concatenate([e_motor.real, e_motor.imag, e_spring.real, e_spring.imag])
+
+    x0 = np.log(start[free])
+    best = None
+    # the linear start, and Table 1-like restarts scaled to it, guard against a local minimum
+    for guess in (x0, np.log(_nominal_vector(nominal)[free])):
+        solution = optimize.least_squares(residuals, guess, method="lm", x_scale=1.0, max_nfev=4000)
+        if best is None or solution.cost < best.cost:
+            best = solution
+    assert best is not None
+    values = start.copy()
+    values[free] = np.exp(best.x)
+    dof = max(best.fun.size - len(free), 1)
+    residual_variance = float(2.0 * best.cost / dof)
+    jac = np.asarray(best.jac, dtype=np.float64)
+    try:
+        covariance = np.linalg.inv(jac.T @ jac) * residual_variance
+    except np.linalg.LinAlgError:
+        covariance = np.full((len(free), len(free)), np.inf)
+    log_std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    std = {name: 0.0 for name in IDENTIFIED}
+    for k, index in enumerate(free):
+        std[IDENTIFIED[index]] = float(values[index] * log_std[k])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        correlation = covariance / np.outer(log_std, log_std)
+    identified = nominal.replace(**{name: float(v) for name, v in zip(IDENTIFIED, values)})
+    return Identification(
+        identified,
+        std,
+        tuple(name for name in IDENTIFIED if name in fixed),
+        correlation,
+        math.sqrt(residual_variance),
+        int(lines),
+    )
+
+
+def _nominal_vector(params: ActuatorParams) -> NDArray[np.float64]:
+    return np.array([max(getattr(params, name), 1e-12) for name in IDENTIFIED])
+
+
+class TimeDomainCheck(NamedTuple):
+    """How well a model reproduces a record's encoders from its torque.
+
+    ``motor_angle_fit`` and ``spring_deformation_fit`` are
+    1 - |measured - simulated| / |measured - mean|, in percent (100: exact),
+    after the settling time, with the mean and linear trend removed from both.
+    """
+
+    motor_angle_fit: float
+    spring_deformation_fit: float
+    simulated_motor_angle: NDArray[np.float64]
+    simulated_spring_deformation: NDArray[np.float64]
+
+
+def time_domain_check(
+    params: ActuatorParams,
+    motor_torque: ArrayLike,
+    motor_angle: ArrayLike,
+    spring_deformation: ArrayLike,
+    dt: float,
+    *,
+    settle_s: float = 3.0,
+) -> TimeDomainCheck:
+    """Simulate ``motor_torque`` (held over each sample) through ``params``; compare encoders."""
+    from scipy import signal
+
+    from .plant import SensorModel, simulate
+
+    u = np.asarray(motor_torque, dtype=np.float64)
+    theta = np.asarray(motor_angle, dtype=np.float64)
+    xs = np.asarray(spring_deformation, dtype=np.float64)
+    result = simulate(
+        params,
+        u.size,
+        dt,
+        motor_torque=u,
+        substeps=1,
+        sensors=SensorModel(quantize=False),
+        initial_state=[theta[0], xs[0], 0.0, 0.0],
+    )
+    start = min(int(round(settle_s / dt)), u.size - 2)
+
+    def fit(measured: NDArray[np.float64], simulated: NDArray[np.float64]) -> float:
+        m = signal.detrend(measured[start:])
+        e = m - signal.detrend(simulated[start:])
+        spread = float(np.linalg.norm(m))
+        return 100.0 * (1.0 - float(np.linalg.norm(e)) / spread) if spread > 0 else 0.0
+
+    return TimeDomainCheck(
+        fit(theta, result.motor_angle),
+        fit(xs, result.spring_deformation),
+        result.motor_angle,
+        result.spring_deformation,
+    )
+
+
+def check_calibration_record(
+    motor_torque: ArrayLike,
+    motor_angle: ArrayLike,
+    spring_deformation: ArrayLike,
+    transmission_ratio: float,
+    *,
+    travel_m: float,
+    torque_limit: float | None = None,
+) -> None:
+    """Refuse a record that cannot give a sound fit: clipped torque or the load at a stop.
+
+    Raises
+    ------
+    InputError
+        With what to change in the run: the torque sat at its largest value
+        for more than 0.2 % of the samples (clipped by the drive), or reached
+        ``torque_limit``; or the load went within 2 % of ``travel_m`` of the
+        start position (an end stop).
+    """
+    u = np.asarray(motor_torque, dtype=np.float64)
+    theta = np.asarray(motor_angle, dtype=np.float64)
+    xs = np.asarray(spring_deformation, dtype=np.float64)
+    peak = float(np.max(np.abs(u))) if u.size else 0.0
+    if peak > 0.0:
+        at_peak = int(np.count_nonzero(np.abs(u) >= peak * (1.0 - 1e-9)))
+        if at_peak > max(3, 0.002 * u.size):
+            raise InputError(
+                f"the motor torque is clipped: {at_peak} samples sit at its largest magnitude "
+                f"{peak:.4g} N m; lower the excitation's amplitude below the drive's limit"
+            )
+        if torque_limit is not None and peak >= torque_limit * (1.0 - 1e-6):
+            raise InputError(
+                f"the motor torque reached the drive's limit ({torque_limit:.4g} N m); "
+                "lower the excitation's amplitude"
+            )
+    load = xs + theta / transmission_ratio
+    excursion = float(np.max(np.abs(load - load[0]))) if load.size else 0.0
+    if excursion >= 0.98 * travel_m:
+        raise InputError(
+            f"the load travelled {excursion * 1e3:.1f} mm from its start, at the end of its "
+            f"travel ({travel_m * 1e3:.0f} mm): lower the excitation's amplitude or raise its "
+            "lowest frequency"
+        )
+
+
+def check_coherence(response: FrequencyResponse) -> None:
+    """Refuse FRFs too noisy to fit: fewer than 60 % of the lines with coherence >= 0.9.
+
+    Raises
+    ------
+    InputError
+        Naming the response and its median coherence, and what to change.
+    """
+    for name, coherence in (
+        ("motor angle", response.motor_angle_coherence),
+        ("spring deformation", response.spring_deformation_coherence),
+    ):
+        share = float(np.mean(coherence >= MIN_COHERENCE))
+        if share < MIN_COHERENT_SHARE:
+            raise InputError(
+                f"too little excitation: the {name} is coherent with the torque (>= "
+                f"{MIN_COHERENCE}) on only {100 * share:.0f} % of the lines (median "
+                f"{float(np.median(coherence)):.2f}); raise the excitation's amplitude or "
+                "record longer"
+            )
+
+
+class TuningCurve(NamedTuple):
+    """RMS error of an observer against a reference force over a range of one setting."""
+
+    force_bandwidth_hz: NDArray[np.float64]
+    rms_error: NDArray[np.float64]
+    best_hz: float
+    best_rms: float
+
+
+#: Smallest RMS force a load cell must read for the tuning to mean anything, N.
+MIN_TUNING_FORCE_RMS = 1.0
+
+
+def tune_force_bandwidth(
+    params: ActuatorParams,
+    motor_angle: ArrayLike,
+    spring_deformation: ArrayLike,
+    motor_torque: ArrayLike,
+    reference_force: ArrayLike,
+    dt: float,
+    *,
+    bandwidths_hz: ArrayLike | None = None,
+    settle_s: float = 0.2,
+) -> TuningCurve:
+    """The default (``kalman``) observer's ``force_bandwidth_hz`` with the least RMS error.
+
+    Runs the observer once per candidate bandwidth (default: 16 values from 2
+    to 150 Hz, log-spaced) and returns the whole curve.
+
+    Raises
+    ------
+    InputError
+        The reference reads no force (RMS below :data:`MIN_TUNING_FORCE_RMS`):
+        a load-free run cannot tell one bandwidth from another.
+    """
+    from .evaluation import rms_error
+    from .factory import make_observer
+
+    reference = np.asarray(reference_force, dtype=np.float64)
+    start = int(round(settle_s / dt))
+    force_rms = float(np.sqrt(np.mean(reference[start:] ** 2))) if reference.size > start else 0.0
+    if force_rms < MIN_TUNING_FORCE_RMS:
+        raise InputError(
+            f"the load cell reads no force (RMS {force_rms:.2g} N): tuning needs a run with an "
+            "external force on the load (a push or a sinusoid) recorded with the load cell"
+        )
+    if bandwidths_hz is None:
+        candidates = np.geomspace(2.0, min(150.0, 0.4 / dt), 16)
+    else:
+        candidates = np.asarray(bandwidths_hz, dtype=np.float64)
+    errors = np.empty(candidates.size)
+    for k, bandwidth in enumerate(candidates):
+        observer = make_observer("kalman", params, dt, force_bandwidth_hz=float(bandwidth))
+        estimate = observer.run(motor_angle, spring_deformation, motor_torque)
+        errors[k] = rms_error(estimate, reference, dt, settle_s)
+    best = int(np.argmin(errors))
+    return TuningCurve(candidates, errors, float(candidates[best]), float(errors[best]))

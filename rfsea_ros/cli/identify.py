@@ -1,0 +1,410 @@
+"""``rfsea identify`` and ``rfsea tune``: a stage's parameters and observer from its own bags.
+
+``identify`` reads a calibration bag (motor-torque excitation, load free,
+the contract's joint states), estimates the frequency responses, fits Jm,
+Bm, Ml, Bl, Ms, Bs, Ks (:mod:`rfsea_core.identification`), checks the fit in
+the time domain, and writes a parameter file in the contract's layout, a
+table and a figure.  ``tune`` picks the default observer's
+``force_bandwidth_hz`` from a bag with a load cell and an external force.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+import rfsea_core
+from rfsea_core import identification as ident
+from rfsea_core.command_guard import DriveLimits
+from rfsea_core.errors import InputError, ParameterError, RfseaError
+from rfsea_core.params import PARAMETER_DOCS, ActuatorParams
+
+from ..bag.reader import AxisRecord, StageBag, read_stage_bag
+from ..contract import Topics
+
+#: Thesis symbols accepted by ``--fix`` besides the parameter names.
+FIX_ALIASES = {symbol.lower(): name for name, symbol in ident.SYMBOLS.items()}
+
+#: Largest share of the samples that may be missing (lost or rejected) before a bag is refused.
+MAX_MISSING_SHARE = 0.005
+#: Longest run of missing samples that is filled in (linear encoders, held torque).
+MAX_GAP_SAMPLES = 5
+
+
+@dataclass(frozen=True)
+class UniformRecord:
+    """One axis of a bag on a uniform time grid, SI units."""
+
+    axis: str
+    dt: float
+    motor_torque: NDArray[np.float64]
+    motor_angle: NDArray[np.float64]
+    spring_deformation: NDArray[np.float64]
+    load_cell: NDArray[np.float64] | None
+    filled: int
+
+
+def parse_fixed(values: Sequence[str]) -> dict[str, float]:
+    """``--fix NAME=VALUE`` options as {parameter name: value}; names or thesis symbols."""
+    fixed: dict[str, float] = {}
+    for text in values:
+        name, equals, number = text.partition("=")
+        name = name.strip()
+        name = FIX_ALIASES.get(name.lower(), name)
+        if not equals or name not in ident.IDENTIFIED:
+            raise ParameterError(
+                f"--fix takes NAME=VALUE with NAME one of {', '.join(ident.IDENTIFIED)} "
+                f"(or {', '.join(ident.SYMBOLS.values())}), got {text!r}"
+            )
+        try:
+            value = float(number)
+        except ValueError:
+            raise ParameterError(f"--fix {name}: {number!r} is not a number") from None
+        if not (math.isfinite(value) and value > 0.0):
+            raise ParameterError(f"--fix {name}: the value must be > 0, got {number!r}")
+        fixed[name] = value
+    return fixed
+
+
+def uniform_record(bag: StageBag, axis: str) -> UniformRecord:
+    """An axis's joint states (and load cell) on the uniform grid of its sample interval.
+
+    Short runs of lost or rejected samples (up to :data:`MAX_GAP_SAMPLES`) are
+    filled (encoders linearly, torque held); more refuses the bag, since the
+    frequency responses need a uniform record.
+    """
+    record: AxisRecord = bag.records[axis]
+    valid = record.valid
+    stamps = record.stamps_ns[valid]
+    if stamps.size < 10:
+        raise InputError(
+            f"axis {axis}: {stamps.size} usable joint states; a calibration needs more"
+        )
+    steps = np.diff(stamps)
+    dt_ns = int(np.median(steps))
+    if dt_ns <= 0:
+        raise InputError(f"axis {axis}: the joint states' stamps do not increase")
+    index = np.rint((stamps - stamps[0]) / dt_ns).astype(np.int64)
+    if np.any(np.abs((stamps - stamps[0]) - index * dt_ns) > 0.25 * dt_ns):
+        raise InputError(
+            f"axis {axis}: the joint states are not sampled at a fixed interval "
+            f"({dt_ns * 1e-6:g} ms); identification needs a uniformly sampled record"
+        )
+    count = int(index[-1]) + 1
+    missing = count - index.size
+    gaps = np.diff(index) - 1
+    if missing > MAX_MISSING_SHARE * count or (gaps.size and int(gaps.max()) > MAX_GAP_SAMPLES):
+        raise InputError(
+            f"axis {axis}: {missing} of {count} samples are missing (longest gap "
+            f"{int(gaps.max()) if gaps.size else 0} samples); record the calibration without "
+            "losses (the drivers' joint states straight into the bag)"
+        )
+    grid = np.arange(count)
+    angle = np.interp(grid, index, record.motor_angle[valid])
+    deformation = np.interp(grid, index, record.spring_deformation[valid])
+    held = np.searchsorted(index, grid, side="right") - 1
+    torque = record.motor_torque[valid][held]
+    load_cell = None
+    reference = bag.references.get(bag.topics.load_cell(axis))
+    if reference:
+        forces = np.array(
+            [reference.get(int(stamp), {}).get(axis, np.nan) for stamp in stamps], dtype=float
+        )
+        if np.all(np.isfinite(forces)):
+            load_cell = np.interp(grid, index, forces)
+    return UniformRecord(axis, dt_ns * 1e-9, torque, angle, deformation, load_cell, int(missing))
+
+
+@dataclass(frozen=True)
+class AxisIdentification:
+    """Everything ``rfsea identify`` found for one axis."""
+
+    axis: str
+    record: UniformRecord
+    response: ident.FrequencyResponse
+    result: ident.Identification
+    nominal: ActuatorParams
+    check: ident.TimeDomainCheck
+    nominal_check: ident.TimeDomainCheck
+
+
+def identify_axis(
+    record: UniformRecord,
+    nominal: ActuatorParams,
+    *,
+    fixed: Mapping[str, float],
+    travel_m: float,
+    period_s: float,
+    fade_in_s: float,
+) -> AxisIdentification:
+    """Check a calibration record, estimate its FRFs, fit, and check the fit in the time domain.
+
+    Raises
+    ------
+    InputError
+        Clipped torque, a travel hit, too short a record or too little
+        excitation, with what to change in the run.
+    """
+    ident.check_calibration_record(
+        record.motor_torque,
+        record.motor_angle,
+        record.spring_deformation,
+        nominal.transmission_ratio,
+        travel_m=travel_m,
+    )
+    settle = fade_in_s + period_s
+    response = ident.estimate_frequency_response(
+        record.motor_torque,
+        record.motor_angle,
+        record.spring_deformation,
+        record.dt,
+        segment_s=period_s,
+        settle_s=settle,
+    )
+    ident.check_coherence(response)
+    result = ident.fit_parameters(response, nominal, fixed)
+    arguments = (record.motor_torque, record.motor_angle, record.spring_deformation, record.dt)
+    check = ident.time_domain_check(result.params, *arguments, settle_s=settle)
+    nominal_check = ident.time_domain_check(nominal, *arguments, settle_s=settle)
+    return AxisIdentification(record.axis, record, response, result, nominal, check, nominal_check)
+
+
+def identification_table(found: AxisIdentification) -> str:
+    """The identified values with their uncertainty and Table 1's, as text."""
+    table1 = ActuatorParams()
+    result = found.result
+    lines = [
+        f"axis {found.axis}: {result.lines} lines {found.response.frequencies_hz[0]:g}-"
+        f"{found.response.frequencies_hz[-1]:g} Hz, {found.response.segments} periods averaged, "
+        f"weighted residual RMS {result.residual_rms:.2f}",
+        f"{'parameter':<18}{'':>4}{'identified':>13}{'+- 1 sigma':>13}{'(%)':>9}"
+        f"{'Table 1':>13}  unit",
+    ]
+    lines.append("-" * (len(lines[1]) + 10))
+    for name in ident.IDENTIFIED:
+        value = getattr(result.params, name)
+        std = result.std[name]
+        if name in result.fixed:
+            spread, percent = "fixed", ""
+        else:
+            spread, percent = f"{std:.3g}", f"{100 * std / value:.3f}"
+        unit = PARAMETER_DOCS[name].rsplit(", ", 1)[-1]
+        lines.append(
+            f"{name:<18}{ident.SYMBOLS[name]:>4}{value:>13.6g}{spread:>13}{percent:>9}"
+            f"{getattr(table1, name):>13.6g}  {unit}"
+        )
+    lines.append(
+        f"given: Nm = {result.params.transmission_ratio:g} rad/m, the torque scale of the "
+        f"recorded effort (Kt = {result.params.torque_constant:g} N m/A): a Kt off by k puts "
+        "every value off by 1/k"
+    )
+    c, n = found.check, found.nominal_check
+    lines.append(
+        "time-domain check (the bag's torque through the model, fit % of the encoders): "
+        f"identified motor angle {c.motor_angle_fit:.1f} %, spring deformation "
+        f"{c.spring_deformation_fit:.1f} %; with the starting parameters {n.motor_angle_fit:.1f} "
+        f"% and {n.spring_deformation_fit:.1f} %"
+    )
+    if c.motor_angle_fit < 90.0 or c.spring_deformation_fit < 80.0:
+        lines.append(
+            "warning: the fitted model reproduces the encoders poorly: the stage may hold "
+            "dynamics the model lacks (friction, backlash, a second mode); look at the figure"
+        )
+    return "\n".join(lines)
+
+
+def parameter_file_text(
+    params_by_axis: Mapping[str, ActuatorParams],
+    notes: Mapping[str, str],
+    header: Sequence[str],
+    std_by_axis: Mapping[str, Mapping[str, float]],
+) -> str:
+    """A ROS 2 parameter file (``/**: ros__parameters:``) with one block per axis."""
+    lines = [f"# {line}" for line in header]
+    lines += ["/**:", "  ros__parameters:"]
+    for axis, params in params_by_axis.items():
+        lines.append(f"    {axis}:  # {notes[axis]}")
+        std = std_by_axis.get(axis, {})
+        for name, doc in PARAMETER_DOCS.items():
+            value = float(getattr(params, name))
+            comment = doc
+            if name in std and std[name] > 0.0:
+                text = repr(float(f"{value:.7g}"))  # identified: 7 digits are plenty
+                comment += f", +- {100 * std[name] / value:.2g} % (1 sigma)"
+            else:
+                text = repr(value)  # given: exactly as given
+            lines.append(f"      {f'{name}: {text}':<44}# {comment}")
+    return "\n".join(lines) + "\n"
+
+
+def write_parameter_file(path: Path, text: str, *, overwrite: bool, axes: Sequence[str]) -> Path:
+    """Write ``text`` to ``path`` whole or not at all, after checking ``load_params`` reads it.
+
+    An existing file is replaced only with ``overwrite``; the text goes to a
+    temporary file beside it first, is read back with
+    :func:`rfsea_core.load_params` for every axis, and only then takes its place.
+    """
+    path = Path(path).expanduser()
+    if path.is_dir():
+        raise RfseaError(f"output {path} is a directory; give a file name (params.yaml)")
+    if path.exists() and not overwrite:
+        raise RfseaError(f"output {path} exists; pass --overwrite to replace it")
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise RfseaError(f"cannot write {path}: directory {directory} does not exist")
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=directory)
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        for axis in axes:
+            rfsea_core.load_params(temporary, axis)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def tuning_table(curve: ident.TuningCurve, axis: str, default_hz: float = 20.0) -> str:
+    """The RMS error over the force bandwidth, and the best value, as text."""
+    lines = [
+        f"axis {axis}: default observer (kalman), RMS error against the load cell over "
+        "force_bandwidth_hz",
+        f"{'force_bandwidth_hz':>20}{'RMS error N':>14}",
+    ]
+    for bandwidth, error in zip(curve.force_bandwidth_hz, curve.rms_error):
+        mark = "  <- least" if bandwidth == curve.best_hz else ""
+        lines.append(f"{bandwidth:>20.3g}{error:>14.4f}{mark}")
+    lines.append(
+        f"best: force_bandwidth_hz {curve.best_hz:.3g} Hz (RMS {curve.best_rms:.4f} N; the "
+        f"default is {default_hz:g} Hz): rfsea replay --force-bandwidth-hz {curve.best_hz:.3g}, "
+        f"or -p force_bandwidth_hz:={curve.best_hz:.3g} for the nodes"
+    )
+    return "\n".join(lines)
+
+
+def tune_record(record: UniformRecord, params: ActuatorParams) -> ident.TuningCurve:
+    """The tuning curve of one axis (InputError without a load cell that reads a force)."""
+    if record.load_cell is None:
+        raise InputError(
+            f"axis {record.axis}: the bag has no load cell ({record.axis} load_cell topic): "
+            "tuning needs a run with a load cell on the load and an external force"
+        )
+    return ident.tune_force_bandwidth(
+        params,
+        record.motor_angle,
+        record.spring_deformation,
+        record.motor_torque,
+        record.load_cell,
+        record.dt,
+    )
+
+
+def read_axes(path: Path, axes: Sequence[str] | None, topics: Topics) -> tuple[StageBag, list[str]]:
+    """The bag and the axes to work on (all in the bag unless ``axes``)."""
+    bag = read_stage_bag(path, topics=topics)
+    present = list(bag.records)
+    if axes:
+        absent = [a for a in axes if a not in present]
+        if absent:
+            raise InputError(
+                f"{path}: no joint states of axis {', '.join(absent)} (the bag has "
+                f"{', '.join(present)})"
+            )
+        return bag, list(axes)
+    return bag, present
+
+
+def default_travel(params_file: Path | None, axis: str) -> float:
+    """The load travel the drive allows (``<axis>.limits.travel_limit`` of a file, or default)."""
+    if params_file is not None:
+        merged = rfsea_core.params.read_parameter_file(params_file)
+        limits = merged.get(axis, {}).get("limits", {})
+        if isinstance(limits, Mapping) and "travel_limit" in limits:
+            return DriveLimits(travel_limit=limits["travel_limit"]).travel_limit
+    return DriveLimits().travel_limit
+
+
+def frf_figure(found: AxisIdentification, path: Path) -> Path:
+    """Measured FRFs with the fitted model's and Table 1's (the thesis's Figs. 6-8 from data)."""
+    from .plots import _pyplot, _save
+
+    plt = _pyplot()
+    response, dt = found.response, found.response.dt
+    f = response.frequencies_hz
+    dense = np.geomspace(f[0] / 1.5, min(f[-1] * 1.5, 0.45 / dt), 600)
+    nm = found.result.params.transmission_ratio
+    s_meas, s_dense = 2j * np.pi * f, 2j * np.pi * dense
+
+    def rows(
+        motor: NDArray[np.complex128], spring: NDArray[np.complex128], s: NDArray[np.complex128]
+    ) -> tuple[NDArray[np.complex128], ...]:
+        return s * motor, spring, spring + motor / nm
+
+    measured = rows(response.motor_angle_per_torque, response.spring_deformation_per_torque, s_meas)
+    models = {
+        "identified": rows(*ident.sampled_response(found.result.params, dense, dt), s_dense),
+        "Table 1": rows(*ident.sampled_response(ActuatorParams(), dense, dt), s_dense),
+    }
+    coherence = (
+        response.motor_angle_coherence,
+        response.spring_deformation_coherence,
+        np.minimum(response.motor_angle_coherence, response.spring_deformation_coherence),
+    )
+    titles = (
+        ("motor velocity / torque", "rad/s / N m", "Fig. 6"),
+        ("spring deformation / torque", "m / N m", "Fig. 7"),
+        ("load position / torque", "m / N m", "Fig. 8"),
+    )
+    fig, axes = plt.subplots(3, 2, figsize=(11, 10.5), sharex=True)
+    styles = {
+        "identified": {"color": "tab:blue", "lw": 1.6},
+        "Table 1": {"color": "0.5", "lw": 1.0, "ls": "--"},
+    }
+    for row, (name, unit, figure) in enumerate(titles):
+        for label, curves in models.items():
+            h = curves[row]
+            axes[row, 0].loglog(dense, np.abs(h), label=label, **styles[label])
+            axes[row, 1].semilogx(dense, np.degrees(np.angle(h)), label=label, **styles[label])
+        h = measured[row]
+        points = axes[row, 0].scatter(
+            f,
+            np.abs(h),
+            c=coherence[row],
+            cmap="viridis_r",
+            vmin=0.8,
+            vmax=1.0,
+            s=12,
+            zorder=5,
+            label="measured (colour: coherence)",
+        )
+        axes[row, 1].scatter(
+            f,
+            np.degrees(np.angle(h)),
+            c=coherence[row],
+            cmap="viridis_r",
+            vmin=0.8,
+            vmax=1.0,
+            s=12,
+            zorder=5,
+        )
+        axes[row, 0].set_title(f"{name} [{unit}]: magnitude ({figure})", fontsize=9)
+        axes[row, 1].set_title(f"{name}: phase [deg] ({figure})", fontsize=9)
+        for ax in axes[row]:
+            ax.grid(True, which="both", alpha=0.3)
+    fig.colorbar(points, ax=axes[:, 1], shrink=0.5, label="coherence")
+    for ax in axes[-1]:
+        ax.set_xlabel("frequency [Hz]")
+    axes[0, 0].legend(loc="lower left")
+    fig.suptitle(
+        f"axis {found.axis}: measured frequency responses, identified model and Table 1 "
+        f"(sampled at {1 / dt:g} Hz)"
+    )
+    return _save(fig, path)
