@@ -34,8 +34,8 @@ Bm and the scale Ks / Nm^2.  So with the transmission ratio Nm given (it
 cannot be told apart from the spring encoder's scale), all seven of Jm, Bm,
 Ml, Bl, Ms, Bs, Ks are identifiable, on the torque scale of the recorded
 effort.  The joint states carry torque as Kt times the drive's current: if
-Kt is off by a factor k, every identified value is off by 1/k (every
-impedance scales together, the ratio does not see it).  Kt itself needs a
+Kt is off by a factor k, every identified value is off by the same factor k
+(every impedance scales with the torque, the ratio does not see it).  Kt itself needs a
 force reference (a load cell) and is not fitted here; ``fixed`` holds any
 parameter known better from elsewhere (a weighed load, a data sheet).
 
@@ -50,6 +50,7 @@ so the standard uncertainty of each parameter.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple
@@ -133,10 +134,29 @@ class CalibrationExcitation:
         k = np.arange(1, count + 1, dtype=np.float64)
         return -math.pi * k * (k - 1.0) / count
 
+    @functools.cached_property
     def _unit_peak(self) -> float:
-        """Peak of the unscaled sum of unit sines over one period (sampled finely)."""
-        t = np.linspace(0.0, self.period_s, 20 * int(self.max_frequency_hz * self.period_s) + 1)
-        return float(np.max(np.abs(self._sum(t))))
+        """Peak of the unscaled sum of unit sines over one period.
+
+        A grid of 50 points per cycle of the highest line, then the largest
+        few refined by a bounded scalar search, so that the scaled signal never
+        exceeds ``peak_torque`` by more than 1e-9 of it between grid points.
+        """
+        from scipy import optimize
+
+        step = 1.0 / (50.0 * self.max_frequency_hz)
+        t = np.arange(0.0, self.period_s, step)
+        values = np.abs(self._sum(t))
+        peak = 0.0
+        for k in np.argsort(values)[-8:]:
+            found = optimize.minimize_scalar(
+                lambda x: -abs(float(self._sum(np.array([x]))[0])),
+                bounds=(t[k] - step, t[k] + step),
+                method="bounded",
+                options={"xatol": 1e-12},
+            )
+            peak = max(peak, float(values[k]), -float(found.fun))
+        return peak
 
     def _sum(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
         omega = 2.0 * math.pi * self.frequencies_hz
@@ -151,7 +171,7 @@ class CalibrationExcitation:
     @property
     def line_amplitude(self) -> float:
         """Torque amplitude of every line, N m."""
-        return self.peak_torque / self._unit_peak()
+        return self.peak_torque / self._unit_peak
 
     def __call__(self, t: ArrayLike) -> NDArray[np.float64]:
         """The motor torque at times ``t`` (s, from the start of the run), N m."""

@@ -202,8 +202,8 @@ def identification_table(found: AxisIdentification) -> str:
         )
     lines.append(
         f"given: Nm = {result.params.transmission_ratio:g} rad/m, the torque scale of the "
-        f"recorded effort (Kt = {result.params.torque_constant:g} N m/A): a Kt off by k puts "
-        "every value off by 1/k"
+        f"recorded effort (Kt = {result.params.torque_constant:g} N m/A): a Kt off by a factor "
+        "k puts every value off by the same factor"
     )
     c, n = found.check, found.nominal_check
     lines.append(
