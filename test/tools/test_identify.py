@@ -1,0 +1,179 @@
+"""``rfsea identify`` and ``rfsea tune`` on simulated bags: the file, the figure, the refusals.
+
+The stage in the calibration bag is off Table 1 (its true parameters are the
+reference), so the written file must hold the stage's values, not Table 1's.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rfsea_core
+from rfsea_core import identification as ident
+from rfsea_core.scenarios import CALIBRATION_TORQUE, SCENARIOS
+from rfsea_ros.bag.simulated import write_simulation_bag
+from rfsea_ros.cli.main import main
+
+DT = 1e-3
+
+#: The stage in the calibration bags: each identified parameter off Table 1.
+STAGE = rfsea_core.ActuatorParams().replace(
+    motor_inertia=0.8e-5,
+    motor_damping=0.45e-4,
+    load_mass=33.0,
+    load_damping=150.0,
+    spring_mass=8.0,
+    spring_damping=120.0,
+    spring_stiffness=110_000.0,
+)
+
+
+def calibration_bag(path: Path, duration_s: float, torque=CALIBRATION_TORQUE) -> Path:
+    run = rfsea_core.simulate(
+        STAGE, int(round(duration_s / DT)), DT, motor_torque=torque, substeps=1, seed=2
+    )
+    return write_simulation_bag(path, {"x": run}, {"x": STAGE})
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("identify")
+    weak = ident.CalibrationExcitation(peak_torque=2e-5)
+    return {
+        "good": calibration_bag(root / "good", 12.0),
+        "short": calibration_bag(root / "short", 6.0),
+        "weak": calibration_bag(root / "weak", 12.0, weak),
+        "clipped": calibration_bag(
+            root / "clipped", 2.0, lambda t: np.clip(CALIBRATION_TORQUE(t), -0.02, 0.02)
+        ),
+    }
+
+
+def one_line_error(capsys, status: int, *fragments: str) -> str:
+    captured = capsys.readouterr()
+    assert status == 1, captured.out + captured.err
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in captured.err, captured.err
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    return lines[0]
+
+
+def test_identify_writes_a_file_that_load_params_and_replay_accept(bags, sim_bag, tmp_path):
+    output = tmp_path / "params.yaml"
+    result = subprocess.run(
+        [sys.executable, "-m", "rfsea_ros.cli", "identify", str(bags["good"]), "-o", str(output)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    for name in ident.IDENTIFIED:
+        assert name in result.stdout
+    assert "load cell reads no force" in result.stdout  # a calibration is load free
+    identified = rfsea_core.load_params(output, "x")
+    for name in ident.IDENTIFIED:
+        target = 0.02 if name in ("load_mass", "spring_stiffness") else 0.05
+        assert getattr(identified, name) == pytest.approx(getattr(STAGE, name), rel=target), name
+    # what was given stays exact; the axis not in the bag is Table 1's
+    assert identified.motor_angle_quantum == STAGE.motor_angle_quantum
+    assert rfsea_core.load_params(output, "y") == rfsea_core.ActuatorParams()
+    assert (tmp_path / "params_x_frf.png").stat().st_size > 10_000
+    replayed = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rfsea_ros.cli",
+            "replay",
+            str(sim_bag),
+            "-o",
+            str(tmp_path / "r"),
+            "--params",
+            str(output),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert replayed.returncode == 0, replayed.stderr
+
+
+def test_identify_with_a_fixed_parameter_and_the_output_rules(bags, tmp_path, capsys):
+    output = tmp_path / "p.yaml"
+    status = main(
+        [
+            "identify",
+            str(bags["good"]),
+            "-o",
+            str(output),
+            "--fix",
+            "Ml=33",
+            "--no-plot",
+            "--axis",
+            "x",
+        ]
+    )
+    assert status == 0, capsys.readouterr().err
+    assert rfsea_core.load_params(output, "x").load_mass == 33.0
+    assert "fixed load_mass" in output.read_text()
+    capsys.readouterr()
+    before = output.read_text()
+    status = main(["identify", str(bags["good"]), "-o", str(output), "--no-plot"])
+    one_line_error(capsys, status, "exists; pass --overwrite")
+    assert output.read_text() == before
+    assert not list(tmp_path.glob(".p.yaml.*"))  # no temporary left behind
+
+
+@pytest.mark.parametrize(
+    ("bag", "options", "fragments"),
+    [
+        ("short", [], ("axis x: record too short", "record at least 11 s")),
+        ("weak", [], ("too little excitation", "raise the excitation's amplitude")),
+        ("clipped", [], ("motor torque is clipped", "lower the excitation's amplitude")),
+        ("good", ["--travel", "0.002"], ("end of its travel", "raise its lowest frequency")),
+        ("good", ["--fix", "Nm=7000"], ("--fix takes NAME=VALUE",)),
+        ("good", ["--fix", "Ks=-3"], ("--fix spring_stiffness: the value must be > 0",)),
+        ("good", ["--axis", "y"], ("no joint states of axis y",)),
+    ],
+)
+def test_bad_calibrations_are_refused_in_one_line(bags, tmp_path, capsys, bag, options, fragments):
+    output = tmp_path / "p.yaml"
+    status = main(["identify", str(bags[bag]), "-o", str(output), "--no-plot", *options])
+    one_line_error(capsys, status, *fragments)
+    assert not output.exists()
+
+
+def test_tune_prints_the_curve_and_the_best_bandwidth(sim_bag, capsys):
+    status = main(["tune", str(sim_bag), "--axis", "x"])
+    out = capsys.readouterr().out
+    assert status == 0
+    assert "best: force_bandwidth_hz" in out and "<- least" in out
+    rows = [line.split() for line in out.splitlines() if line.strip()[:1].isdigit()]
+    errors = [float(row[1]) for row in rows]
+    assert len(errors) == 16
+    best = float(out.split("best: force_bandwidth_hz ")[1].split()[0])
+    assert float(rows[int(np.argmin(errors))][0]) == pytest.approx(best, rel=0.01)
+
+
+def test_tune_without_a_force_says_what_it_needs(bags, capsys):
+    status = main(["tune", str(bags["clipped"])])
+    one_line_error(capsys, status, "load cell reads no force", "external force")
+
+
+def test_simulate_calibration_has_the_scenario_and_a_duration(tmp_path, capsys):
+    status = main(
+        ["simulate", "calibration", "--axes", "x", "--duration", "1.5", "-o", str(tmp_path)]
+    )
+    assert status == 0
+    from rfsea_ros.bag.reader import read_stage_bag
+
+    record = read_stage_bag(tmp_path / "calibration").records["x"]
+    assert record.size == 1500
+    expected = SCENARIOS["calibration"].motor_torque(np.arange(1500) * DT)
+    np.testing.assert_allclose(record.motor_torque, expected, atol=1e-15)
