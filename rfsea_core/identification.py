@@ -159,14 +159,16 @@ class CalibrationExcitation:
         return peak
 
     def _sum(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """sum_k sin(2 pi f_k t + phi_k) at times ``t`` (any shape), in chunks of 4096 times."""
         omega = 2.0 * math.pi * self.frequencies_hz
         phases = self._phases()
-        t = np.asarray(t, dtype=np.float64)
-        flat = t.reshape(-1)
-        total = np.zeros(flat.shape)
-        for w, phi in zip(omega, phases):
-            total += np.sin(w * flat + phi)
-        return total.reshape(t.shape)
+        times = np.asarray(t, dtype=np.float64)
+        flat = times.reshape(-1)
+        total = np.empty(flat.shape)
+        for start in range(0, flat.size, 4096):
+            chunk = flat[start : start + 4096]
+            total[start : start + 4096] = np.sin(np.outer(chunk, omega) + phases).sum(axis=1)
+        return total.reshape(times.shape)
 
     @property
     def line_amplitude(self) -> float:
