@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -217,7 +218,7 @@ def identification_table(found: AxisIdentification) -> str:
             "warning: the fitted model reproduces the encoders poorly: the stage may hold "
             "dynamics the model lacks (friction, backlash, a second mode); look at the figure"
         )
-    return "\n".join(lines)
+    return "\n".join(textwrap.fill(line, 100, subsequent_indent="  ") for line in lines)
 
 
 def parameter_file_text(
@@ -287,7 +288,7 @@ def tuning_table(curve: ident.TuningCurve, axis: str, default_hz: float = 20.0) 
         f"default is {default_hz:g} Hz): rfsea replay --force-bandwidth-hz {curve.best_hz:.3g}, "
         f"or -p force_bandwidth_hz:={curve.best_hz:.3g} for the nodes"
     )
-    return "\n".join(lines)
+    return "\n".join(textwrap.fill(line, 100, subsequent_indent="  ") for line in lines)
 
 
 def tune_record(record: UniformRecord, params: ActuatorParams) -> ident.TuningCurve:

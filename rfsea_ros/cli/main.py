@@ -546,7 +546,7 @@ def _identify(args: argparse.Namespace) -> int:
             raise InputError(f"axis {axis}: {err}") from None
     for axis, result in found.items():
         print(cli.identification_table(result))
-        print(_tuning_note(cli, result.record, result.result.params, args))
+        print(textwrap.fill(_tuning_note(cli, result.record, result.result.params, args), 100))
     params = {axis: found[axis].result.params if axis in found else nominal[axis] for axis in "xy"}
     notes = {
         axis: (
