@@ -269,7 +269,9 @@ class FrequencyResponse(NamedTuple):
     motor_angle_per_torque, spring_deformation_per_torque : ndarray of complex
         H1 estimates (cross spectrum over input spectrum), rad/(N m) and m/(N m).
     motor_angle_coherence, spring_deformation_coherence : ndarray
-        Magnitude-squared coherence of each with the torque (0 to 1).
+        Coherence of each with the torque (0 to 1): the lower of the magnitude-squared
+        coherence between segments and the output's share above the noise floor
+        (see :func:`estimate_frequency_response`).
     segments : int
         Number of averaged segments.
     dt : float

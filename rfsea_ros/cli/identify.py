@@ -25,7 +25,7 @@ import rfsea_core
 from rfsea_core import identification as ident
 from rfsea_core.command_guard import DriveLimits
 from rfsea_core.errors import InputError, ParameterError, RfseaError
-from rfsea_core.params import PARAMETER_DOCS, ActuatorParams
+from rfsea_core.params import PARAMETER_DOCS, ActuatorParams, read_parameter_file
 
 from ..bag.reader import AxisRecord, StageBag, read_stage_bag
 from ..contract import Topics
@@ -245,12 +245,10 @@ def parameter_file_text(
     return "\n".join(lines) + "\n"
 
 
-def write_parameter_file(path: Path, text: str, *, overwrite: bool, axes: Sequence[str]) -> Path:
-    """Write ``text`` to ``path`` whole or not at all, after checking ``load_params`` reads it.
+def check_output(path: Path, *, overwrite: bool) -> Path:
+    """``path`` as a parameter file to write: not a directory, new unless ``overwrite``.
 
-    An existing file is replaced only with ``overwrite``; the text goes to a
-    temporary file beside it first, is read back with
-    :func:`rfsea_core.load_params` for every axis, and only then takes its place.
+    Called before any work, and again just before writing.
     """
     path = Path(path).expanduser()
     if path.is_dir():
@@ -260,6 +258,18 @@ def write_parameter_file(path: Path, text: str, *, overwrite: bool, axes: Sequen
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise RfseaError(f"cannot write {path}: directory {directory} does not exist")
+    return path
+
+
+def write_parameter_file(path: Path, text: str, *, overwrite: bool, axes: Sequence[str]) -> Path:
+    """Write ``text`` to ``path`` whole or not at all, after checking ``load_params`` reads it.
+
+    An existing file is replaced only with ``overwrite``; the text goes to a
+    temporary file beside it first, is read back with
+    :func:`rfsea_core.load_params` for every axis, and only then takes its place.
+    """
+    path = check_output(path, overwrite=overwrite)
+    directory = path.parent if str(path.parent) else Path(".")
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=directory)
     try:
         with os.fdopen(handle, "w", encoding="utf-8") as stream:
@@ -326,7 +336,7 @@ def read_axes(path: Path, axes: Sequence[str] | None, topics: Topics) -> tuple[S
 def default_travel(params_file: Path | None, axis: str) -> float:
     """The load travel the drive allows (``<axis>.limits.travel_limit`` of a file, or default)."""
     if params_file is not None:
-        merged = rfsea_core.params.read_parameter_file(params_file)
+        merged = read_parameter_file(params_file)
         limits = merged.get(axis, {}).get("limits", {})
         if isinstance(limits, Mapping) and "travel_limit" in limits:
             return DriveLimits(travel_limit=limits["travel_limit"]).travel_limit

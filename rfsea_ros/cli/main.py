@@ -216,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=_wrapped(
             "Estimate the frequency responses from the motor torque to the motor angle and the "
             "spring deformation in a calibration bag (the 'calibration' excitation, load free: "
-            "rfsea simulate calibration, or torque_profile -p profile:=calibration on the "
+            "rfsea simulate calibration, or torque_profile -p excitation:=calibration on the "
             "stage), fit Jm, Bm, Ml, Bl, Ms, Bs and Ks with an uncertainty each (Nm and the "
             "torque scale given), check the fit by simulating the bag's torque, and write "
             "PARAMS.yaml in the ROS 2 parameter-file layout that every node, rfsea replay "
@@ -518,14 +518,13 @@ def _identify(args: argparse.Namespace) -> int:
     from . import identify as cli
 
     fixed = cli.parse_fixed(args.fix)
-    for name, value in (("--period", args.period), ("--fade-in", args.fade_in)):
-        if not (value >= 0.0 and value < 1e6) or (name == "--period" and value == 0.0):
-            raise InputError(f"{name} must be a positive number of seconds, got {value!r}")
+    if not 0.0 < args.period < 1e6:
+        raise InputError(f"--period must be a positive number of seconds, got {args.period!r}")
+    if not 0.0 <= args.fade_in < 1e6:
+        raise InputError(f"--fade-in must be 0 or more seconds, got {args.fade_in!r}")
     if args.travel is not None and not (0.0 < args.travel < 100.0):
         raise InputError(f"--travel must be a positive length in m, got {args.travel!r}")
-    output = args.output.expanduser()
-    if output.exists() and (output.is_dir() or not args.overwrite):
-        cli.write_parameter_file(output, "", overwrite=args.overwrite, axes=())  # its refusal
+    output = cli.check_output(args.output, overwrite=args.overwrite)
     bag, axes = cli.read_axes(args.bag, args.axis, _topics(args))
     base = args.params if args.params is not None else "Table 1"
     nominal = {axis: rfsea_core.load_params(args.params, axis) for axis in ("x", "y")}

@@ -1,9 +1,9 @@
 """torque_profile: a scripted motor-torque command, to excite the stage.
 
-Publishes ``/stage/<a>/torque_command`` (N m) at ``rate_hz``.  ``profile:=sine``
+Publishes ``/stage/<a>/torque_command`` (N m) at ``rate_hz``.  ``excitation:=sine``
 (the default): a sinusoidal motor current of ``current_amplitude_a`` at
 ``frequency_hz`` times the axis's torque constant; the thesis's Sec. 4.3
-drive is 2 A at 8 Hz.  ``profile:=calibration``: the identification
+drive is 2 A at 8 Hz.  ``excitation:=calibration``: the identification
 excitation of ``rfsea identify`` (``rfsea_core.identification.calibration_excitation``,
 the same function as ``rfsea simulate calibration``), a periodic multisine
 designed per axis from its parameters so that its peak stays at
@@ -53,7 +53,7 @@ SETTINGS = (
     Setting("axes", ["x", "y"], "axes to drive", dynamic_typing=True),
     Setting("rate_hz", 1000.0, "command rate, Hz"),
     Setting(
-        "profile",
+        "excitation",
         "sine",
         "sine: current_amplitude_a at frequency_hz; calibration: the rfsea identify multisine",
         choices=("sine", "calibration"),
@@ -87,13 +87,15 @@ class TorqueProfile(Node):
         rate = number(values["rate_hz"], "rate_hz", positive=True)
         current = number(values["current_amplitude_a"], "current_amplitude_a", minimum=0.0)
         frequency = number(values["frequency_hz"], "frequency_hz", minimum=0.0)
-        self.profile = str(values["profile"])
+        self.excitation = str(values["excitation"])
         highest = (
             number(values["calibration.max_frequency_hz"], "calibration.max_frequency_hz")
-            if self.profile == "calibration"
+            if self.excitation == "calibration"
             else frequency
         )
-        name = "calibration.max_frequency_hz" if self.profile == "calibration" else "frequency_hz"
+        name = (
+            "calibration.max_frequency_hz" if self.excitation == "calibration" else "frequency_hz"
+        )
         if highest >= 0.5 * rate:
             raise ParameterError(
                 f"parameter '{name}' ({highest:g} Hz) must be below half of rate_hz ({rate:g} Hz)"
@@ -101,7 +103,7 @@ class TorqueProfile(Node):
         self._amplitude = {a: current * axis_params(values, a).torque_constant for a in self.axes}
         self._omega = 2.0 * math.pi * frequency
         self.excitations: dict[str, CalibrationExcitation] = {}
-        if self.profile == "calibration":
+        if self.excitation == "calibration":
             self.excitations = {a: calibration_of(values, a) for a in self.axes}
         self.loop = DataLoop(self)
         self._pubs = {

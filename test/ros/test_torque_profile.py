@@ -21,7 +21,7 @@ def profile_node(graph, **overrides):
 
 
 def test_calibration_profile_publishes_the_simulated_calibration_excitation(graph):
-    node = profile_node(graph, profile="calibration", rate_hz=500.0)
+    node = profile_node(graph, excitation="calibration", rate_hz=500.0)
     # with Table 1 and the default limits it is the very excitation of 'rfsea simulate calibration'
     assert node.excitations["x"] == CALIBRATION_TORQUE
     probe = graph.add(Probe())
@@ -37,10 +37,10 @@ def test_calibration_profile_publishes_the_simulated_calibration_excitation(grap
 
 
 def test_calibration_profile_follows_the_drive_limits_and_refuses_bad_settings(graph):
-    node = profile_node(graph, profile="calibration", **{"x.limits.torque_limit": 0.02})
+    node = profile_node(graph, excitation="calibration", **{"x.limits.torque_limit": 0.02})
     assert node.excitations["x"].peak_torque == pytest.approx(0.8 * 0.02)
     graph.remove(node)
     with pytest.raises(ParameterError, match="calibration.max_frequency_hz"):
-        profile_node(graph, profile="calibration", rate_hz=50.0)
-    with pytest.raises(ParameterError, match="profile"):
-        profile_node(graph, profile="chirp")
+        profile_node(graph, excitation="calibration", rate_hz=50.0)
+    with pytest.raises(ParameterError, match="excitation"):
+        profile_node(graph, excitation="chirp")

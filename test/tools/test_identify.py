@@ -140,6 +140,7 @@ def test_identify_with_a_fixed_parameter_and_the_output_rules(bags, tmp_path, ca
         ("good", ["--fix", "Nm=7000"], ("--fix takes NAME=VALUE",)),
         ("good", ["--fix", "Ks=-3"], ("--fix spring_stiffness: the value must be > 0",)),
         ("good", ["--axis", "y"], ("no joint states of axis y",)),
+        ("good", ["--period", "0"], ("--period must be a positive number of seconds",)),
     ],
 )
 def test_bad_calibrations_are_refused_in_one_line(bags, tmp_path, capsys, bag, options, fragments):
