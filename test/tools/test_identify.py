@@ -16,6 +16,7 @@ import pytest
 import rfsea_core
 from rfsea_core import identification as ident
 from rfsea_core.scenarios import CALIBRATION_TORQUE, SCENARIOS
+from rfsea_ros.bag.reader import AxisRecord, StageBag
 from rfsea_ros.bag.simulated import write_simulation_bag
 from rfsea_ros.cli.main import main
 
@@ -178,3 +179,38 @@ def test_simulate_calibration_has_the_scenario_and_a_duration(tmp_path, capsys):
     assert record.size == 1500
     expected = SCENARIOS["calibration"].motor_torque(np.arange(1500) * DT)
     np.testing.assert_allclose(record.motor_torque, expected, atol=1e-15)
+
+
+def record_with_gap(gap: slice) -> StageBag:
+    n = 2000
+    stamps = np.arange(n, dtype=np.int64) * 1_000_000
+    angle = np.linspace(0.0, 1.0, n) ** 2
+    keep = np.ones(n, dtype=bool)
+    keep[gap] = False
+    record = AxisRecord(
+        "x",
+        stamps[keep],
+        angle[keep],
+        0.001 * angle[keep],
+        np.sin(np.arange(n))[keep],
+        np.ones(keep.sum(), dtype=bool),
+        np.arange(keep.sum()),
+    )
+    return StageBag(Path("mem"), {}, {"x": record}, {}, int(keep.sum()))
+
+
+def test_short_runs_of_lost_samples_are_filled_and_long_ones_refused():
+    from rfsea_ros.cli.identify import uniform_record
+
+    filled = uniform_record(record_with_gap(slice(50, 53)), "x")
+    assert (
+        filled.dt == pytest.approx(1e-3) and filled.motor_angle.size == 2000 and filled.filled == 3
+    )
+    grid = np.linspace(0.0, 1.0, 2000)
+    # the encoders linear across the gap, the torque held from the last sample before it
+    np.testing.assert_allclose(
+        filled.motor_angle[50:53], np.interp([50, 51, 52], [49, 53], grid[[49, 53]] ** 2)
+    )
+    assert np.all(filled.motor_torque[50:53] == np.sin(49.0))
+    with pytest.raises(rfsea_core.InputError, match="samples are missing .*longest gap 10"):
+        uniform_record(record_with_gap(slice(50, 60)), "x")
