@@ -33,7 +33,7 @@ def random_stage(rng: np.random.Generator) -> ActuatorParams:
     )
 
 
-def calibration_run(params: ActuatorParams, duration_s: float = 20.0, *, quantize: bool = True):
+def calibration_run(params: ActuatorParams, duration_s: float = 14.0, *, quantize: bool = True):
     return simulate(
         params,
         int(round(duration_s / DT)),
