@@ -1,7 +1,8 @@
-"""Force and torque profiles, and the thesis's Sec. 4.3 simulation scenarios."""
+"""Force and torque profiles, the thesis's Sec. 4.3 simulation scenarios, and a calibration run."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -9,8 +10,10 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from .command_guard import DriveLimits
 from .control import make_controller
 from .errors import ParameterError
+from .identification import calibration_excitation
 from .interaction import (
     Hand,
     HandCoupling,
@@ -66,6 +69,9 @@ class Scenario:
     and the motor is off (``controller`` None) or driven by a zero-force
     controller of that mode whose command applies ``delay_samples`` later;
     ``external_force`` and ``motor_current`` are then unused.
+
+    ``motor_torque`` (N m), when given, drives the motor instead of
+    ``motor_current`` (A, times the torque constant).
     """
 
     name: str
@@ -76,6 +82,13 @@ class Scenario:
     hand: Hand | None = None
     controller: str | None = None
     delay_samples: int = 1
+    motor_torque: Profile | None = None
+
+    def with_duration(self, duration_s: float) -> "Scenario":
+        """The same scenario run for ``duration_s`` seconds."""
+        if not (math.isfinite(duration_s) and duration_s > 0.0):
+            raise ParameterError(f"duration must be > 0 s, got {duration_s!r}")
+        return dataclasses.replace(self, duration_s=float(duration_s))
 
     def run(
         self,
@@ -107,7 +120,11 @@ class Scenario:
             return run.as_simulation()
         sensors = sensors or SensorModel(quantize=quantize)
         current = self.motor_current
-        torque = 0.0 if current is None else (lambda t: params.torque_constant * current(t))
+        torque: Profile | float = 0.0
+        if self.motor_torque is not None:
+            torque = self.motor_torque
+        elif current is not None:
+            torque = lambda t: params.torque_constant * current(t)  # noqa: E731
         return simulate(
             params,
             int(round(self.duration_s / dt)),
@@ -136,6 +153,15 @@ ZERO_FORCE_PUSHES = {
         "thesis_fast_push", "-2 cm in 0.25 s (min. jerk)", 1.2, minimum_jerk(-0.02, 0.3, 0.25)
     ),
 }
+
+#: The calibration excitation of a Table 1 stage with the default drive limits (peak 80 % of
+#: the 5 A current limit times Kt, travel within the default 0.1 m), for ``rfsea identify``.
+CALIBRATION_TORQUE = calibration_excitation(
+    ActuatorParams(),
+    DriveLimits().max_torque(ActuatorParams().torque_constant),
+    DriveLimits().travel_limit,
+)
+
 
 SCENARIOS: dict[str, Scenario] = {
     "thesis_no_drive": Scenario(
@@ -190,6 +216,16 @@ SCENARIOS: dict[str, Scenario] = {
             ("_estimate", "estimate", "estimate loop"),
         )
     },
+    "calibration": Scenario(
+        "calibration",
+        f"identification run, load free: multisine torque {CALIBRATION_TORQUE.min_frequency_hz:g}-"
+        f"{CALIBRATION_TORQUE.max_frequency_hz:g} Hz, period {CALIBRATION_TORQUE.period_s:g} s, "
+        f"peak {CALIBRATION_TORQUE.peak_torque * 1e3:.1f} mN m (rfsea identify)",
+        no_force,
+        None,
+        30.0,
+        motor_torque=CALIBRATION_TORQUE,
+    ),
 }
 
 
