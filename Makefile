@@ -49,6 +49,7 @@ benchmark: $(INSTALLED)
 
 bags: $(INSTALLED)
 	$(VENV)/bin/rfsea simulate thesis_no_drive thesis_drive fast_push zero_force_slow_push zero_force_fast_push zero_force_slow_push_estimate zero_force_fast_push_estimate --axes x -o bags --overwrite
+	$(VENV)/bin/rfsea simulate calibration --duration 12 --axes x -o bags --overwrite
 
 clean:
 	rm -rf out build install log .pytest_cache

@@ -20,6 +20,8 @@ import textwrap
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 import rfsea_core
 from rfsea_core.errors import InputError, RfseaError
 from rfsea_core.evaluation import COMPARED, LABELS, SETTLE_S, compare, rms_table
@@ -186,6 +188,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output_dir(p, "the directory bode.png and pole_zero.png are written to")
     _add_params(p)
     p.add_argument("--axis", choices=("x", "y"), default="x", help="which axis's parameters")
+    p.add_argument(
+        "--bag",
+        type=Path,
+        metavar="BAG",
+        help="a load-free calibration bag (bags/calibration, rfsea simulate calibration): its "
+        "measured frequency responses are drawn over the model's (as the thesis's Figs. 6-8)",
+    )
+    p.add_argument(
+        "--period",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="with --bag: the excitation's period, s (default 2, the calibration profile's)",
+    )
+    p.add_argument(
+        "--fade-in",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="with --bag: the excitation's fade-in, s (default 1); it and one period are left out",
+    )
     p.set_defaults(run=_analyze)
 
     p = sub.add_parser(
@@ -482,8 +505,19 @@ def _analyze(args: argparse.Namespace) -> int:
     from .plots import bode_figure, pole_zero_figure
 
     params = rfsea_core.load_params(args.params, args.axis)
+    measured = None
+    if args.bag is not None:
+        measured = _measured_response(args)
     output_directory(args.output_dir)
-    print(bode_figure(params, args.output_dir / "bode.png"))
+    print(bode_figure(params, args.output_dir / "bode.png", measured=measured))
+    if measured is not None:
+        coherent = np.minimum(measured.motor_angle_coherence, measured.spring_deformation_coherence)
+        print(
+            f"measured: {measured.frequencies_hz.size} lines "
+            f"{measured.frequencies_hz[0]:g}-{measured.frequencies_hz[-1]:g} Hz from "
+            f"{args.bag.name} ({measured.segments} periods), "
+            f"{int(np.sum(coherent >= 0.9))} with coherence >= 0.9"
+        )
     print(pole_zero_figure(params, args.output_dir / "pole_zero.png"))
     rfsea = rfsea_core.load_position_per_torque(params)
     fsea = rfsea_core.load_position_per_torque(params.as_fsea())
@@ -500,6 +534,31 @@ def _analyze(args: argparse.Namespace) -> int:
                     f"damping ratio {-pole.real / wn:.3f}"
                 )
     return 0
+
+
+def _measured_response(args: argparse.Namespace) -> Any:
+    """The frequency responses of ``args.axis`` measured from ``args.bag`` (a calibration run)."""
+    from rfsea_core.identification import estimate_frequency_response
+
+    from . import identify as cli
+
+    if not 0.0 < args.period < 1e6:
+        raise InputError(f"--period must be a positive number of seconds, got {args.period!r}")
+    if not 0.0 <= args.fade_in < 1e6:
+        raise InputError(f"--fade-in must be 0 or more seconds, got {args.fade_in!r}")
+    bag, _ = cli.read_axes(args.bag, [args.axis], Topics())
+    record = cli.uniform_record(bag, args.axis)
+    try:
+        return estimate_frequency_response(
+            record.motor_torque,
+            record.motor_angle,
+            record.spring_deformation,
+            record.dt,
+            segment_s=args.period,
+            settle_s=args.fade_in + args.period,
+        )
+    except InputError as err:
+        raise InputError(f"{args.bag}: {err}") from None
 
 
 def _design(args: argparse.Namespace) -> int:

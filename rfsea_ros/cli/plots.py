@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rfsea_core.evaluation import LABELS, SETTLE_S, LoadMotion
+from rfsea_core.identification import FrequencyResponse
 from rfsea_core.model import load_position_per_torque, transfer_functions
 from rfsea_core.params import ActuatorParams
 
@@ -71,11 +72,23 @@ def _pyplot() -> Any:
 
 
 def bode_figure(
-    params: ActuatorParams, path: str | Path, *, f_min: float = 0.5, f_max: float = 500.0
+    params: ActuatorParams,
+    path: str | Path,
+    *,
+    f_min: float = 0.5,
+    f_max: float = 500.0,
+    measured: FrequencyResponse | None = None,
 ) -> Path:
     """Bode plots of eq. (14), RFSEA and FSEA (the model curves of the thesis's Figs. 6-8).
 
     From the motor torque to motor velocity, spring deformation and load position.
+    ``measured`` (a calibration run's frequency responses) is drawn over them
+    as points, as the thesis's Figs. 6-8 draw the measured FRF: filled where
+    the coherence reaches 0.9, hollow below.  The load position's response is
+    x_s + theta_m / Nm of the measured two (a small difference of two
+    quantized signals above the resonance, hence its scatter there).  Sampled
+    data lag the continuous model by the hold's half sample (7 deg at 40 Hz at
+    1 kHz), which the phase panels show as they are.
     """
     plt = _pyplot()
     f = np.logspace(np.log10(f_min), np.log10(f_max), 800)
@@ -99,6 +112,8 @@ def bode_figure(
             h = responses[row]
             axes[row, 0].semilogx(f, 20 * np.log10(np.abs(h)), label=label)
             axes[row, 1].semilogx(f, np.degrees(np.unwrap(np.angle(h))), label=label)
+        if measured is not None:
+            _measured_points(axes[row], measured, row, params.transmission_ratio, f, curves)
         axes[row, 0].set_title(f"{name} [{unit}]: magnitude  ({figure})", fontsize=9)
         axes[row, 1].set_title(f"{name}: phase  ({figure})", fontsize=9)
         axes[row, 0].set_ylabel("magnitude [dB]")
@@ -107,7 +122,10 @@ def bode_figure(
             ax.grid(True, which="both", alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("frequency [Hz]")
-    fig.suptitle("RFSEA model, eq. (14), Table 1 parameters", y=0.995)
+    title = "RFSEA model, eq. (14), Table 1 parameters"
+    if measured is not None:
+        title += "; points: measured (sampled: half a sample of phase lag)"
+    fig.suptitle(title, y=0.995)
     # one legend for all six panels, between the title and the panels
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(
@@ -122,6 +140,45 @@ def bode_figure(
     )
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     return _save(fig, path)
+
+
+def _measured_points(
+    axes: Any,
+    measured: FrequencyResponse,
+    row: int,
+    transmission_ratio: float,
+    model_f: NDArray[np.float64],
+    curves: Mapping[str, tuple[NDArray[np.complex128], ...]],
+) -> None:
+    """One Bode row's measured points (magnitude, phase on the model's branch)."""
+    f = measured.frequencies_hz
+    s = 2j * np.pi * f
+    angle, deformation = measured.motor_angle_per_torque, measured.spring_deformation_per_torque
+    h = (s * angle, deformation, deformation + angle / transmission_ratio)[row]
+    coherence = (
+        measured.motor_angle_coherence,
+        measured.spring_deformation_coherence,
+        np.minimum(measured.motor_angle_coherence, measured.spring_deformation_coherence),
+    )[row]
+    # the measured phase on the model's branch: the nearest multiple of 360 deg to it
+    model = next(iter(curves.values()))[row]
+    model_phase = np.interp(f, model_f, np.degrees(np.unwrap(np.angle(model))))
+    phase = np.degrees(np.angle(h))
+    phase += 360.0 * np.round((model_phase - phase) / 360.0)
+    good = coherence >= 0.9
+    for mask, style in ((good, {"mfc": "black"}), (~good, {"mfc": "none"})):
+        if np.any(mask):
+            label = "measured (coherence >= 0.9)" if style["mfc"] == "black" else "measured, < 0.9"
+            axes[0].semilogx(
+                f[mask],
+                20 * np.log10(np.abs(h[mask])),
+                "o",
+                ms=3,
+                mec="black",
+                label=label,
+                **style,
+            )
+            axes[1].semilogx(f[mask], phase[mask], "o", ms=3, mec="black", label=label, **style)
 
 
 def pole_zero_figure(params: ActuatorParams, path: str | Path) -> Path:

@@ -5,6 +5,7 @@ They are reproducible from its command.
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -23,15 +24,24 @@ LENGTHS = {
     "zero_force_fast_push": 1200,
     "zero_force_slow_push_estimate": 2500,
     "zero_force_fast_push_estimate": 1200,
+    "calibration": 12000,
 }
 
 
-def make_bags_scenarios() -> list[str]:
-    """The scenarios the Makefile's ``bags`` target simulates (the README's command)."""
+def make_bags_commands() -> list[list[str]]:
+    """The ``rfsea simulate`` arguments of the Makefile's ``bags`` target (the README's command)."""
     makefile = (BAGS.parent / "Makefile").read_text()
-    [line] = [line for line in makefile.splitlines() if "rfsea simulate" in line]
-    words = line.split("rfsea simulate", 1)[1].split()
-    return words[: words.index("--axes")]
+    lines = [line for line in makefile.splitlines() if "rfsea simulate" in line]
+    return [line.split("rfsea simulate", 1)[1].split() for line in lines]
+
+
+def make_bags_scenarios() -> list[str]:
+    """The scenarios the ``bags`` target simulates."""
+    return [
+        name
+        for words in make_bags_commands()
+        for name in itertools.takewhile(lambda word: not word.startswith("-"), words)
+    ]
 
 
 def test_every_committed_bag_is_documented_and_made_by_make_bags():
@@ -69,23 +79,15 @@ def test_replaying_the_thesis_bag_shows_what_the_readme_says(tmp_path):
 
 
 def test_bags_are_reproducible_from_the_documented_command(tmp_path):
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "rfsea_ros.cli",
-            "simulate",
-            *make_bags_scenarios(),
-            "--axes",
-            "x",
-            "-o",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert result.returncode == 0, result.stderr
+    for words in make_bags_commands():
+        words = [str(tmp_path) if w == "bags" else w for w in words if w != "--overwrite"]
+        result = subprocess.run(
+            [sys.executable, "-m", "rfsea_ros.cli", "simulate", *words],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert result.returncode == 0, result.stderr
     for name in LENGTHS:
         made, committed = read_all(tmp_path / name), read_all(BAGS / name)
         for topic in committed:

@@ -214,3 +214,18 @@ def test_short_runs_of_lost_samples_are_filled_and_long_ones_refused():
     assert np.all(filled.motor_torque[50:53] == np.sin(49.0))
     with pytest.raises(rfsea_core.InputError, match="samples are missing .*longest gap 10"):
         uniform_record(record_with_gap(slice(50, 60)), "x")
+
+
+def test_analyze_draws_a_calibration_bags_responses_over_the_model(bags, tmp_path, capsys):
+    status = main(["analyze", "-o", str(tmp_path / "a"), "--bag", str(bags["good"])])
+    out = capsys.readouterr().out
+    assert status == 0, out
+    assert (tmp_path / "a" / "bode.png").stat().st_size > 10_000
+    # 80 lines 0.5-40 Hz; the quantized stage is coherent on every one of them
+    assert "measured: 80 lines 0.5-40 Hz from good (4 periods), 80 with coherence >= 0.9" in out
+
+
+def test_analyze_refuses_a_bag_that_is_too_short_in_one_line(bags, tmp_path, capsys):
+    status = main(["analyze", "-o", str(tmp_path / "a"), "--bag", str(bags["short"])])
+    one_line_error(capsys, status, "record too short", "at least 11 s")
+    assert not (tmp_path / "a").exists()
