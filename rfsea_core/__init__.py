@@ -19,6 +19,7 @@ from .control import (
 )
 from .errors import InputError, ParameterError, RfseaError, SampleRejected
 from .factory import OBSERVER_KINDS, make_observer
+from .fixed_lag import FixedLagSmoother, SmoothedEstimate
 from .kalman import (
     KalmanDesign,
     KalmanObserver,
@@ -53,6 +54,7 @@ __all__ = [
     "make_controller",
     "ActuatorParams",
     "AxisPlant",
+    "FixedLagSmoother",
     "InputError",
     "KalmanDesign",
     "KalmanObserver",
@@ -66,6 +68,7 @@ __all__ = [
     "RtsSmoother",
     "EndStops",
     "SampleRejected",
+    "SmoothedEstimate",
     "SensorModel",
     "SimulationResult",
     "StagePlant",

@@ -22,7 +22,9 @@ from test.core.core_support import ExactSampler, thesis_drive_torque, tustin
 
 DT = 1e-3
 DT_NS = 1_000_000
-STREAMING_KINDS = [kind for kind in OBSERVER_KINDS if kind != "smoother"]
+# the smoothers: the RTS one does not stream, the fixed-lag one streams lagged estimates
+# (its streaming is tested in test_fixed_lag.py)
+STREAMING_KINDS = [kind for kind in OBSERVER_KINDS if kind not in ("smoother", "fixed_lag")]
 FORCE_AMPLITUDE, FORCE_HZ = 50.0, 1.0  # Sec. 4.3: 50 N at 1 Hz
 
 
