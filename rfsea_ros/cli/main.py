@@ -285,7 +285,13 @@ def _add_observer_settings(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force-bandwidth-hz",
         type=float,
-        help="force bandwidth of kalman/smoother, Hz (default 20)",
+        help="force bandwidth of kalman/smoother/fixed_lag, Hz (default 20)",
+    )
+    p.add_argument(
+        "--lag-s",
+        type=float,
+        help="lag of the fixed_lag smoother, s (default 0.1): each estimate uses the samples "
+        "that far after it",
     )
 
 
@@ -296,11 +302,15 @@ def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
             raise rfsea_core.ParameterError("--cutoff-hz applies to the lfo observers only")
         settings["cutoff_hz"] = args.cutoff_hz
     if args.force_bandwidth_hz is not None:
-        if args.observer not in ("kalman", "smoother"):
+        if args.observer not in ("kalman", "smoother", "fixed_lag"):
             raise rfsea_core.ParameterError(
-                "--force-bandwidth-hz applies to kalman and smoother only"
+                "--force-bandwidth-hz applies to kalman and smoother only (fixed_lag is one)"
             )
         settings["force_bandwidth_hz"] = args.force_bandwidth_hz
+    if getattr(args, "lag_s", None) is not None:
+        if args.observer != "fixed_lag":
+            raise rfsea_core.ParameterError("--lag-s applies to the fixed_lag observer only")
+        settings["lag_s"] = args.lag_s
     return settings
 
 
