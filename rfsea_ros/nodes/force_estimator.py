@@ -8,6 +8,11 @@ the tare bias), ``/stage/<a>/spring_force`` (Ks * x_s, for comparison) and
 published when it changes by 5 % and once per diagnostics period; it grows
 after lost samples and when the readings disagree with the model).  This is
 the mode for recorded bags (``bag_player``) and for drivers of other makes.
+With ``smoother_lag_s`` > 0 (Kalman observers) it also publishes
+``/stage/<a>/external_force_smoothed``: the fixed-lag smoother's estimate of
+the sample ``smoother_lag_s`` back, stamped with that sample's stamp (for
+logging and analysis where a delay is acceptable; the last samples before
+the stream stops wait for their future and are not published).
 
 With ``source:=drivers`` the drivers estimate in their own sampling loop
 (``actuator_driver -p observer:=kalman``: no sample is lost between the

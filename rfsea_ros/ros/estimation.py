@@ -12,7 +12,12 @@ One :class:`AxisEstimation` runs wherever the samples are:
 Either way it publishes ``/stage/<a>/external_force`` (estimate minus the
 tare bias), ``/stage/<a>/spring_force`` and ``/stage/<a>/external_force_std``
 for every accepted sample, stamped with the sample's stamp, and reports how
-far the estimate can be trusted (:meth:`AxisEstimation.status`).  Rejected
+far the estimate can be trusted (:meth:`AxisEstimation.status`).  With
+``smoother_lag_s`` > 0 (Kalman observers) it also publishes
+``/stage/<a>/external_force_smoothed``: the fixed-lag smoother's estimate
+(:class:`rfsea_core.fixed_lag.FixedLagSmoother`, over the same forward
+filter) of the sample ``smoother_lag_s`` back, stamped with that sample's
+stamp, minus the tare bias.  Rejected
 samples (non-finite, absurd, stamps out of order, innovation outliers) get
 no output at all: nothing non-finite and no stamp out of order ever leaves.
 """
@@ -28,6 +33,7 @@ from typing import Any, Callable, Mapping
 
 from rfsea_core.errors import ParameterError, SampleRejected
 from rfsea_core.factory import make_observer
+from rfsea_core.fixed_lag import FixedLagSmoother, SmoothedEstimate, lag_samples
 from rfsea_core.observers import RecentSamples
 from rfsea_core.params import ActuatorParams
 from rfsea_core.tare import TareWindow
@@ -47,6 +53,12 @@ OFFLINE_ONLY = "the smoother is offline only: rfsea replay --observer smoother"
 #: How much of the stream a new observer is warmed on when settings change, s.
 WARM_START_S = 0.5
 
+#: The observers the fixed-lag smoother can run over (it needs the Kalman covariances).
+SMOOTHABLE_OBSERVERS = ("kalman", "kalman_thesis")
+
+#: Longest lag of the live fixed-lag smoother, s (its cost per sample grows with the lag).
+MAX_SMOOTHER_LAG_S = 1.0
+
 #: The estimation parameters every estimating node declares (besides ``observer``).
 ESTIMATOR_SETTINGS = (
     Setting(
@@ -56,6 +68,12 @@ ESTIMATOR_SETTINGS = (
     ),
     Setting("force_bandwidth_hz", 20.0, "kalman: force bandwidth, Hz"),
     Setting("cutoff_hz", 50.0, "lfo: Q-filter cut-off, Hz"),
+    Setting(
+        "smoother_lag_s",
+        0.0,
+        "kalman: lag of the fixed-lag smoother published on /stage/<a>/external_force_smoothed "
+        f"(stamped with the sample it estimates), s, 0 = off, at most {MAX_SMOOTHER_LAG_S:g}",
+    ),
     Setting("tare_window_s", 0.5, "tare: averaging window, s"),
     Setting("tare_max_std", 0.5, "tare: largest std of the estimate over the window at rest, N"),
     Setting("std_warn_n", 2.0, "diagnostics WARN when the estimate's std exceeds this, N"),
@@ -66,6 +84,14 @@ ESTIMATOR_SETTINGS = (
 def force_std_topic(axis: str) -> str:
     """``/stage/<axis>/external_force_std``: the standard deviation of the axis's estimate, N."""
     return f"/stage/{axis}/external_force_std"
+
+
+def smoothed_force_topic(axis: str) -> str:
+    """``/stage/<axis>/external_force_smoothed``: the fixed-lag smoother's estimate, N.
+
+    Each message is stamped with the sample it estimates, ``smoother_lag_s`` before the newest.
+    """
+    return f"/stage/{axis}/external_force_smoothed"
 
 
 def force_bias_topic(axis: str) -> str:
@@ -85,12 +111,19 @@ class EstimatorSettings:
     tare_max_std: float
     std_warn_n: float
     std_error_n: float
+    smoother_lag_s: float = 0.0
 
     def build_observer(self) -> Any:
         """A fresh observer: cheap (its interval grid fills lazily, as intervals occur)."""
         return make_observer(
             self.observer, self.params, self.sample_interval_s, **self.observer_options
         )
+
+    def build_smoother(self, observer: Any) -> FixedLagSmoother | None:
+        """The fixed-lag smoother over ``observer`` (a fresh Kalman observer), None when off."""
+        if self.smoother_lag_s == 0.0:
+            return None
+        return FixedLagSmoother(observer, lag_samples(self.smoother_lag_s, self.sample_interval_s))
 
     def same_observer(self, other: "EstimatorSettings | None") -> bool:
         """Whether ``other`` builds the same observer (kind, interval, options and parameters)."""
@@ -99,7 +132,14 @@ class EstimatorSettings:
             self.sample_interval_s,
             dict(self.observer_options),
             self.params,
-        ) == (other.observer, other.sample_interval_s, dict(other.observer_options), other.params)
+            self.smoother_lag_s,
+        ) == (
+            other.observer,
+            other.sample_interval_s,
+            dict(other.observer_options),
+            other.params,
+            other.smoother_lag_s,
+        )
 
 
 def estimator_setting_table(*, read_only: bool) -> tuple[Setting, ...]:
@@ -134,6 +174,16 @@ def estimator_settings(values: Mapping[str, Any], params: ActuatorParams) -> Est
         options["force_bandwidth_hz"] = bandwidth
     elif observer.startswith("lfo"):
         options["cutoff_hz"] = cutoff
+    lag = number(values.get("smoother_lag_s", 0.0), "smoother_lag_s", minimum=0.0)
+    if lag > MAX_SMOOTHER_LAG_S:
+        raise ParameterError(
+            f"parameter 'smoother_lag_s' must be at most {MAX_SMOOTHER_LAG_S:g} s, got {lag:g}"
+        )
+    if lag > 0.0 and observer not in SMOOTHABLE_OBSERVERS:
+        raise ParameterError(
+            f"parameter 'smoother_lag_s' needs a Kalman observer "
+            f"({', '.join(SMOOTHABLE_OBSERVERS)}), not {observer!r}; set it to 0 for {observer}"
+        )
     window = number(values["tare_window_s"], "tare_window_s", positive=True)
     warn = number(values["std_warn_n"], "std_warn_n", positive=True)
     error = number(values["std_error_n"], "std_error_n", positive=True)
@@ -150,9 +200,10 @@ def estimator_settings(values: Mapping[str, Any], params: ActuatorParams) -> Est
         number(values["tare_max_std"], "tare_max_std", positive=True),
         warn,
         error,
+        lag,
     )
     TareWindow(settings.tare_samples, settings.tare_max_std)  # validates the tare settings
-    settings.build_observer()
+    settings.build_smoother(settings.build_observer())
     return settings
 
 
@@ -201,6 +252,7 @@ class AxisEstimation:
         self.axis = axis
         self.settings = settings
         self.observer = settings.build_observer()
+        self.smoother = settings.build_smoother(self.observer)
         self.recent = RecentSamples(WARM_START_S, settings.sample_interval_s)
         self.tare = TareWindow(settings.tare_samples, settings.tare_max_std)
         self.bias = 0.0
@@ -211,13 +263,29 @@ class AxisEstimation:
         self._force = WrenchPublisher(node, resolve(external_force_topic(axis)), qos)
         self._spring = WrenchPublisher(node, resolve(spring_force_topic(axis)), qos)
         self._std = WrenchPublisher(node, resolve(force_std_topic(axis)), qos)
+        self._node, self._resolve = node, resolve
+        self._smoothed: WrenchPublisher | None = None  # created when the smoother is first on
+        self._last_smoothed_stamp = -1
+        if self.smoother is not None:
+            self._smoothed_publisher()
         self._published_std: float | None = None
         self._last_stamp: int | None = None
         self._health_at_window = self._health_counts()
 
     def publishers(self) -> list[Any]:
-        """The axis's publishers: external force, spring force and the estimate's std."""
-        return [self._force.publisher, self._spring.publisher, self._std.publisher]
+        """The axis's publishers: external force, spring force, the estimate's std, smoothed force.
+
+        (The last only once the smoother has been on.)
+        """
+        smoothed = [] if self._smoothed is None else [self._smoothed.publisher]
+        return [self._force.publisher, self._spring.publisher, self._std.publisher, *smoothed]
+
+    def _smoothed_publisher(self) -> WrenchPublisher:
+        if self._smoothed is None:
+            self._smoothed = WrenchPublisher(
+                self._node, self._resolve(smoothed_force_topic(self.axis)), sensor_qos()
+            )
+        return self._smoothed
 
     # -- the data path ------------------------------------------------------------
     def on_sample(self, sample: JointSample) -> float | None:
@@ -226,13 +294,23 @@ class AxisEstimation:
         with self._lock:
             stats.received += 1
             stats.window_received += 1
+            smoothed: list[SmoothedEstimate] = []
             try:
-                estimate = self.observer.update(
-                    sample.motor_angle,
-                    sample.spring_deformation,
-                    sample.motor_torque,
-                    stamp_ns=sample.stamp_ns,
-                )
+                if self.smoother is None:
+                    estimate = self.observer.update(
+                        sample.motor_angle,
+                        sample.spring_deformation,
+                        sample.motor_torque,
+                        stamp_ns=sample.stamp_ns,
+                    )
+                else:  # the smoother runs the observer (its forward filter) and lags behind
+                    smoothed = self.smoother.update(
+                        sample.motor_angle,
+                        sample.spring_deformation,
+                        sample.motor_torque,
+                        stamp_ns=sample.stamp_ns,
+                    )
+                    estimate = self.observer.estimate
             except SampleRejected as err:
                 stats.reject(err.reason)
                 return None
@@ -252,16 +330,33 @@ class AxisEstimation:
             if std > self.settings.std_warn_n:
                 stats.window_uncertain += 1
             force = estimate - self.bias
+            smoothed_out = self._new_smoothed(smoothed)
+            bias = self.bias
         spring = self.settings.params.spring_stiffness * sample.spring_deformation
         axis = self.axis
         self._force.publish_axis(stamp, axis, force)
         self._spring.publish_axis(stamp, axis, spring)
+        if smoothed_out:
+            publisher = self._smoothed_publisher()
+            for estimate_back in smoothed_out:
+                publisher.publish_axis(
+                    int(estimate_back.stamp_ns or 0), axis, estimate_back.force - bias
+                )
         if _std_changed(self._published_std, std):
             self._std.publish_axis(stamp, axis, std)
             self._published_std = std
         for listener in self.listeners:
             listener(axis, stamp, force, spring, std)
         return force
+
+    def _new_smoothed(self, smoothed: list[SmoothedEstimate]) -> list[SmoothedEstimate]:
+        """The smoothed estimates not published yet (stamps only increase on the topic)."""
+        out = [
+            e for e in smoothed if e.stamp_ns is not None and e.stamp_ns > self._last_smoothed_stamp
+        ]
+        if out:
+            self._last_smoothed_stamp = int(out[-1].stamp_ns or 0)
+        return out
 
     # -- settings, tare ---------------------------------------------------------------
     def apply(self, settings: EstimatorSettings) -> None:
@@ -273,8 +368,13 @@ class AxisEstimation:
         with self._lock:
             if not settings.same_observer(self.settings):
                 observer = settings.build_observer()
-                self.recent.warm(observer)
-                self.observer = observer
+                smoother = settings.build_smoother(observer)
+                if smoother is None:
+                    self.recent.warm(observer)
+                else:
+                    _warm_smoother(smoother, self.recent)
+                    self._smoothed_publisher()
+                self.observer, self.smoother = observer, smoother
                 self.recent = _resized(self.recent, settings.sample_interval_s)
                 self._published_std = None
                 self._health_at_window = self._health_counts()
@@ -393,6 +493,20 @@ def _std_changed(published: float | None, std: float) -> bool:
     if math.isnan(std) or math.isnan(published):
         return math.isnan(std) != math.isnan(published)
     return abs(std - published) > 0.05 * published
+
+
+def _warm_smoother(smoother: FixedLagSmoother, recent: RecentSamples) -> None:
+    """Bring a new smoother (and its observer) up to date on the kept samples.
+
+    What it completes was published by the smoother before it (stamps not after the last one
+    published are not published again).
+    """
+    smoother.reset()
+    for motor_angle, spring_deformation, motor_torque, stamp_ns in recent.samples():
+        try:
+            smoother.update(motor_angle, spring_deformation, motor_torque, stamp_ns)
+        except SampleRejected:
+            pass
 
 
 def _resized(recent: RecentSamples, dt: float) -> RecentSamples:
