@@ -138,8 +138,13 @@ def test_an_estimate_is_independent_of_readings_more_than_lag_samples_later(tabl
     assert abs(before[600 - lag] - after[600 - lag]) > 1e-6  # the first that sees it
 
 
-@pytest.mark.parametrize("name", ["thesis_drive", "slow_push", "fast_push", "chirp"])
-def test_its_error_lies_between_the_causal_filter_and_the_rts_smoother(table1, name):
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_its_error_falls_from_the_causal_filter_to_the_rts_smoother_with_the_lag(table1, name):
+    """Against the true force: below the causal error, within 10 % of the RTS gain at 200 ms.
+
+    (The RTS smoother is the best estimate for the model's force process, not for a scenario's
+    force: at 200 ms the fixed-lag one may come out a little below it, so that side is loose.)
+    """
     sim = SCENARIOS[name].run(table1, DT)
     args = (sim.motor_angle, sim.spring_deformation, sim.motor_torque)
     truth = sim.external_force
@@ -149,8 +154,8 @@ def test_its_error_lies_between_the_causal_filter_and_the_rts_smoother(table1, n
 
     causal, rts = error("kalman"), error("smoother")
     short, long = error("fixed_lag", lag_s=0.02), error("fixed_lag", lag_s=0.2)
-    assert rts <= long * (1 + 1e-6) and long <= short <= causal
-    assert long - rts < 0.1 * (causal - rts)  # 200 ms buys most of what the RTS smoother gets
+    assert long < short < causal
+    assert abs(long - rts) < 0.1 * (causal - rts)  # 200 ms buys what the RTS smoother gets
 
 
 def test_the_pending_samples_are_bounded_by_the_lag(table1):
