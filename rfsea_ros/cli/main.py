@@ -3,6 +3,7 @@
     rfsea replay INPUT_BAG -o OUTPUT_BAG [--observer kalman] [--params FILE]
     rfsea simulate [SCENARIO ...] -o DIR       thesis Sec. 4.3 scenarios and more, as bags
     rfsea analyze -o DIR                       Bode plots (Figs. 6-8), pole-zero map (Fig. 9)
+    rfsea report BAG -o DIR                    figures and summary.md of a (replayed) bag
     rfsea demo -o DIR                          simulate, replay, print the comparison, plot
 
 Errors a user can cause end with a one-line reason and exit status 1 (2 for
@@ -179,6 +180,34 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params(p)
     p.add_argument("--axis", choices=("x", "y"), default="x", help="which axis's parameters")
     p.set_defaults(run=_analyze)
+
+    p = sub.add_parser(
+        "report",
+        help="figures and a one-page summary of a (replayed) bag",
+        formatter_class=paragraphs,
+        description=_wrapped(
+            "Read BAG once (bounded memory, any length) and write into DIR: forces_<a>.png "
+            "(reference, spring force and estimates, and their errors, as the thesis's Figs. "
+            "11-18), gap_<a>.png (load velocity and acceleration, and the gap between reference "
+            "and spring force against Bl v + Ml a), lag.png (each estimate's cross-correlation "
+            "with the reference) and summary.md (RMS, mean and peak errors, lags, the gap).",
+            "BAG is the output of 'rfsea replay' or any bag with the contract's topics: "
+            "NS/<a>/joint_states, and NS/<a>/external_force, NS/<a>/external_force_smoothed, "
+            "NS/<a>/spring_force where present.  The reference is NS/<a>/load_cell, else the "
+            "simulated NS/applied_force; without one, the errors are left out.",
+            "DIR is made if missing; an existing report is replaced only with --overwrite; an "
+            "error or Ctrl-C leaves nothing behind.",
+        ),
+    )
+    p.add_argument("input", type=Path, metavar="BAG", help="the bag to report on (a directory)")
+    _add_output_dir(p, "the directory the figures and summary.md go to")
+    _add_params(p)
+    _add_topics(p, "of the bag's topics")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace DIR if it exists (only a report)"
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(run=_report, polls_stop=True)
 
     p = sub.add_parser(
         "design",
@@ -418,6 +447,21 @@ def _analyze(args: argparse.Namespace) -> int:
                     f"  {label} mode: {wn / (2 * 3.141592653589793):.2f} Hz, "
                     f"damping ratio {-pole.real / wn:.3f}"
                 )
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .report import report
+
+    result = report(
+        args.input,
+        args.output_dir,
+        params={axis: rfsea_core.load_params(args.params, axis) for axis in ("x", "y")},
+        topics=_topics(args),
+        overwrite=args.overwrite,
+        progress=progress_bar(quiet=args.quiet),
+    )
+    print(f"wrote {result.output}: {', '.join(result.files)}")
     return 0
 
 

@@ -38,7 +38,7 @@ from rfsea_core.observers import RecentSamples
 from rfsea_core.params import ActuatorParams
 from rfsea_core.tare import TareWindow
 
-from ..contract import external_force_topic, spring_force_topic
+from ..contract import external_force_topic, smoothed_force_topic, spring_force_topic
 from ..messages import JointSample
 from .diagnostics import ERROR, OK, WARN
 from .parameters import Setting, number
@@ -84,14 +84,6 @@ ESTIMATOR_SETTINGS = (
 def force_std_topic(axis: str) -> str:
     """``/stage/<axis>/external_force_std``: the standard deviation of the axis's estimate, N."""
     return f"/stage/{axis}/external_force_std"
-
-
-def smoothed_force_topic(axis: str) -> str:
-    """``/stage/<axis>/external_force_smoothed``: the fixed-lag smoother's estimate, N.
-
-    Each message is stamped with the sample it estimates, ``smoother_lag_s`` before the newest.
-    """
-    return f"/stage/{axis}/external_force_smoothed"
 
 
 def force_bias_topic(axis: str) -> str:
