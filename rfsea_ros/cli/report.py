@@ -257,6 +257,7 @@ class AxisReport:
     present: set[str]  # estimates and reference present in the bag
     reference_name: str | None
     bins: int = PLOT_BINS
+    spring_topic: bool = False  # Ks x_s recorded on its topic (else computed from x_s)
     rows: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
     first_stamp: int | None = None
@@ -301,7 +302,7 @@ class AxisReport:
         data = np.asarray(rows, dtype=float)
         times = (stamp_array - self.first_stamp) * 1e-9
         p = self.params
-        if "spring" not in self.present:
+        if not self.spring_topic:
             data[:, SPRING] = p.spring_stiffness * data[:, DEFORMATION]
         reference = data[:, REFERENCE]
         values = {"spring": data[:, SPRING], "estimate": data[:, ESTIMATE]}
@@ -425,7 +426,7 @@ def report(
                 f"{ns}/{axis}/external_force_smoothed": ("smoothed", SMOOTHED),
                 topics.load_cell(axis): ("load cell", REFERENCE),
             }
-            present = {"spring"}
+            present = set()
             for topic, (kind, column) in wanted.items():
                 if topic in by_topic:
                     routes[topic] = (kind, axis, column)
@@ -436,9 +437,13 @@ def report(
             elif applied:
                 reference = f"applied force ({topics.applied_force})"
             present.discard("load cell")
+            spring_topic = "spring" in present
+            present.add("spring")
             if axis not in params:
                 raise BagError(f"no parameters for axis {axis}")
-            reports[axis] = AxisReport(axis, params[axis], present, reference, bins)
+            reports[axis] = AxisReport(
+                axis, params[axis], present, reference, bins, spring_topic=spring_topic
+            )
             if "estimate" not in present:
                 notes.append(
                     f"axis {axis}: no estimates in the bag (spring force only); run "

@@ -158,6 +158,10 @@ def _number(value: float, digits: int = 3) -> str:
     return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
+def _percent(fraction: float) -> str:
+    return "-" if not math.isfinite(fraction) else f"{100 * fraction:.1f} %"
+
+
 def summary_text(report: Report) -> str:
     """The one-page summary, markdown."""
     lines = [f"# rfsea report: {report.bag.name}", ""]
@@ -219,7 +223,7 @@ def summary_text(report: Report) -> str:
         lines.append(
             f"| {axis} | {_number(gap)} | {_number(r.damping_term.summary().rms)} | "
             f"{_number(r.inertia_term.summary().rms)} | {_number(left)} | "
-            f"{_number(r.gap_left_all.summary().rms)} | {_number(100 * explained, 1)} % |"
+            f"{_number(r.gap_left_all.summary().rms)} | {_percent(explained)} |"
         )
     lines += ["", "## Figures", ""]
     lines += [f"- [{name}]({name})" for name in report.files]
