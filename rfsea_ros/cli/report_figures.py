@@ -1,7 +1,8 @@
 """The figures (PNG, the style of :mod:`.plots`) and the summary (markdown) of ``rfsea report``.
 
 Every curve is a decimated min/max envelope (:class:`.report_stats.MinMaxDecimator`):
-each bucket's smallest and largest value, so peaks stay visible however long the bag.
+each bucket's smallest and largest value, drawn as a band once a bucket holds more than one
+sample, so peaks stay visible however long the bag.
 """
 
 from __future__ import annotations
@@ -23,8 +24,31 @@ STYLE = {
 }
 
 
-def _channel(axis: AxisReport, name: str) -> tuple[Any, Any]:
-    return axis.decimator.polyline(CHANNELS.index(name))
+def _draw(ax: Any, axis: AxisReport, name: str, **style: Any) -> None:
+    """One channel: its line while every sample is kept, else its min/max band.
+
+    A band is a polygon of 2 x buckets vertices, cheap to draw however many samples each
+    bucket holds (a zig-zag line through every minimum and maximum would cover the band with
+    strokes, and its drawing cost grows with the samples' spread).
+    """
+    times, low, high = axis.decimator.envelope()
+    column = CHANNELS.index(name)
+    if axis.decimator.width == 1:
+        ax.plot(times, low[:, column], **style)
+        return
+    color = style.get("color", "black")
+    ax.fill_between(
+        times,
+        low[:, column],
+        high[:, column],
+        step="post",
+        facecolor=color,
+        edgecolor=color,
+        alpha=0.55,
+        lw=0.4,
+        label=style.get("label"),
+        zorder=style.get("zorder", 2),
+    )
 
 
 def _shade_start_up(ax: Any) -> None:
@@ -46,11 +70,9 @@ def forces_figure(axis: AxisReport, path: Path) -> Path:
         summary = axis.errors[kind].summary()
         if axis.has_reference:
             label = f"{label} (RMS {summary.rms:.2f} N)"
-        times, values = _channel(axis, kind)
-        force_ax.plot(times, values, color=color, lw=width, label=label)
+        _draw(force_ax, axis, kind, color=color, lw=width, label=label)
     if axis.has_reference:
-        times, values = _channel(axis, "reference")
-        force_ax.plot(times, values, label=axis.reference_name, **TRUTH_STYLE)
+        _draw(force_ax, axis, "reference", label=axis.reference_name, **TRUTH_STYLE)
     force_ax.set_ylabel("force [N]")
     force_ax.set_title(
         f"axis {axis.axis}: external force estimates against the "
@@ -62,8 +84,7 @@ def forces_figure(axis: AxisReport, path: Path) -> Path:
         _shade_start_up(error_ax)
         for kind in kinds:
             label, color, width = STYLE[kind]
-            times, values = _channel(axis, f"error_{kind}")
-            error_ax.plot(times, values, color=color, lw=0.9, label=label)
+            _draw(error_ax, axis, f"error_{kind}", color=color, lw=0.9, label=label)
         error_ax.axhline(0.0, color="black", lw=0.6)
         error_ax.set_ylabel("error against the reference [N]")
         error_ax.legend(**LEGEND)
@@ -83,20 +104,28 @@ def gap_figure(axis: AxisReport, path: Path) -> Path:
         (axes[1], "acceleration", "load acceleration [m/s$^2$]"),
     ):
         _shade_start_up(ax)
-        ax.plot(*_channel(axis, name), color="tab:green", lw=1.0)
+        _draw(ax, axis, name, color="tab:green", lw=1.0)
         ax.set_ylabel(label)
     gap_ax = axes[2]
     _shade_start_up(gap_ax)
-    times, gap = _channel(axis, "gap")
-    _, damping = _channel(axis, "damping_term")
-    _, inertia = _channel(axis, "inertia_term")
-    _, reaction = _channel(axis, "reaction")
-    gap_ax.plot(times, gap, color="black", lw=1.4, label="reference - spring force (filtered)")
-    gap_ax.plot(times, reaction, color="tab:red", lw=1.0, ls="--", label="Bl v + Ml a")
-    gap_ax.plot(
-        times, damping, color="tab:orange", lw=0.8, label=f"Bl v (Bl = {p.load_damping:g} N s/m)"
+    _draw(gap_ax, axis, "gap", color="black", lw=1.4, label="reference - spring force (filtered)")
+    _draw(gap_ax, axis, "reaction", color="tab:red", lw=1.0, ls="--", label="Bl v + Ml a")
+    _draw(
+        gap_ax,
+        axis,
+        "damping_term",
+        color="tab:orange",
+        lw=0.8,
+        label=f"Bl v (Bl = {p.load_damping:g} N s/m)",
     )
-    gap_ax.plot(times, inertia, color="tab:cyan", lw=0.8, label=f"Ml a (Ml = {p.load_mass:g} kg)")
+    _draw(
+        gap_ax,
+        axis,
+        "inertia_term",
+        color="tab:cyan",
+        lw=0.8,
+        label=f"Ml a (Ml = {p.load_mass:g} kg)",
+    )
     gap_ax.set_ylabel("force [N]")
     gap_ax.legend(**LEGEND)
     gap_ax.set_xlabel(
@@ -196,7 +225,7 @@ def summary_text(report: Report) -> str:
             lag = lags[kind].lag_samples * dt_ms if kind in lags else math.nan
             lines.append(
                 f"| {axis} | {kind} | {_number(s.rms)} | {_number(s.mean)} | {_number(s.peak)} "
-                f"| {_number(s.peak_time_s)} | {_number(lag, 1)} | {s.count} |"
+                f"| {_number(s.peak_time_s)} | {_number(lag, 1)} | {s.samples} |"
             )
     if not any_reference:
         lines.append("| - | no reference force in the bag | | | | | | |")

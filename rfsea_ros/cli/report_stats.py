@@ -120,13 +120,13 @@ class MinMaxDecimator:
 
 
 class ErrorSummary(NamedTuple):
-    """RMS, mean and peak absolute error (N) over ``count`` samples; ``peak_time_s`` of the peak."""
+    """RMS, mean and peak absolute error (N) over ``samples`` values; ``peak_time_s``: the peak."""
 
     rms: float
     mean: float
     peak: float
     peak_time_s: float
-    count: int
+    samples: int
 
 
 class ErrorStatistics:

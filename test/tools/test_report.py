@@ -64,7 +64,7 @@ def test_the_summary_numbers_are_those_of_the_whole_bag_read_at_once(sim_bag, tm
                 replayed, axis, topic, f"/stage/{axis}/load_cell"
             )
             got = result.error(axis, kind)
-            assert got.count == count == 300
+            assert got.samples == count == 300
             assert got.rms == pytest.approx(rms, rel=1e-12)
             assert got.mean == pytest.approx(mean, rel=1e-9, abs=1e-12)
             assert got.peak == pytest.approx(peak, rel=1e-12)

@@ -70,7 +70,7 @@ def test_error_statistics_in_chunks_are_numpys_over_the_whole(rng):
         stats.add(times[lo:hi], error[lo:hi])
     s = stats.summary()
     finite = error[np.isfinite(error)]
-    assert s.count == finite.size
+    assert s.samples == finite.size
     assert s.rms == pytest.approx(np.sqrt(np.mean(finite**2)), rel=1e-12)
     assert s.mean == pytest.approx(finite.mean(), rel=1e-10)
     assert s.peak == 40.0 and s.peak_time_s == pytest.approx(77.777)
