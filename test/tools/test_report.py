@@ -215,3 +215,51 @@ def test_a_bag_without_joint_states_is_a_one_line_error(tmp_path):
     with pytest.raises(BagError, match="no joint states"):
         report(bag, tmp_path / "report")
     assert not (tmp_path / "report").exists()
+
+
+def test_smoothed_estimates_logged_their_lag_later_are_joined_by_stamp(tmp_path):
+    """As force_estimator records them: stamped with the sample, logged 80 ms later."""
+    n, lag_ns = 1500, 80_000_000
+    bag = tmp_path / "live"
+    t = np.arange(n) * DT
+    force = 30.0 * np.sin(2 * np.pi * 1.1 * t)
+    smoothed = force + 0.05 * np.cos(2 * np.pi * 7.0 * t)
+    params = rfsea_core.ActuatorParams()
+    with BagWriter(bag) as writer:
+        types = writer.types
+        writer.add_topic(joint_states_topic("x"), "sensor_msgs/msg/JointState")
+        for topic in ("/stage/x/load_cell", "/stage/x/external_force_smoothed"):
+            writer.add_topic(topic, "geometry_msgs/msg/WrenchStamped")
+        for k in range(n):
+            stamp = 10**18 + k * 1_000_000
+            js = make_joint_state(
+                types,
+                "x",
+                stamp,
+                0.0,
+                force[k] / params.spring_stiffness,
+                0.0,
+                params.spring_stiffness,
+                array=lambda v: np.asarray(v, dtype=np.float64),
+            )
+            writer.write(joint_states_topic("x"), stamp, js)
+            writer.write(
+                "/stage/x/load_cell",
+                stamp,
+                make_wrench_stamped(types, stamp, force_vector("x", force[k])),
+            )
+            late = stamp - lag_ns  # the smoothed estimate of a sample 80 ms back arrives now
+            if late >= 10**18:
+                j = (late - 10**18) // 1_000_000
+                writer.write(
+                    "/stage/x/external_force_smoothed",
+                    stamp,
+                    make_wrench_stamped(types, late, force_vector("x", smoothed[j])),
+                )
+    result = report(bag, tmp_path / "report")
+    got = result.error("x", "smoothed")
+    error = (smoothed - force)[int(SETTLE_S / DT) : n - 80]
+    assert got.samples == error.size
+    assert got.rms == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-9)
+    assert result.axes["x"].lags()["smoothed"].lag_samples == pytest.approx(0.0, abs=0.2)
+    assert "forces_x.png" in result.files
