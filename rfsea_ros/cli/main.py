@@ -456,7 +456,7 @@ def _report(args: argparse.Namespace) -> int:
     result = report(
         args.input,
         args.output_dir,
-        params={axis: rfsea_core.load_params(args.params, axis) for axis in ("x", "y")},
+        params_file=args.params,
         topics=_topics(args),
         overwrite=args.overwrite,
         progress=progress_bar(quiet=args.quiet),

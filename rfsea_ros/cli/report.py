@@ -33,7 +33,7 @@ import shutil
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
@@ -388,17 +388,35 @@ class Report:
 # -- the pass over the bag ---------------------------------------------------------------------
 
 
+def _messages(reader: Any, connections: list[Any], bag: Path) -> Iterator[tuple[Any, int, bytes]]:
+    """The reader's messages on ``connections``; its errors (corrupt data) as one BagError."""
+    messages = reader.messages(connections=connections)
+    while True:
+        try:
+            item = next(messages)
+        except StopIteration:
+            return
+        except Exception as err:  # the library raises many unrelated types on corrupt data
+            raise BagError(f"cannot read bag {bag}: {type(err).__name__}: {err}") from err
+        yield item
+
+
 def report(
     bag: str | Path,
     output: str | Path,
     *,
     params: Mapping[str, rfsea_core.ActuatorParams] | None = None,
+    params_file: str | Path | None = None,
     topics: Topics | None = None,
     overwrite: bool = False,
     bins: int = PLOT_BINS,
     progress: Reporter = silent,
 ) -> Report:
-    """Read ``bag`` once and write the report into ``output`` (see the module docstring)."""
+    """Read ``bag`` once and write the report into ``output`` (see the module docstring).
+
+    The axes' parameters (Bl, Ml, Ks... for the gap) are ``params``, else those of the axes in
+    the bag from ``params_file``, else Table 1.
+    """
     bag = Path(bag).expanduser()
     topics = topics or Topics()
     target = ReportOutput(output, overwrite=overwrite, inputs=(bag,))
@@ -413,7 +431,8 @@ def report(
                 f"{bag}: no joint states ({', '.join(topics.joint_states(a) for a in AXES)}); "
                 f"its topics: {listed}"
             )
-        params = params or {a: rfsea_core.ActuatorParams() for a in axes}
+        if params is None:
+            params = {a: rfsea_core.load_params(params_file, a) for a in axes}
         routes: dict[str, tuple[str, str, int]] = {}  # topic -> (kind, axis, column)
         reports: dict[str, AxisReport] = {}
         notes: list[str] = []
@@ -470,7 +489,7 @@ def report(
         bar = progress("reading", total)
         done = 0
         try:
-            for connection, _, raw in reader.messages(connections=selected):
+            for connection, _, raw in _messages(reader, selected, bag):
                 done += 1
                 if done % 5000 == 0:
                     bar.update(done)
@@ -500,10 +519,6 @@ def report(
                 joins[axis].value(stamp, column, force[AXES.index(axis)])
         finally:
             bar.close()
-    except BagError:
-        raise
-    except Exception as err:  # corrupt data: the library raises many unrelated types
-        raise BagError(f"cannot read bag {bag}: {type(err).__name__}: {err}") from err
     finally:
         reader.close()
     for axis in axes:

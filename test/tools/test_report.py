@@ -263,3 +263,16 @@ def test_smoothed_estimates_logged_their_lag_later_are_joined_by_stamp(tmp_path)
     assert got.rms == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-9)
     assert result.axes["x"].lags()["smoothed"].lag_samples == pytest.approx(0.0, abs=0.2)
     assert "forces_x.png" in result.files
+
+
+def test_a_truncated_data_file_is_a_one_line_error(sim_bag, tmp_path):
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(sim_bag, broken)
+    [data] = list(broken.glob("*.mcap"))
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+    result = run_cli("report", str(broken), "-o", str(tmp_path / "out"), "-q")
+    assert result.returncode == 1, result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
