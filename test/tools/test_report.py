@@ -183,27 +183,34 @@ def test_a_bag_without_load_cell_uses_the_applied_force_or_says_there_is_none(tm
         ("is", "is the input bag"),
     ],
 )
-def test_bad_paths_are_one_line_errors_and_write_nothing(sim_bag, tmp_path, where, message):
+def test_bad_paths_are_refused_and_write_nothing(sim_bag, tmp_path, where, message):
     bag = tmp_path / "nope" if where == "missing" else sim_bag
     output = {"missing": tmp_path / "out", "inside": sim_bag / "report", "is": sim_bag}[where]
     before = sorted(p.name for p in sim_bag.iterdir())
-    result = run_cli("report", str(bag), "-o", str(output), "-q")
-    assert result.returncode == 1
-    assert message in result.stderr and "Traceback" not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+    with pytest.raises(BagError, match=message):
+        report(bag, output)
     assert sorted(p.name for p in sim_bag.iterdir()) == before
     assert not (tmp_path / "out").exists()
 
 
+def test_the_command_line_says_it_in_one_line(sim_bag, tmp_path):
+    result = run_cli("report", str(sim_bag), "-o", str(sim_bag / "report"), "-q")
+    assert result.returncode == 1
+    assert "lies inside the input bag" in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    ok = run_cli("report", str(sim_bag), "-o", str(tmp_path / "out"), "-q")
+    assert ok.returncode == 0 and "summary.md" in ok.stdout
+
+
 def test_an_existing_report_is_replaced_only_with_overwrite(sim_bag, tmp_path):
     out = tmp_path / "report"
-    assert run_cli("report", str(sim_bag), "-o", str(out), "-q").returncode == 0
-    again = run_cli("report", str(sim_bag), "-o", str(out), "-q")
-    assert again.returncode == 1 and "pass --overwrite" in again.stderr
-    assert run_cli("report", str(sim_bag), "-o", str(out), "-q", "--overwrite").returncode == 0
+    report(sim_bag, out)
+    with pytest.raises(BagError, match="pass --overwrite"):
+        report(sim_bag, out)
+    report(sim_bag, out, overwrite=True)
     (out / "notes.txt").write_text("mine")
-    refused = run_cli("report", str(sim_bag), "-o", str(out), "-q", "--overwrite")
-    assert refused.returncode == 1 and "other files than a report's" in refused.stderr
+    with pytest.raises(BagError, match="other files than a report's"):
+        report(sim_bag, out, overwrite=True)
     assert (out / "notes.txt").read_text() == "mine"
 
 
