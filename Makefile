@@ -33,6 +33,7 @@ benchmark: $(INSTALLED)
 	@status=0; \
 	$(PY) scripts/benchmark_observers.py || status=1; \
 	$(PY) scripts/benchmark_smoother.py || status=1; \
+	$(PY) scripts/measure_report_memory.py || status=1; \
 	$(PY) scripts/benchmark_zero_force.py || status=1; \
 	$(PY) scripts/benchmark_estimator_latency.py || status=1; \
 	$(PY) scripts/measure_loop_delay.py --busy || status=1; \
