@@ -21,6 +21,7 @@ from .control import (
 )
 from .errors import InputError, ParameterError, RfseaError, SampleRejected
 from .factory import OBSERVER_KINDS, make_observer
+from .fixed_lag import FixedLagSmoother, SmoothedEstimate
 from .identification import (
     IDENTIFIED,
     CalibrationExcitation,
@@ -83,6 +84,7 @@ __all__ = [
     "make_controller",
     "ActuatorParams",
     "AxisPlant",
+    "FixedLagSmoother",
     "InputError",
     "KalmanDesign",
     "KalmanObserver",
@@ -96,6 +98,7 @@ __all__ = [
     "RtsSmoother",
     "EndStops",
     "SampleRejected",
+    "SmoothedEstimate",
     "SensorModel",
     "SimulationResult",
     "StagePlant",

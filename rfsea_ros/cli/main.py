@@ -5,6 +5,7 @@
     rfsea analyze -o DIR                       Bode plots (Figs. 6-8), pole-zero map (Fig. 9)
     rfsea identify BAG -o PARAMS.yaml          fit Table 1 to a calibration bag
     rfsea tune BAG [--params FILE]             the observer's force bandwidth from a load cell
+    rfsea report BAG -o DIR                    figures and summary.md of a (replayed) bag
     rfsea demo -o DIR                          simulate, replay, print the comparison, plot
 
 Errors a user can cause end with a one-line reason and exit status 1 (2 for
@@ -212,6 +213,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_analyze)
 
     p = sub.add_parser(
+        "report",
+        help="figures and a one-page summary of a (replayed) bag",
+        formatter_class=paragraphs,
+        description=_wrapped(
+            "Read BAG once (bounded memory, any length) and write into DIR: forces_<a>.png "
+            "(reference, spring force and estimates, and their errors, as the thesis's Figs. "
+            "11-18), gap_<a>.png (load velocity and acceleration, and the gap between reference "
+            "and spring force against Bl v + Ml a), lag.png (each estimate's cross-correlation "
+            "with the reference) and summary.md (RMS, mean and peak errors, lags, the gap).",
+            "BAG is the output of 'rfsea replay' or any bag with the contract's topics: "
+            "NS/<a>/joint_states, and NS/<a>/external_force, NS/<a>/external_force_smoothed, "
+            "NS/<a>/spring_force where present.  The reference is NS/<a>/load_cell, else the "
+            "simulated NS/applied_force; without one, the errors are left out.",
+            "DIR is made if missing; an existing report is replaced only with --overwrite; an "
+            "error or Ctrl-C leaves nothing behind.",
+        ),
+    )
+    p.add_argument("input", type=Path, metavar="BAG", help="the bag to report on (a directory)")
+    _add_output_dir(p, "the directory the figures and summary.md go to")
+    _add_params(p)
+    _add_topics(p, "of the bag's topics")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace DIR if it exists (only a report)"
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(run=_report, polls_stop=True)
+
+    p = sub.add_parser(
         "design",
         help="the zero-force designs: felt impedance, passivity, poles, margins, +-30 %%",
         description="For the motor off and the spring and estimate zero-force controllers "
@@ -397,7 +426,13 @@ def _add_observer_settings(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force-bandwidth-hz",
         type=float,
-        help="force bandwidth of kalman/smoother, Hz (default 20)",
+        help="force bandwidth of kalman/smoother/fixed_lag, Hz (default 20)",
+    )
+    p.add_argument(
+        "--lag-s",
+        type=float,
+        help="lag of the fixed_lag smoother, s (default 0.1): each estimate uses the samples "
+        "that far after it",
     )
 
 
@@ -408,11 +443,15 @@ def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
             raise rfsea_core.ParameterError("--cutoff-hz applies to the lfo observers only")
         settings["cutoff_hz"] = args.cutoff_hz
     if args.force_bandwidth_hz is not None:
-        if args.observer not in ("kalman", "smoother"):
+        if args.observer not in ("kalman", "smoother", "fixed_lag"):
             raise rfsea_core.ParameterError(
-                "--force-bandwidth-hz applies to kalman and smoother only"
+                "--force-bandwidth-hz applies to kalman and smoother only (fixed_lag is one)"
             )
         settings["force_bandwidth_hz"] = args.force_bandwidth_hz
+    if getattr(args, "lag_s", None) is not None:
+        if args.observer != "fixed_lag":
+            raise rfsea_core.ParameterError("--lag-s applies to the fixed_lag observer only")
+        settings["lag_s"] = args.lag_s
     return settings
 
 
@@ -559,6 +598,21 @@ def _measured_response(args: argparse.Namespace) -> Any:
         )
     except InputError as err:
         raise InputError(f"{args.bag}: {err}") from None
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .report import report
+
+    result = report(
+        args.input,
+        args.output_dir,
+        params_file=args.params,
+        topics=_topics(args),
+        overwrite=args.overwrite,
+        progress=progress_bar(quiet=args.quiet),
+    )
+    print(f"wrote {result.output}: {', '.join(result.files)}")
+    return 0
 
 
 def _design(args: argparse.Namespace) -> int:
