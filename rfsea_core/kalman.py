@@ -51,7 +51,7 @@ import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from operator import mul
-from typing import Any, Literal, NamedTuple, Sequence
+from typing import Any, Iterable, Iterator, Literal, NamedTuple, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -103,6 +103,14 @@ Matrix = NDArray[np.float64]
 #: (interval_ns or None at a start, predicted state, prior covariance or None if settled,
 #: posterior state, posterior covariance or None if settled).
 Step = tuple[int | None, list[float] | None, Matrix | None, list[float], Matrix | None]
+
+
+class StepRecorder(Protocol):
+    """Where a forward pass records its steps: a list, or a store on disk for long records."""
+
+    def append(self, step: Step, /) -> None:
+        """Keep one step (see :data:`Step`)."""
+
 
 #: Index of the force d_l in every state vector.
 FORCE = 4
@@ -552,7 +560,7 @@ class KalmanObserver(BatchOfStream):
         self._nominal_fast = self._fast_rows(self.grid.nominal_key)
         self._s_inverse = (float(s_inverse[0, 0]), float(s_inverse[0, 1]), float(s_inverse[1, 1]))
         self.outliers = self.restarts = self.bridged_gaps = 0
-        self.recorder: list[Step] | None = None
+        self.recorder: StepRecorder | None = None
         self.reset()
 
     # -- state -----------------------------------------------------------------
@@ -1052,29 +1060,46 @@ def smooth_states(forward: KalmanObserver, steps: list[Step]) -> NDArray[np.floa
     Each step is ``(interval_ns, predicted, prior, posterior_x, posterior)``:
     ``interval_ns`` None at a (re)start, ``prior``/``posterior`` None where
     the forward filter was settled (the steady covariances of that interval).
+    The recursion is :func:`smooth_backward`'s, over the steps held in memory.
     """
-    n = len(steps)
-    states = np.array([step[3] for step in steps]) if n else np.zeros((0, forward.design.n_states))
-    smoothed = states.copy()
+    if not steps:
+        return np.zeros((0, forward.design.n_states))
+    smoothed = list(smooth_backward(forward, reversed(steps)))
+    smoothed.reverse()
+    return np.array(smoothed)
+
+
+def smooth_backward(forward: KalmanObserver, steps_last_first: Iterable[Step]) -> Iterator[Matrix]:
+    """The RTS backward recursion, streaming: steps last first in, smoothed states last first out.
+
+    x^s_k = x_k + J_k (x^s_{k+1} - x^-_{k+1}), J_k = P+_k A' (P-_{k+1})^-1, with A of
+    the interval from k to k+1; a step after a (re)start begins a segment of its own
+    (x^s_k = x_k).  Only the step after the current one is kept, so the steps may come
+    from a store on disk read backwards (bounded memory whatever the record's length).
+    """
     steady_posterior = forward.steady.posterior
     gains: dict[int, Matrix] = {}
-    for k in range(n - 2, -1, -1):
-        interval_ns, predicted, prior, _, _ = steps[k + 1]
-        if interval_ns is None:
-            continue  # a restart: segments are smoothed apart
-        posterior = steps[k][4]
-        model, _ = forward.interval_model_between(interval_ns)
-        a = model.transition.A
-        if prior is None and posterior is None:  # both settled: one gain per interval
-            gain = gains.get(interval_ns)
-            if gain is None:
-                gain = gains[interval_ns] = linalg.solve(
-                    model.steady_prior, a @ steady_posterior, assume_a="pos"
+    later: tuple[int | None, list[float] | None, Matrix | None, Matrix] | None = None
+    for interval_ns, predicted, prior, posterior_x, posterior in steps_last_first:
+        state = np.asarray(posterior_x, dtype=np.float64)
+        later_interval = None if later is None else later[0]
+        if later is not None and later_interval is not None:
+            _, later_predicted, later_prior, later_smoothed = later
+            model, _ = forward.interval_model_between(later_interval)
+            a = model.transition.A
+            if later_prior is None and posterior is None:  # both settled: one gain per interval
+                gain = gains.get(later_interval)
+                if gain is None:
+                    gain = gains[later_interval] = linalg.solve(
+                        model.steady_prior, a @ steady_posterior, assume_a="pos"
+                    ).T
+            else:
+                p = steady_posterior if posterior is None else posterior
+                gain = linalg.solve(
+                    model.steady_prior if later_prior is None else later_prior,
+                    a @ p,
+                    assume_a="pos",
                 ).T
-        else:
-            p = steady_posterior if posterior is None else posterior
-            gain = linalg.solve(
-                model.steady_prior if prior is None else prior, a @ p, assume_a="pos"
-            ).T
-        smoothed[k] = states[k] + gain @ (smoothed[k + 1] - np.asarray(predicted))
-    return smoothed
+            state = state + gain @ (later_smoothed - np.asarray(later_predicted))
+        yield state
+        later = (interval_ns, predicted, prior, state)

@@ -7,6 +7,7 @@ its type, becomes a one-line :class:`~rfsea_ros.bag.errors.BagError`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -18,9 +19,10 @@ from numpy.typing import NDArray
 from rfsea_core.errors import SampleRejected
 
 from ..contract import AXES, Topics
-from ..messages import parse_joint_state, stamp_to_ns
+from ..messages import joint_sample, parse_joint_state, stamp_to_ns
 from .errors import BagError
 from .progress import Reporter, silent
+from .spool import RecordFile
 
 
 def jazzy_typestore() -> Any:
@@ -139,6 +141,28 @@ class StageBag:
     topics: Topics = field(default_factory=Topics)
 
 
+def topic_types(path: str | Path, connections: Any) -> dict[str, str]:
+    """{topic: message type} of a bag's connections.
+
+    A topic recorded with messages of two types (two publishers that disagree, a bag
+    merged from two recordings) is refused if it is one the tools read, naming both
+    types: its samples cannot all be what the contract says, and estimating over
+    only some of them would hide the others.
+    """
+    seen: dict[str, set[str]] = {}
+    for connection in connections:
+        seen.setdefault(connection.topic, set()).add(connection.msgtype)
+    return {topic: ", ".join(sorted(kinds)) for topic, kinds in seen.items()}
+
+
+def _check_single_type(path: str | Path, types: Mapping[str, str], topic: str) -> None:
+    if ", " in types.get(topic, ""):
+        raise BagError(
+            f"{path}: {topic} holds messages of several types ({types[topic]}); "
+            "a contract topic must have one type"
+        )
+
+
 def _joint_state_topics(
     path: str | Path, types: Mapping[str, str], topics: Topics
 ) -> dict[str, str]:
@@ -162,6 +186,7 @@ def _joint_state_topics(
         looked_for = " or ".join(f"{topic} ({axis})" for topic, axis in wanted.items())
         raise BagError(f"{path}: no joint-state topic {looked_for}{hint}")
     for topic in present:
+        _check_single_type(path, types, topic)
         if types[topic] != "sensor_msgs/msg/JointState":
             raise BagError(
                 f"{path}: {topic} has type {types[topic]}, expected sensor_msgs/msg/JointState"
@@ -173,7 +198,7 @@ def stage_axes(path: str | Path, topics: Topics | None = None) -> list[str]:
     """The axes whose joint states a bag holds (from its metadata; BagError if none)."""
     reader = open_reader(path)
     try:
-        types = {c.topic: c.msgtype for c in reader.connections}
+        types = topic_types(path, reader.connections)
     finally:
         reader.close()
     return list(_joint_state_topics(path, types, topics or Topics()).values())
@@ -186,7 +211,7 @@ def read_stage_bag(
     topics = topics or Topics()
     reader = open_reader(path)
     try:
-        types = {c.topic: c.msgtype for c in reader.connections}
+        types = topic_types(path, reader.connections)
         wanted = _joint_state_topics(path, types, topics)
         present = list(wanted)
         reference_topics: dict[str, str | None] = {topics.load_cell(a): a for a in AXES}
@@ -256,3 +281,171 @@ def reader_connections(path: str | Path) -> tuple[list[Any], Any]:
         return list(reader.connections), reader.typestore
     finally:
         reader.close()
+
+
+# -- streaming: a bag scanned once into columns on disk ------------------------------------------
+
+#: One joint state of an axis, as the scan keeps it (``sequence``: its position among all the
+#: joint states of the bag; ``valid``: usable, with a stamp after the previous usable one).
+SAMPLE = np.dtype(
+    [
+        ("stamp", "<i8"),
+        ("motor_angle", "<f8"),
+        ("spring_deformation", "<f8"),
+        ("motor_torque", "<f8"),
+        ("valid", "?"),
+        ("sequence", "<i8"),
+    ]
+)
+
+#: One reference force message (load cell, applied force): stamp and the x and y force.
+REFERENCE = np.dtype([("stamp", "<i8"), ("x", "<f8"), ("y", "<f8")])
+
+
+@dataclass
+class AxisScan:
+    """One axis's joint states, scanned: the samples on disk and what the scan counted.
+
+    ``samples`` holds one :data:`SAMPLE` per joint state, in bag order, rejected
+    ones included (``valid`` False, reason counted in ``rejected``); ``jumps``
+    are (index, step ns) of every stamp step longer than the reset interval.
+    """
+
+    axis: str
+    samples: RecordFile
+    rejected: dict[str, int] = field(default_factory=dict)
+    jump_steps: list[tuple[int, int]] = field(default_factory=list)
+    valid_count: int = 0
+
+    @property
+    def size(self) -> int:
+        """The number of joint states, rejected ones included."""
+        return len(self.samples)
+
+    def first_stamp(self) -> int:
+        """The stamp of the first joint state (0 if it had none)."""
+        return int(self.samples.read(0, 1)["stamp"][0]) if self.size else 0
+
+
+@dataclass
+class ScannedBag:
+    """What :func:`scan_stage_bag` found: per axis, per reference topic, and the bag's layout."""
+
+    path: Path
+    types: dict[str, str]
+    axes: dict[str, AxisScan]
+    references: dict[str, RecordFile]
+    reference_axes: dict[str, str | None]
+    message_count: int
+    topics: Topics
+
+    def close(self) -> None:
+        """Close the column files."""
+        for scan in self.axes.values():
+            scan.samples.close()
+        for table in self.references.values():
+            table.close()
+
+
+def scan_stage_bag(
+    path: str | Path,
+    spool: Path,
+    *,
+    topics: Topics | None = None,
+    reset_after_ns: int = 250_000_000,
+    progress: Reporter | None = None,
+) -> ScannedBag:
+    """Read the joint states and reference forces of a bag once, into column files in ``spool``.
+
+    The same checks as :func:`collect_axis` (names, NaN, missing effort, stamps
+    that do not increase), on the CDR bytes (:mod:`rfsea_ros.cdr`, the live
+    nodes' decoder): a joint state that cannot be decoded is a rejected sample
+    (``malformed``) like any other, not the end of the replay.  Memory: a chunk
+    of records, whatever the bag's length.
+    """
+    from ..cdr import decode_joint_state, decode_wrench_stamped
+
+    topics = topics or Topics()
+    reader = open_reader(path)
+    try:
+        types = topic_types(path, reader.connections)
+        wanted = _joint_state_topics(path, types, topics)
+        reference_axes: dict[str, str | None] = {topics.load_cell(a): a for a in AXES}
+        reference_axes[topics.applied_force] = None
+        for topic in reference_axes:
+            _check_single_type(path, types, topic)
+        reference_axes = {
+            t: a
+            for t, a in reference_axes.items()
+            if types.get(t) == "geometry_msgs/msg/WrenchStamped"
+        }
+        scans = {
+            axis: AxisScan(axis, RecordFile(spool / f"{axis}.samples", SAMPLE))
+            for axis in wanted.values()
+        }
+        references = {
+            topic: RecordFile(spool / f"reference{index}", REFERENCE)
+            for index, topic in enumerate(reference_axes)
+        }
+        connections = [
+            c for c in reader.connections if c.topic in wanted or c.topic in reference_axes
+        ]
+        total = sum(c.msgcount for c in connections)
+        report = (progress or silent)("reading", total)
+        last_valid: dict[str, int | None] = {axis: None for axis in scans}
+        last_stamp: dict[str, int | None] = {axis: None for axis in scans}
+        sequence = count = 0
+        nan = math.nan
+        for connection, _, rawdata in reader.messages(connections=connections):
+            count += 1
+            if count % 4096 == 0:
+                report.update(count)
+            axis = wanted.get(connection.topic)
+            if axis is None:
+                try:
+                    stamp, (fx, fy, _) = decode_wrench_stamped(rawdata)
+                except SampleRejected:
+                    continue  # not used for the RMS figures; still copied to the output
+                references[connection.topic].append((stamp, fx, fy))
+                continue
+            scan = scans[axis]
+            stamp = 0
+            angle = deformation = torque = nan
+            valid = False
+            try:
+                stamp, names, position, effort = decode_joint_state(rawdata)
+                if len(position) >= 2:
+                    angle, deformation = position[0], position[1]
+                sample = joint_sample(
+                    axis, stamp, [n.decode(errors="replace") for n in names], position, effort
+                )
+                previous = last_valid[axis]
+                if previous is not None and sample.stamp_ns <= previous:
+                    kind = (
+                        "duplicate_stamp" if sample.stamp_ns == previous else "stamp_out_of_order"
+                    )
+                    raise SampleRejected(kind, "stamp does not increase")
+                angle, deformation, torque = (
+                    sample.motor_angle,
+                    sample.spring_deformation,
+                    sample.motor_torque,
+                )
+                valid = True
+                last_valid[axis] = stamp
+                scan.valid_count += 1
+            except SampleRejected as err:
+                scan.rejected[err.reason] = scan.rejected.get(err.reason, 0) + 1
+            before = last_stamp[axis]
+            if before is not None and abs(stamp - before) > reset_after_ns:
+                scan.jump_steps.append((len(scan.samples) - 1, stamp - before))
+            last_stamp[axis] = stamp
+            scan.samples.append((stamp, angle, deformation, torque, valid, sequence))
+            sequence += 1
+        report.update(total)
+        report.close()
+        message_count = sum(c.msgcount for c in reader.connections)
+    finally:
+        reader.close()
+    for table in (*(s.samples for s in scans.values()), *references.values()):
+        table.flush()
+    return ScannedBag(Path(path), types, scans, references, reference_axes, message_count, topics)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,19 +32,17 @@ from numpy.typing import NDArray
 import rfsea_core
 from rfsea_core.errors import InputError, ParameterError
 from rfsea_core.evaluation import SETTLE_S
+from rfsea_core.kalman import FORCE, RtsSmoother, smooth_backward
+from rfsea_core.observers import run_streaming
 from rfsea_ros.bag.errors import BagError
 
+from ..cdr import WrenchStampedEncoder
 from ..contract import Topics
-from ..messages import force_vector, make_wrench_stamped
+from ..messages import force_vector
+from . import spool as _spool
 from .progress import Reporter, silent
-from .reader import (
-    AxisRecord,
-    StageBag,
-    iterate_raw,
-    read_stage_bag,
-    reader_connections,
-    stage_axes,
-)
+from .reader import AxisScan, ScannedBag, open_reader, scan_stage_bag, stage_axes
+from .spool import RecordFile, StepStore
 from .writer import BagOutput, BagWriter, storage_plugin
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
@@ -52,17 +50,21 @@ WRENCH = "geometry_msgs/msg/WrenchStamped"
 
 @dataclass
 class AxisEstimate:
-    """One axis's estimates, per input joint state: what to write, and whether to write it."""
+    """One axis's replay: what was counted, and its outputs on disk (one record per joint state).
+
+    ``outputs`` holds, per input joint state, the stamp, the estimate and the
+    spring force to write and whether to write them (:data:`OUTPUT`).
+    """
 
     axis: str
-    record: AxisRecord
-    external_force: NDArray[np.float64]
-    spring_force: NDArray[np.float64]
-    written: NDArray[np.bool_]
+    samples: int
+    written: int
     dt: float
     observer: str
     rejected: dict[str, int] = field(default_factory=dict)
     jumps: list[str] = field(default_factory=list)
+    outputs: RecordFile | None = field(default=None, repr=False)
+    first_stamp: int = 0
 
 
 @dataclass
@@ -89,9 +91,9 @@ class ReplayReport:
             f"{'axis':<6}{'samples':>9}{'rejected':>10}{'no output':>11}{'dt [ms]':>9}",
         ]
         for axis, est in self.axes.items():
-            silent = int(est.record.size - est.written.sum())
+            silent = est.samples - est.written
             lines.append(
-                f"{axis:<6}{est.record.size:>9}{sum(est.rejected.values()):>10}{silent:>11}"
+                f"{axis:<6}{est.samples:>9}{sum(est.rejected.values()):>10}{silent:>11}"
                 f"{est.dt * 1e3:>9.3f}"
             )
             if est.rejected:
@@ -120,102 +122,257 @@ class ReplayReport:
         return "\n".join(lines)
 
 
+#: What the replay writes per input joint state (``written`` False: nothing for it).
+OUTPUT = np.dtype(
+    [
+        ("stamp", "<i8"),
+        ("force", "<f8"),
+        ("spring", "<f8"),
+        ("written", "?"),
+        ("sequence", "<i8"),
+    ]
+)
+
+#: Where ``/stage/external_force`` goes: after the joint state ``index`` of an axis, at
+#: ``stamp``, with each axis's latest written estimate (x, y) at that stamp.
+SLOT = np.dtype([("index", "<i8"), ("stamp", "<i8"), ("x", "<f8"), ("y", "<f8")])
+
+
 def nominal_interval(stamps_ns: NDArray[np.int64]) -> float:
-    """Median sample interval in seconds (rounded to 1 us)."""
-    if stamps_ns.size < 2:
+    """Median sample interval in seconds (rounded to 1 us), of increasing stamps."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    return nominal_interval_of_chunks(lambda: iter([stamps]))
+
+
+def nominal_interval_of_chunks(chunks: Callable[[], Iterator[NDArray[np.int64]]]) -> float:
+    """:func:`nominal_interval` of stamps that come in chunks (``chunks()`` starts them afresh).
+
+    The exact median of the intervals (numpy's: the mean of the two middle ones
+    for an even count) in two passes, with memory bounded by the number of
+    distinct intervals in microseconds and in nanoseconds within one microsecond,
+    not by the count: first the microsecond bins of the two middle intervals,
+    then the intervals in those bins.
+    """
+
+    def intervals() -> Iterator[NDArray[np.int64]]:
+        previous: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        for chunk in chunks():
+            joined = np.concatenate([previous, chunk])
+            if joined.size >= 2:
+                yield np.diff(joined)
+            previous = joined[-1:] if joined.size else previous
+
+    bins: dict[int, int] = {}
+    for steps in intervals():
+        for value, n in zip(*np.unique(steps // 1000, return_counts=True)):
+            bins[int(value)] = bins.get(int(value), 0) + int(n)
+    count = sum(bins.values())
+    if count < 1:
         raise InputError("need at least two joint states to know the sample interval")
-    median = float(np.median(np.diff(stamps_ns)))
+    ranks = ((count - 1) // 2, count // 2)
+    wanted: dict[int, int] = {}  # rank -> its bin
+    seen = 0
+    for value in sorted(bins):
+        for rank in ranks:
+            if seen <= rank < seen + bins[value]:
+                wanted[rank] = value
+        seen += bins[value]
+    exact: dict[int, int] = {}
+    below = {b: sum(n for v, n in bins.items() if v < b) for b in set(wanted.values())}
+    for steps in intervals():
+        inside = steps[np.isin(steps // 1000, list(below))]
+        for value, n in zip(*np.unique(inside, return_counts=True)):
+            exact[int(value)] = exact.get(int(value), 0) + int(n)
+    middle = []
+    for rank in ranks:
+        seen = below[wanted[rank]]
+        for value in sorted(v for v in exact if v // 1000 == wanted[rank]):
+            if rank < seen + exact[value]:
+                middle.append(value)
+                break
+            seen += exact[value]
+    median = (float(middle[0]) + float(middle[1])) / 2.0
     return max(round(median / 1000.0), 1) * 1e-6
 
 
+class _Outputs:
+    """What each joint state writes: its own values if good, else the last good ones.
+
+    Nothing is written before the first good sample or for a stamp not after the
+    last written one.  Carries its state from one chunk to the next.
+    """
+
+    def __init__(self, outputs: RecordFile) -> None:
+        self.outputs = outputs
+        self.last_force = self.last_spring = math.nan
+        self.last_stamp: int | None = None
+        self.written = 0
+
+    def add(
+        self,
+        samples: NDArray[Any],
+        good: NDArray[np.bool_],
+        estimate: NDArray[np.float64],
+        spring: NDArray[np.float64],
+    ) -> None:
+        """Decide the outputs of one chunk of samples (and keep them)."""
+        last_force, last_spring, last_stamp = self.last_force, self.last_spring, self.last_stamp
+        append = self.outputs.append
+        nan = math.nan
+        for stamp, ok, value, spring_force, sequence in zip(
+            samples["stamp"].tolist(),
+            good.tolist(),
+            estimate.tolist(),
+            spring.tolist(),
+            samples["sequence"].tolist(),
+        ):
+            if ok:
+                last_force, last_spring = value, spring_force
+            if last_force != last_force or (last_stamp is not None and stamp <= last_stamp):
+                append((stamp, nan, nan, False, sequence))
+                continue
+            append((stamp, last_force, last_spring, True, sequence))
+            last_stamp = stamp
+            self.written += 1
+        self.last_force, self.last_spring, self.last_stamp = last_force, last_spring, last_stamp
+
+
 def estimate_axis(
-    record: AxisRecord,
+    scan: AxisScan,
     params: rfsea_core.ActuatorParams,
     observer: str,
-    settings: Mapping[str, Any] | None = None,
+    settings: Mapping[str, Any] | None,
+    spool: Path,
+    progress: Reporter | None = None,
     reset_after_s: float = 0.25,
 ) -> AxisEstimate:
-    """Run an observer over one axis and decide each joint state's outputs (module docstring)."""
-    valid = record.valid
-    if valid.sum() < 2:
-        reasons = ", ".join(f"{k} {v}" for k, v in sorted(record.rejected.items())) or "none"
+    """Run an observer over one axis's scanned samples, a chunk at a time (module docstring).
+
+    The observer is the core's streaming object, fed chunk after chunk with
+    :func:`rfsea_core.observers.run_streaming` (the loop of its batch ``run``):
+    the same estimates as one ``run_detailed`` over the whole record.  The
+    smoother records its forward pass on disk (:class:`~.spool.StepStore`) and
+    runs the backward pass over it, last step first.
+    """
+    if scan.valid_count < 2:
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(scan.rejected.items())) or "none"
         raise BagError(
-            f"axis {record.axis}: fewer than two usable joint states "
-            f"({record.size} messages; rejected: {reasons})"
+            f"axis {scan.axis}: fewer than two usable joint states "
+            f"({scan.size} messages; rejected: {reasons})"
         )
-    stamps = record.stamps_ns[valid]
-    dt = nominal_interval(stamps)
+
+    def valid_stamps() -> Iterator[NDArray[np.int64]]:
+        for chunk in scan.samples.chunks():
+            yield chunk["stamp"][chunk["valid"]]
+
+    dt = nominal_interval_of_chunks(valid_stamps)
     obs = rfsea_core.make_observer(observer, params, dt, **dict(settings or {}))
-    detailed = obs.run_detailed(
-        record.motor_angle[valid],
-        record.spring_deformation[valid],
-        record.motor_torque[valid],
-        stamps_ns=stamps,
-    )
-    rejected = dict(record.rejected)
-    gated = int((~detailed.accepted).sum())
+    smoother = isinstance(obs, RtsSmoother)
+    forward: Any = obs.forward if isinstance(obs, RtsSmoother) else obs
+    store = StepStore(spool, f"{scan.axis}.forward", forward.design.n_states) if smoother else None
+    goods = RecordFile(spool / f"{scan.axis}.good", np.dtype([("good", "?")]))
+    outputs = RecordFile(spool / f"{scan.axis}.outputs", OUTPUT)
+    decide = _Outputs(outputs)
+    report = (progress or silent)(f"estimating {scan.axis}", scan.size * (2 if smoother else 1))
+    done = gated = 0
+    forward.reset()
+    forward.recorder = store
+    try:
+        for chunk in scan.samples.chunks():
+            valid = chunk["valid"]
+            rows = chunk[valid]
+            columns = np.column_stack(
+                [rows["motor_angle"], rows["spring_deformation"], rows["motor_torque"]]
+            )
+            record = run_streaming(
+                forward.update, columns, rows["stamp"], lambda: forward.estimate_std
+            )
+            gated += int((~record.accepted).sum())
+            good = np.zeros(chunk.size, dtype=bool)
+            good[np.flatnonzero(valid)[record.accepted]] = True
+            if smoother:
+                goods.extend(good.view([("good", "?")]))
+            else:
+                estimate = np.full(chunk.size, np.nan)
+                estimate[valid] = record.force
+                decide.add(
+                    chunk, good, estimate, params.spring_stiffness * chunk["spring_deformation"]
+                )
+            done += chunk.size
+            report.update(done)
+    finally:
+        forward.recorder = None
+    if store is not None:
+        smoothed = _smooth_on_disk(forward, store, spool / f"{scan.axis}.smoothed")
+        offset = 0
+        for chunk, good_chunk in zip(scan.samples.chunks(), goods.chunks()):
+            good = good_chunk["good"]
+            estimate = np.full(chunk.size, np.nan)
+            taken = int(good.sum())
+            estimate[good] = smoothed.read(offset, offset + taken)["force"]
+            offset += taken
+            decide.add(chunk, good, estimate, params.spring_stiffness * chunk["spring_deformation"])
+            done += chunk.size
+            report.update(done)
+        smoothed.close()
+        store.close()
+    goods.close()
+    report.close()
+    outputs.flush()
+    rejected = dict(scan.rejected)
     if gated:
         rejected["outlier"] = rejected.get("outlier", 0) + gated
-    good = np.zeros(record.size, dtype=bool)
-    good[np.flatnonzero(valid)[detailed.accepted]] = True
-    estimate = np.full(record.size, np.nan)
-    estimate[valid] = detailed.force
-    spring_all = params.spring_stiffness * record.spring_deformation
-    force, spring, written = _outputs(record.stamps_ns, good, estimate, spring_all)
     return AxisEstimate(
-        record.axis,
-        record,
-        force,
-        spring,
-        written,
+        scan.axis,
+        scan.size,
+        decide.written,
         dt,
         observer,
         rejected,
-        stamp_jumps(record, int(reset_after_s * 1e9)),
+        stamp_jumps(scan),
+        outputs,
+        scan.first_stamp(),
     )
 
 
-def _outputs(
-    stamps: NDArray[np.int64],
-    good: NDArray[np.bool_],
-    estimate: NDArray[np.float64],
-    spring: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """What each joint state writes: its own values if good, else the last good ones.
+def _smooth_on_disk(forward: Any, store: StepStore, path: Path) -> RecordFile:
+    """The smoothed force of every recorded step, in forward order, in a file.
 
-    Nothing is written before the first good sample or for a stamp not after the last written
-    one.
+    The backward pass reads the steps last first and yields the states last
+    first; they are written back to their places a chunk at a time.
     """
-    force_out, spring_out = np.full(stamps.size, np.nan), np.full(stamps.size, np.nan)
-    written = np.zeros(stamps.size, dtype=bool)
-    last_force = last_spring = math.nan
-    last_stamp = None
-    for k, (stamp, ok) in enumerate(zip(stamps.tolist(), good.tolist())):
-        if ok:
-            last_force, last_spring = float(estimate[k]), float(spring[k])
-        if math.isnan(last_force) or (last_stamp is not None and stamp <= last_stamp):
-            continue
-        force_out[k], spring_out[k], written[k] = last_force, last_spring, True
-        last_stamp = stamp
-    return force_out, spring_out, written
+    smoothed = RecordFile(path, np.dtype([("force", "<f8")]))
+    end = len(store)
+    block: list[float] = []
+    for state in smooth_backward(forward, store.backward()):
+        block.append(float(state[FORCE]))
+        if len(block) == _spool.CHUNK:
+            smoothed.write_at(end - len(block), np.array(block[::-1]).view([("force", "<f8")]))
+            end -= len(block)
+            block = []
+    if block:
+        smoothed.write_at(end - len(block), np.array(block[::-1]).view([("force", "<f8")]))
+    return smoothed
 
 
-def stamp_jumps(record: AxisRecord, reset_after_ns: int) -> list[str]:
-    """Lines naming every jump of an axis's stamps longer than ``reset_after_ns``.
+def stamp_jumps(scan: AxisScan) -> list[str]:
+    """Lines naming every jump of an axis's stamps longer than the reset interval.
 
     Jumps forward and back are both named.
     """
     lines = []
-    steps = np.diff(record.stamps_ns)
-    for k in np.flatnonzero(np.abs(steps) > reset_after_ns).tolist():
-        seconds = steps[k] * 1e-9
+    for k, step in scan.jump_steps:
+        seconds = step * 1e-9
         if seconds > 0:
             lines.append(
                 f"stamps jump forward by {seconds:.3f} s after joint state {k} "
                 "(the observer restarted)"
             )
         else:
-            later = int((record.stamps_ns[k + 1 :] <= record.stamps_ns[k]).sum())
+            stamp = int(scan.samples.read(k, k + 1)["stamp"][0])
+            later = sum(
+                int((chunk["stamp"] <= stamp).sum()) for chunk in _chunks_from(scan.samples, k + 1)
+            )
             lines.append(
                 f"stamps jump back by {-seconds:.3f} s after joint state {k}: the {later} joint "
                 "states before the previous stamp have no output (two recordings in one bag?)"
@@ -223,21 +380,75 @@ def stamp_jumps(record: AxisRecord, reset_after_ns: int) -> list[str]:
     return lines
 
 
-def combined_slots(estimates: Mapping[str, AxisEstimate]) -> dict[tuple[str, int], int]:
+def _chunks_from(table: RecordFile, start: int) -> Iterator[NDArray[Any]]:
+    size = _spool.CHUNK
+    for first in range(start, len(table), size):
+        yield table.read(first, first + size)
+
+
+def _written_rows(est: AxisEstimate) -> Iterator[tuple[int, int, int, float, float]]:
+    """(stamp, sequence, index, estimate, spring force) of each written joint state of an axis."""
+    assert est.outputs is not None
+    index = 0
+    for chunk in est.outputs.chunks():
+        written = np.flatnonzero(chunk["written"])
+        yield from zip(
+            chunk["stamp"][written].tolist(),
+            chunk["sequence"][written].tolist(),
+            (written + index).tolist(),
+            chunk["force"][written].tolist(),
+            chunk["spring"][written].tolist(),
+        )
+        index += chunk.size
+
+
+def combined_slots(estimates: Mapping[str, AxisEstimate], spool: Path) -> dict[str, RecordFile]:
     """Where to write ``/stage/external_force``: after the last written joint state of each stamp.
 
-    Returns ``{(axis, index): stamp_ns}`` for the joint state after which the
-    combined message of that stamp is written; it carries each axis's
-    estimate at that stamp or the latest one before it.
+    Returns per axis the :data:`SLOT` records (in the axis's order) of the
+    joint states after which the combined message of their stamp is written;
+    it carries each axis's estimate at that stamp or the latest one before it.
+    Each axis's written stamps increase (see :class:`_Outputs`), so the axes
+    merge by stamp like sorted lists, holding one row of each.
     """
-    last: dict[int, tuple[int, str, int]] = {}
-    for axis, est in estimates.items():
-        record = est.record
-        for k in np.flatnonzero(est.written).tolist():
-            stamp, sequence = int(record.stamps_ns[k]), int(record.sequence[k])
-            if stamp not in last or sequence > last[stamp][0]:
-                last[stamp] = (sequence, axis, k)
-    return {(axis, k): stamp for stamp, (_, axis, k) in last.items()}
+    slots = {axis: RecordFile(spool / f"{axis}.slots", SLOT) for axis in estimates}
+    streams = {axis: _written_rows(est) for axis, est in estimates.items()}
+    heads = {axis: next(stream, None) for axis, stream in streams.items()}
+    latest = {axis: math.nan for axis in estimates}
+    while True:
+        current = [head for head in heads.values() if head is not None]
+        if not current:
+            break
+        stamp = min(head[0] for head in current)
+        last_axis, last_row = "", (0, -1, 0, 0.0, 0.0)
+        for axis, head in heads.items():
+            if head is not None and head[0] == stamp:
+                latest[axis] = head[3]
+                if head[1] > last_row[1]:
+                    last_axis, last_row = axis, head
+                heads[axis] = next(streams[axis], None)
+        x, y, _ = force_vector(None, 0.0, other=latest)
+        slots[last_axis].append((last_row[2], stamp, x, y))
+    for table in slots.values():
+        table.flush()
+    return slots
+
+
+class _Cursor:
+    """The rows of a record file one at a time, as tuples, read a chunk at a time."""
+
+    def __init__(self, table: RecordFile) -> None:
+        self._rows: Iterator[tuple[Any, ...]] = (
+            row for chunk in table.chunks() for row in chunk.tolist()
+        )
+        self.head: tuple[Any, ...] | None = next(self._rows, None)
+
+    def next(self) -> tuple[Any, ...]:
+        """The current row; the cursor moves to the next."""
+        row = self.head
+        assert row is not None
+        self.head = next(self._rows, None)
+        return row
 
 
 def replay(
@@ -256,7 +467,9 @@ def replay(
 
     ``topics`` names the bag's topics where they are not the contract's
     (:class:`rfsea_ros.contract.Topics`); the outputs are written under the
-    same namespace.  See the module docstring.
+    same namespace.  See the module docstring.  An error of the system while
+    writing (a full disk) is a :class:`BagError` naming the output, and leaves
+    nothing behind.
     """
     input_bag, output_bag = Path(input_bag).expanduser(), Path(output_bag).expanduser()
     if observer not in rfsea_core.OBSERVER_KINDS:
@@ -269,136 +482,187 @@ def replay(
     params = {axis: rfsea_core.load_params(params_file, axis) for axis in axes}
     for axis in axes:  # the settings, checked with the default interval before the bag is read
         rfsea_core.make_observer(observer, params[axis], 1e-3, **dict(settings or {}))
-    bag = read_stage_bag(input_bag, topics=topics, progress=progress)
-    estimates = {
-        axis: estimate_axis(record, params[axis], observer, settings)
-        for axis, record in bag.records.items()
-    }
-    with destination as temporary:
-        replaced = _write_output(bag, estimates, temporary, storage, progress)
+    try:
+        with destination as temporary:
+            spool = temporary.parent / "spool"
+            spool.mkdir()
+            bag = scan_stage_bag(input_bag, spool, topics=topics, progress=progress)
+            try:
+                estimates = {
+                    axis: estimate_axis(scan, params[axis], observer, settings, spool, progress)
+                    for axis, scan in bag.axes.items()
+                }
+                slots = combined_slots(estimates, spool)
+                replaced = _write_output(bag, estimates, slots, temporary, storage, progress)
+                errors = reference_errors(bag, estimates)
+            finally:
+                bag.close()
+    except OSError as err:
+        raise BagError(
+            f"cannot write {output_bag}: {err.strerror or err}; nothing was written"
+            + (", the old output is as it was" if overwrite and output_bag.exists() else "")
+        ) from err
+    for est in estimates.values():
+        est.outputs = None  # its file went with the temporary directory
     report = ReplayReport(input_bag, output_bag, observer, estimates, replaced)
-    report.errors_against = reference_errors(bag, estimates)
+    report.errors_against = errors
     return report
 
 
 def _write_output(
-    bag: StageBag,
+    bag: ScannedBag,
     estimates: Mapping[str, AxisEstimate],
+    slots: Mapping[str, RecordFile],
     path: Path,
     storage: str,
     progress: Reporter | None,
 ) -> list[str]:
+    """Every input message, each written joint state's outputs after it, in the input's order."""
     topics = bag.topics
     produced = {topics.external_force(None)}
     for axis in estimates:
         produced |= {topics.external_force(axis), topics.spring_force(axis)}
-    connections, input_types = reader_connections(bag.path)
-    replaced = sorted({c.topic for c in connections if c.topic in produced})
-    slots = combined_slots(estimates)
-    at_stamp = {axis: _estimate_at_stamp(est) for axis, est in estimates.items()}
-    joint_topics = {topics.joint_states(axis): axis for axis in estimates}
-    counters = {axis: 0 for axis in estimates}
-    last_combined = -1
-    report = (progress or silent)("writing", bag.message_count)
-    with BagWriter(path, storage) as writer:
-        for connection in connections:
-            if connection.topic not in produced and not writer.has_topic(connection.topic):
-                qos = getattr(connection.ext, "offered_qos_profiles", ())
-                writer.add_topic(
-                    connection.topic, connection.msgtype, typestore=input_types, qos=qos
-                )
-        for topic in sorted(produced):
-            writer.add_topic(topic, WRENCH)
-        types = writer.types
-        written = 0
-        for connection, timestamp, rawdata in iterate_raw(bag.path):
-            written += 1
-            if written % 5000 == 0:
-                report.update(written)
-            if connection.topic in replaced:
-                continue
-            writer.write_raw(connection.topic, timestamp, rawdata)
-            joint_axis = joint_topics.get(connection.topic)
-            if joint_axis is None:
-                continue
-            axis = joint_axis
-            k = counters[axis]
-            counters[axis] += 1
-            est = estimates[axis]
-            if not est.written[k]:
-                continue
-            stamp = int(est.record.stamps_ns[k])
-            writer.write(
-                topics.external_force(axis),
-                timestamp,
-                make_wrench_stamped(types, stamp, force_vector(axis, float(est.external_force[k]))),
-            )
-            writer.write(
-                topics.spring_force(axis),
-                timestamp,
-                make_wrench_stamped(types, stamp, force_vector(axis, float(est.spring_force[k]))),
-            )
-            if (axis, k) in slots and stamp > last_combined:
-                combined = {a: lookup(stamp) for a, lookup in at_stamp.items()}
-                if all(math.isfinite(v) for v in combined.values()):
-                    last_combined = stamp
-                    writer.write(
-                        topics.external_force(None),
-                        timestamp,
-                        make_wrench_stamped(types, stamp, force_vector(None, 0.0, other=combined)),
+    encoder = WrenchStampedEncoder()
+    reader = open_reader(bag.path)
+    try:
+        connections = list(reader.connections)
+        replaced = sorted({c.topic for c in connections if c.topic in produced})
+        joint_topics = {topics.joint_states(axis): axis for axis in estimates}
+        outputs = {axis: _Cursor(est.outputs) for axis, est in estimates.items() if est.outputs}
+        slot_cursors = {axis: _Cursor(table) for axis, table in slots.items()}
+        counters = {axis: 0 for axis in estimates}
+        estimate_topics = {axis: topics.external_force(axis) for axis in estimates}
+        spring_topics = {axis: topics.spring_force(axis) for axis in estimates}
+        combined_topic = topics.external_force(None)
+        last_combined = -1
+        report = (progress or silent)("writing", bag.message_count)
+        with BagWriter(path, storage) as writer:
+            for connection in connections:
+                if connection.topic not in produced and not writer.has_topic(connection.topic):
+                    qos = getattr(connection.ext, "offered_qos_profiles", ())
+                    writer.add_topic(
+                        connection.topic, connection.msgtype, typestore=reader.typestore, qos=qos
                     )
-    report.update(bag.message_count)
-    report.close()
+            for topic in sorted(produced):
+                writer.add_topic(topic, WRENCH)
+            write = writer.write_raw
+            count = 0
+            for connection, timestamp, rawdata in reader.messages():
+                count += 1
+                if count % 4096 == 0:
+                    report.update(count)
+                topic = connection.topic
+                if topic in replaced:
+                    continue
+                write(topic, timestamp, rawdata)
+                joint_axis = joint_topics.get(topic)
+                if joint_axis is None:
+                    continue
+                axis = joint_axis
+                k = counters[axis]
+                counters[axis] = k + 1
+                stamp, force, spring, written, _ = outputs[axis].next()
+                if not written:
+                    continue
+                write(
+                    estimate_topics[axis],
+                    timestamp,
+                    encoder.encode(stamp, *force_vector(axis, force)),
+                )
+                write(
+                    spring_topics[axis],
+                    timestamp,
+                    encoder.encode(stamp, *force_vector(axis, spring)),
+                )
+                slot = slot_cursors[axis].head
+                if slot is not None and slot[0] == k:
+                    slot_cursors[axis].next()
+                    _, _, x, y = slot
+                    if stamp > last_combined and math.isfinite(x) and math.isfinite(y):
+                        last_combined = stamp
+                        write(combined_topic, timestamp, encoder.encode(stamp, x, y))
+            report.update(max(count, bag.message_count))
+            report.close()
+    finally:
+        reader.close()
     return replaced
 
 
-def _estimate_at_stamp(est: AxisEstimate) -> Any:
-    """Stamp -> the axis's written estimate at that stamp or the latest before it (NaN if none)."""
-    stamps = est.record.stamps_ns[est.written]  # increasing: see _outputs
-    values = est.external_force[est.written]
+def _reference_table(table: RecordFile) -> Iterator[tuple[int, float, float]]:
+    """(stamp, x, y) of a reference topic by increasing stamp, the last message of a stamp.
 
-    def lookup(stamp_ns: int) -> float:
-        k = int(np.searchsorted(stamps, stamp_ns, side="right")) - 1
-        return float(values[k]) if k >= 0 else float("nan")
-
-    return lookup
+    Recorded references come in stamp order and are streamed; the rare bag whose
+    reference stamps go back is sorted in memory (its stamps and forces only).
+    """
+    ordered = True
+    previous = None
+    for chunk in table.chunks():
+        stamps = chunk["stamp"]
+        if stamps.size and (
+            (previous is not None and stamps[0] < previous) or bool((np.diff(stamps) < 0).any())
+        ):
+            ordered = False
+            break
+        if stamps.size:
+            previous = int(stamps[-1])
+    if ordered:
+        rows: Iterator[tuple[int, float, float]] = (
+            row for chunk in table.chunks() for row in chunk.tolist()
+        )
+    else:
+        everything = table.read(0, len(table))
+        order = np.argsort(everything["stamp"], kind="stable")
+        rows = iter(everything[order].tolist())
+    head = next(rows, None)
+    while head is not None:
+        following = next(rows, None)
+        if following is None or following[0] != head[0]:
+            yield head
+        head = following
 
 
 def reference_errors(
-    bag: StageBag, estimates: Mapping[str, AxisEstimate]
+    bag: ScannedBag, estimates: Mapping[str, AxisEstimate]
 ) -> dict[str, dict[str, tuple[float, float, int]]]:
     """RMS of (spring force - reference) and (estimate - reference) per axis.
 
     References are the load cell (``/stage/<a>/load_cell``) and, in simulated
     bags, the applied force (``/stage/applied_force``), matched by stamp.  The
     first :data:`~rfsea_core.evaluation.SETTLE_S` of each axis (the observer's
-    start-up) is left out, as in every RMS figure of the package.
+    start-up) is left out, as in every RMS figure of the package.  Each axis's
+    written stamps increase, and so do the references' (:func:`_reference_table`):
+    the two are merged, holding one row of each.
     """
     out: dict[str, dict[str, tuple[float, float, int]]] = {}
     for axis, est in estimates.items():
-        settled_from = int(est.record.stamps_ns[0]) + int(SETTLE_S * 1e9)
+        settled_from = est.first_stamp + int(SETTLE_S * 1e9)
         for topic, label in (
             (bag.topics.load_cell(axis), "load cell"),
             (bag.topics.applied_force, "applied"),
         ):
             table = bag.references.get(topic)
-            if not table:
+            if table is None or not len(table):
                 continue
-            stamps = est.record.stamps_ns.tolist()
-            pairs = [
-                (k, table[s][axis])
-                for k, s in enumerate(stamps)
-                if s in table and axis in table[s] and est.written[k] and s >= settled_from
-            ]
-            if not pairs:
-                continue
-            index = np.array([k for k, _ in pairs])
-            reference = np.array([v for _, v in pairs])
-            estimate = est.external_force[index]
-            keep = np.isfinite(estimate)
-            spring_rms = float(
-                np.sqrt(np.mean((est.spring_force[index][keep] - reference[keep]) ** 2))
-            )
-            estimate_rms = float(np.sqrt(np.mean((estimate[keep] - reference[keep]) ** 2)))
-            out.setdefault(axis, {})[label] = (spring_rms, estimate_rms, int(keep.sum()))
+            component = 1 if axis == "x" else 2
+            spring_sum = estimate_sum = 0.0
+            count = 0
+            references = _reference_table(table)
+            reference = next(references, None)
+            for stamp, _, _, force, spring in _written_rows(est):
+                while reference is not None and reference[0] < stamp:
+                    reference = next(references, None)
+                if reference is None:
+                    break
+                if reference[0] != stamp or stamp < settled_from or not math.isfinite(force):
+                    continue
+                value = reference[component]
+                spring_sum += (spring - value) ** 2
+                estimate_sum += (force - value) ** 2
+                count += 1
+            if count:
+                out.setdefault(axis, {})[label] = (
+                    math.sqrt(spring_sum / count),
+                    math.sqrt(estimate_sum / count),
+                    count,
+                )
     return out

@@ -122,7 +122,7 @@ def test_parameters_are_checked_before_the_bag_is_read(tmp_path, sim_bag, monkey
     def never(*args, **kwargs):
         raise AssertionError("the bag was read before the parameters were checked")
 
-    monkeypatch.setattr(module, "read_stage_bag", never)
+    monkeypatch.setattr(module, "scan_stage_bag", never)
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         "/**:\n  ros__parameters:\n    x:\n      load_mass: -3.0\n    y:\n      load_mass: 27.0\n"
@@ -198,15 +198,15 @@ def test_a_failure_while_writing_leaves_no_partial_and_the_old_output(
     old = fingerprint(out)
     import rfsea_ros.bag.replayer as module
 
-    original = module.BagWriter.write
+    original = module.BagWriter.write_raw
 
     def failing(self, topic, timestamp, msg):
         if topic == "/stage/external_force":
             raise OSError(28, "No space left on device")
         return original(self, topic, timestamp, msg)
 
-    monkeypatch.setattr(module.BagWriter, "write", failing)
-    with pytest.raises(OSError, match="No space left"):
+    monkeypatch.setattr(module.BagWriter, "write_raw", failing)
+    with pytest.raises(BagError, match="No space left on device; nothing was written"):
         replay(guarded_bag, out, overwrite=True)
     assert fingerprint(out) == old
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "sim"]
