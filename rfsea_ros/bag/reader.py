@@ -360,7 +360,8 @@ def scan_stage_bag(
     The same checks as :func:`collect_axis` (names, NaN, missing effort, stamps
     that do not increase), on the CDR bytes (:mod:`rfsea_ros.cdr`, the live
     nodes' decoder): a joint state that cannot be decoded is a rejected sample
-    (``malformed``) like any other, not the end of the replay.  Memory: a chunk
+    (``malformed``, no stamp: it gets no output) like any other, not the end of
+    the replay.  Memory: a chunk
     of records, whatever the bag's length.
     """
     from ..cdr import decode_joint_state, decode_wrench_stamped
@@ -394,6 +395,7 @@ def scan_stage_bag(
         report = (progress or silent)("reading", total)
         last_valid: dict[str, int | None] = {axis: None for axis in scans}
         last_stamp: dict[str, int | None] = {axis: None for axis in scans}
+        last_index = {axis: 0 for axis in scans}
         sequence = count = 0
         nan = math.nan
         for connection, _, rawdata in reader.messages(connections=connections):
@@ -410,10 +412,11 @@ def scan_stage_bag(
                 continue
             scan = scans[axis]
             stamp = 0
+            stamped = valid = False
             angle = deformation = torque = nan
-            valid = False
             try:
                 stamp, names, position, effort = decode_joint_state(rawdata)
+                stamped = True
                 if len(position) >= 2:
                     angle, deformation = position[0], position[1]
                 sample = joint_sample(
@@ -436,9 +439,10 @@ def scan_stage_bag(
             except SampleRejected as err:
                 scan.rejected[err.reason] = scan.rejected.get(err.reason, 0) + 1
             before = last_stamp[axis]
-            if before is not None and abs(stamp - before) > reset_after_ns:
-                scan.jump_steps.append((len(scan.samples) - 1, stamp - before))
-            last_stamp[axis] = stamp
+            if stamped:  # (bytes that are no joint state have no stamp: they jump nowhere)
+                if before is not None and abs(stamp - before) > reset_after_ns:
+                    scan.jump_steps.append((last_index[axis], stamp - before))
+                last_stamp[axis], last_index[axis] = stamp, len(scan.samples)
             scan.samples.append((stamp, angle, deformation, torque, valid, sequence))
             sequence += 1
         report.update(total)

@@ -1,0 +1,268 @@
+#!/usr/bin/env python3
+"""Peak memory and time of ``rfsea replay`` against the rosbags I/O floor, side by side (a script).
+
+For each length (default 60 s and 10 min) it writes a two-axis, 1 kHz stage bag
+(the thesis's motor-driven case with a periodic push, simulated once per length
+and written with the raw CDR encoders: joint states and load cell per axis, the
+applied force), then runs, each in a fresh process, one after the other:
+
+- **floor**: what any rosbags user pays to turn that bag into the replay's output
+  without estimating: ``AnyReader`` reads every message, ``deserialize`` and
+  ``serialize_cdr`` each one, the rosbags ``Writer`` writes it into a new mcap bag,
+  and the same number of WrenchStamped messages as the replay adds (two per joint
+  state, one combined per stamp, force zero) are built with the typestore's classes,
+  serialized and written.  No estimation, no checks.
+- **replay**: ``rfsea replay BAG -o OUT -q`` with the default observer, and with
+  ``--observer smoother`` (memory target for every observer).
+
+Peak memory is the child's maximum resident set size (``os.wait4``); time is its
+wall time.  Targets (issue 9): replay peak RSS <= 300 MB at every length, replay
+time <= 1.3 x the floor's.  Exit status 1 if a target is not met.
+
+``--hour`` also replays a one-hour bag (7.2 M joint states; about 20 minutes here)
+for its peak memory only.
+
+Run:  .venv/bin/python scripts/benchmark_replay.py [--lengths 60 600] [--hour] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+MEMORY_TARGET_MB = 300.0
+TIME_TARGET = 1.3
+
+
+def write_bench_bag(path: Path, seconds: float) -> int:
+    """A two-axis 1 kHz stage bag of ``seconds``; returns its number of joint states."""
+    import numpy as np
+
+    import rfsea_core
+    from rfsea_core.scenarios import scenario
+    from rfsea_ros.bag.simulated import SIM_EPOCH_NS
+    from rfsea_ros.bag.writer import BagOutput, BagWriter
+    from rfsea_ros.cdr import JointStateEncoder, WrenchStampedEncoder
+    from rfsea_ros.contract import Topics, joint_names
+
+    params = rfsea_core.ActuatorParams()
+    drive = scenario("thesis_drive")
+    n = int(round(seconds * 1000))
+    period_s = 4.0
+
+    def push(t: np.ndarray) -> np.ndarray:  # a 40 N push and release every period
+        return 40.0 * np.clip(np.sin(2 * np.pi * t / period_s), 0.0, None)
+
+    results = {
+        axis: rfsea_core.simulate(
+            params,
+            n,
+            1e-3,
+            motor_torque=lambda t: params.torque_constant * drive.motor_current(t % 3.0),
+            external_force=push,
+            substeps=1,
+            seed=i,
+        )
+        for i, axis in enumerate("xy")
+    }
+    topics = Topics()
+    wrench = WrenchStampedEncoder()
+    encoders = {axis: JointStateEncoder(joint_names(axis)) for axis in "xy"}
+    with BagOutput(path, overwrite=False) as temporary, BagWriter(temporary) as writer:
+        for axis in "xy":
+            writer.add_topic(topics.joint_states(axis), "sensor_msgs/msg/JointState")
+            writer.add_topic(topics.load_cell(axis), "geometry_msgs/msg/WrenchStamped")
+        writer.add_topic(topics.applied_force, "geometry_msgs/msg/WrenchStamped")
+        columns = {
+            axis: (
+                r.motor_angle.tolist(),
+                r.spring_deformation.tolist(),
+                r.motor_torque.tolist(),
+                r.load_cell.tolist(),
+                r.external_force.tolist(),
+            )
+            for axis, r in results.items()
+        }
+        ks = params.spring_stiffness
+        stamps = (SIM_EPOCH_NS + results["x"].stamps_ns).tolist()
+        for k, stamp in enumerate(stamps):
+            for axis in "xy":
+                angle, deformation, torque, load_cell, _ = (c[k] for c in columns[axis])
+                writer.write_raw(
+                    topics.joint_states(axis),
+                    stamp,
+                    encoders[axis].encode(stamp, (angle, deformation), (torque, ks * deformation)),
+                )
+                force = (load_cell, 0.0) if axis == "x" else (0.0, load_cell)
+                writer.write_raw(topics.load_cell(axis), stamp, wrench.encode(stamp, *force))
+            writer.write_raw(
+                topics.applied_force,
+                stamp,
+                wrench.encode(stamp, columns["x"][4][k], columns["y"][4][k]),
+            )
+    return 2 * n
+
+
+FLOOR = r"""
+import sys
+from pathlib import Path
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+source, target = Path(sys.argv[1]), Path(sys.argv[2])
+store = get_typestore(Stores.ROS2_JAZZY)
+T = store.types
+WRENCH = "geometry_msgs/msg/WrenchStamped"
+joint_topics = {"/stage/x/joint_states": "x", "/stage/y/joint_states": "y"}
+written = 0
+with AnyReader([source], default_typestore=store) as reader:
+    writer = Writer(target, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    copies = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=reader.typestore)
+              for c in reader.connections}
+    added = {name: writer.add_connection(name, WRENCH, typestore=store) for name in (
+        "/stage/x/external_force", "/stage/x/spring_force", "/stage/y/external_force",
+        "/stage/y/spring_force", "/stage/external_force")}
+
+    def wrench(stamp):
+        return T[WRENCH](
+            header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="stage"),
+            wrench=T["geometry_msgs/msg/Wrench"](
+                force=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                torque=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)))
+
+    for connection, timestamp, rawdata in reader.messages():
+        msg = reader.deserialize(rawdata, connection.msgtype)
+        writer.write(copies[connection.id], timestamp,
+                     reader.typestore.serialize_cdr(msg, connection.msgtype))
+        written += 1
+        axis = joint_topics.get(connection.topic)
+        if axis is None:
+            continue
+        outputs = [f"/stage/{axis}/external_force", f"/stage/{axis}/spring_force"]
+        if axis == "y":
+            outputs.append("/stage/external_force")
+        for name in outputs:
+            raw = store.serialize_cdr(wrench(msg.header.stamp), WRENCH)
+            writer.write(added[name], timestamp, raw)
+            written += 1
+    writer.close()
+print(written)
+"""
+
+
+def run_measured(command: list[str]) -> tuple[float, float, str]:
+    """(wall time s, peak RSS MB, stdout) of a child process; exits on its failure."""
+    start = time.perf_counter()
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _, status, usage = os.wait4(process.pid, 0)
+    elapsed = time.perf_counter() - start
+    out = process.stdout.read() if process.stdout else ""
+    err = process.stderr.read() if process.stderr else ""
+    process.returncode = os.waitstatus_to_exitcode(status)
+    if process.returncode != 0:
+        sys.exit(f"{' '.join(command)} failed ({process.returncode}): {err.strip()}")
+    return elapsed, usage.ru_maxrss / 1024.0, out  # ru_maxrss is in KiB on Linux
+
+
+def message_count(bag: Path) -> int:
+    """Messages in a bag (its metadata, which rosbags' writer fills)."""
+    import yaml
+
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return int(info["message_count"])
+
+
+def main() -> int:
+    """Make the bags, measure, print the table; 1 if a target is not met."""
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--lengths", type=float, nargs="+", default=[60.0, 600.0], metavar="S")
+    parser.add_argument("--hour", action="store_true", help="also replay a one-hour bag")
+    parser.add_argument("--keep", type=Path, help="work in this directory and keep the bags")
+    args = parser.parse_args()
+    work = args.keep or Path(tempfile.mkdtemp(prefix="rfsea-bench-replay-"))
+    work.mkdir(parents=True, exist_ok=True)
+    python = sys.executable
+    rows = []
+    ok = True
+    try:
+        lengths = list(args.lengths) + ([3600.0] if args.hour else [])
+        for seconds in lengths:
+            bag = work / f"bench_{seconds:g}s"
+            if not bag.exists():
+                write_bench_bag(bag, seconds)
+            floor_out, replay_out, smoother_out = (
+                work / f"{name}_{seconds:g}s" for name in ("floor", "replay", "smoother")
+            )
+            for out in (floor_out, replay_out, smoother_out):
+                shutil.rmtree(out, ignore_errors=True)
+            hour_only = seconds >= 3600.0
+            replay = [python, "-m", "rfsea_ros.cli", "replay", str(bag), "-q", "-o"]
+            if hour_only:
+                floor_time = floor_rss = math.nan
+                floor_messages = 0
+            else:
+                floor_time, floor_rss, printed = run_measured(
+                    [python, "-c", FLOOR, str(bag), str(floor_out)]
+                )
+                floor_messages = int(printed.split()[-1])
+            replay_time, replay_rss, _ = run_measured(replay + [str(replay_out)])
+            smoother_time, smoother_rss, _ = run_measured(
+                replay + [str(smoother_out), "--observer", "smoother"]
+            )
+            replay_messages = message_count(replay_out)
+            if not hour_only and floor_messages != replay_messages:
+                sys.exit(f"floor wrote {floor_messages} messages, replay {replay_messages}")
+            ratio = replay_time / floor_time
+            rows.append(
+                (
+                    seconds,
+                    replay_messages,
+                    floor_time,
+                    floor_rss,
+                    replay_time,
+                    replay_rss,
+                    ratio,
+                    smoother_time,
+                    smoother_rss,
+                )
+            )
+            ok &= replay_rss <= MEMORY_TARGET_MB and smoother_rss <= MEMORY_TARGET_MB
+            ok &= hour_only or ratio <= TIME_TARGET
+            for out in (floor_out, replay_out, smoother_out):
+                shutil.rmtree(out, ignore_errors=True)
+    finally:
+        if args.keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+    print(
+        "rfsea replay against the rosbags I/O floor (read, deserialize, serialize, write the same "
+        "messages), two axes at 1 kHz, one process each"
+    )
+    print(
+        f"{'bag':>7}{'messages':>10}{'floor s':>9}{'floor MB':>10}{'replay s':>10}"
+        f"{'replay MB':>11}{'ratio':>7}{'smoother s':>12}{'smoother MB':>13}"
+    )
+    for seconds, count, ft, fm, rt, rm, ratio, st, sm in rows:
+        print(
+            f"{seconds:>6g}s{count:>10}{ft:>9.1f}{fm:>10.0f}{rt:>10.1f}{rm:>11.0f}{ratio:>7.2f}"
+            f"{st:>12.1f}{sm:>13.0f}"
+        )
+    print(
+        f"targets: peak RSS <= {MEMORY_TARGET_MB:.0f} MB for every observer and length, "
+        f"replay time <= {TIME_TARGET} x floor: {'met' if ok else 'NOT MET'}"
+    )
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
