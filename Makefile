@@ -32,6 +32,7 @@ test: $(INSTALLED)
 benchmark: $(INSTALLED)
 	@status=0; \
 	$(PY) scripts/benchmark_observers.py || status=1; \
+	$(PY) scripts/benchmark_replay.py || status=1; \
 	$(PY) scripts/benchmark_zero_force.py || status=1; \
 	$(PY) scripts/benchmark_estimator_latency.py || status=1; \
 	$(PY) scripts/measure_loop_delay.py --busy || status=1; \

@@ -2,7 +2,7 @@
 
 Reads ``/stage/<a>/joint_states`` of each axis present, estimates the external
 force with any observer of :data:`rfsea_core.OBSERVER_KINDS` (the smoother
-included, since the whole record is there), and writes a new bag with every
+included, since the whole record is there, on disk), and writes a new bag with every
 input message plus, per input joint state, ``/stage/<a>/external_force`` and
 ``/stage/<a>/spring_force`` with the same header stamp, and
 ``/stage/external_force`` once per distinct stamp (see :func:`combined_slots`).
@@ -17,6 +17,16 @@ stamps increase.  The report counts each kind and names stamp jumps.
 Everything that can be checked is checked before the bag is read: the output
 path (see :class:`rfsea_ros.bag.writer.BagOutput`), the storage, the parameter
 file and the observer settings.
+
+Memory is bounded by a chunk of samples, not by the bag (an hour at 1 kHz on two
+axes is 7.2 M joint states): the bag is scanned once into column files in the
+output's temporary directory (:func:`~.reader.scan_stage_bag`, :mod:`~.spool`);
+each axis's median interval, estimates and outputs are computed from them a
+chunk at a time (:func:`estimate_axis`; the smoother's forward pass is kept on
+disk and smoothed backwards); the combined topic and the RMS figures merge
+stamp-ordered streams; and a second read of the bag copies every message with
+the estimates inserted, as raw CDR (:mod:`rfsea_ros.cdr`).  The result is what
+one batch ``run`` of the core over the whole arrays gives, exactly.
 """
 
 from __future__ import annotations
@@ -402,7 +412,9 @@ def _written_rows(est: AxisEstimate) -> Iterator[tuple[int, int, int, float, flo
         index += chunk.size
 
 
-def combined_slots(estimates: Mapping[str, AxisEstimate], spool: Path) -> dict[str, RecordFile]:
+def combined_slots(
+    estimates: Mapping[str, AxisEstimate], spool: Path, progress: Reporter | None = None
+) -> dict[str, RecordFile]:
     """Where to write ``/stage/external_force``: after the last written joint state of each stamp.
 
     Returns per axis the :data:`SLOT` records (in the axis's order) of the
@@ -415,20 +427,27 @@ def combined_slots(estimates: Mapping[str, AxisEstimate], spool: Path) -> dict[s
     streams = {axis: _written_rows(est) for axis, est in estimates.items()}
     heads = {axis: next(stream, None) for axis, stream in streams.items()}
     latest = {axis: math.nan for axis in estimates}
+    report = (progress or silent)("combining", sum(est.written for est in estimates.values()))
+    done = next_report = 0
     while True:
         current = [head for head in heads.values() if head is not None]
         if not current:
             break
+        if done >= next_report:
+            report.update(done)
+            next_report = done + 4096
         stamp = min(head[0] for head in current)
         last_axis, last_row = "", (0, -1, 0, 0.0, 0.0)
         for axis, head in heads.items():
             if head is not None and head[0] == stamp:
                 latest[axis] = head[3]
+                done += 1
                 if head[1] > last_row[1]:
                     last_axis, last_row = axis, head
                 heads[axis] = next(streams[axis], None)
         x, y, _ = force_vector(None, 0.0, other=latest)
         slots[last_axis].append((last_row[2], stamp, x, y))
+    report.close()
     for table in slots.values():
         table.flush()
     return slots
@@ -492,7 +511,7 @@ def replay(
                     axis: estimate_axis(scan, params[axis], observer, settings, spool, progress)
                     for axis, scan in bag.axes.items()
                 }
-                slots = combined_slots(estimates, spool)
+                slots = combined_slots(estimates, spool, progress)
                 replaced = _write_output(bag, estimates, slots, temporary, storage, progress)
                 errors = reference_errors(bag, estimates)
             finally:
