@@ -31,6 +31,7 @@ one batch ``run`` of the core over the whole arrays gives, exactly.
 
 from __future__ import annotations
 
+import errno
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,6 +57,9 @@ from .spool import RecordFile, StepStore
 from .writer import BagOutput, BagWriter, storage_plugin
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
+
+#: The errors of a write that found no room: a full disk, a quota, a file-size limit.
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
 
 @dataclass
@@ -517,6 +521,8 @@ def replay(
             finally:
                 bag.close()
     except OSError as err:
+        if err.errno not in DISK_FULL:
+            raise  # the command line says it in one line, with the file it concerns
         raise BagError(
             f"cannot write {output_bag}: {err.strerror or err}; nothing was written"
             + (", the old output is as it was" if overwrite and output_bag.exists() else "")
