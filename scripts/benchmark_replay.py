@@ -15,9 +15,9 @@ applied force), then runs, each in a fresh process, one after the other:
 - **replay**: ``rfsea replay BAG -o OUT -q`` with the default observer, and with
   ``--observer smoother`` (memory target for every observer).
 
-Peak memory is the child's maximum resident set size (``os.wait4``); time is its
-wall time.  Targets (issue 9): replay peak RSS <= 300 MB at every length, replay
-time <= 1.3 x the floor's.  Exit status 1 if a target is not met.
+Peak memory is the child's own peak resident set size (``VmHWM``, read by the child
+at exit); time is its wall time.  Targets (issue 9): replay peak RSS <= 300 MB at
+every length, replay time <= 1.3 x the floor's.  Exit status 1 if a target is not met.
 
 ``--hour`` also replays a one-hour bag (7.2 M joint states; about 20 minutes here)
 for its peak memory only.
@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -41,8 +40,15 @@ MEMORY_TARGET_MB = 300.0
 TIME_TARGET = 1.3
 
 
+SEGMENT_S = 60.0
+
+
 def write_bench_bag(path: Path, seconds: float) -> int:
-    """A two-axis 1 kHz stage bag of ``seconds``; returns its number of joint states."""
+    """A two-axis 1 kHz stage bag of ``seconds``; returns its number of joint states.
+
+    Simulated a minute at a time, each minute starting from the state the last one
+    reached (so that an hour needs no more memory than a minute, and has no seams).
+    """
     import numpy as np
 
     import rfsea_core
@@ -54,60 +60,73 @@ def write_bench_bag(path: Path, seconds: float) -> int:
 
     params = rfsea_core.ActuatorParams()
     drive = scenario("thesis_drive")
-    n = int(round(seconds * 1000))
+    n_total = int(round(seconds * 1000))
+    per_segment = int(round(SEGMENT_S * 1000))
     period_s = 4.0
-
-    def push(t: np.ndarray) -> np.ndarray:  # a 40 N push and release every period
-        return 40.0 * np.clip(np.sin(2 * np.pi * t / period_s), 0.0, None)
-
-    results = {
-        axis: rfsea_core.simulate(
-            params,
-            n,
-            1e-3,
-            motor_torque=lambda t: params.torque_constant * drive.motor_current(t % 3.0),
-            external_force=push,
-            substeps=1,
-            seed=i,
-        )
-        for i, axis in enumerate("xy")
-    }
     topics = Topics()
     wrench = WrenchStampedEncoder()
     encoders = {axis: JointStateEncoder(joint_names(axis)) for axis in "xy"}
+    ks = params.spring_stiffness
+    state: dict[str, object] = {"x": None, "y": None}
     with BagOutput(path, overwrite=False) as temporary, BagWriter(temporary) as writer:
         for axis in "xy":
             writer.add_topic(topics.joint_states(axis), "sensor_msgs/msg/JointState")
             writer.add_topic(topics.load_cell(axis), "geometry_msgs/msg/WrenchStamped")
         writer.add_topic(topics.applied_force, "geometry_msgs/msg/WrenchStamped")
-        columns = {
-            axis: (
-                r.motor_angle.tolist(),
-                r.spring_deformation.tolist(),
-                r.motor_torque.tolist(),
-                r.load_cell.tolist(),
-                r.external_force.tolist(),
-            )
-            for axis, r in results.items()
-        }
-        ks = params.spring_stiffness
-        stamps = (SIM_EPOCH_NS + results["x"].stamps_ns).tolist()
-        for k, stamp in enumerate(stamps):
-            for axis in "xy":
-                angle, deformation, torque, load_cell, _ = (c[k] for c in columns[axis])
-                writer.write_raw(
-                    topics.joint_states(axis),
-                    stamp,
-                    encoders[axis].encode(stamp, (angle, deformation), (torque, ks * deformation)),
+        for first in range(0, n_total, per_segment):
+            n = min(per_segment, n_total - first)
+            offset = first * 1e-3
+
+            def push(t: np.ndarray, offset: float = offset) -> np.ndarray:
+                # a 40 N push and release every period
+                return 40.0 * np.clip(np.sin(2 * np.pi * (t + offset) / period_s), 0.0, None)
+
+            def torque(t: np.ndarray, offset: float = offset) -> np.ndarray:
+                return params.torque_constant * drive.motor_current((t + offset) % 3.0)
+
+            results = {}
+            for i, axis in enumerate("xy"):
+                simulated = rfsea_core.simulate(  # one sample more: the next one's start
+                    params,
+                    n + 1,
+                    1e-3,
+                    motor_torque=torque,
+                    external_force=push,
+                    substeps=1,
+                    seed=1_000_000 * i + first,
+                    initial_state=state[axis],
                 )
-                force = (load_cell, 0.0) if axis == "x" else (0.0, load_cell)
-                writer.write_raw(topics.load_cell(axis), stamp, wrench.encode(stamp, *force))
-            writer.write_raw(
-                topics.applied_force,
-                stamp,
-                wrench.encode(stamp, columns["x"][4][k], columns["y"][4][k]),
-            )
-    return 2 * n
+                state[axis] = simulated.states[-1]
+                results[axis] = simulated._replace(
+                    **{name: getattr(simulated, name)[:n] for name in simulated._fields}
+                )
+            columns = {
+                axis: (
+                    r.motor_angle.tolist(),
+                    r.spring_deformation.tolist(),
+                    r.motor_torque.tolist(),
+                    r.load_cell.tolist(),
+                    r.external_force.tolist(),
+                )
+                for axis, r in results.items()
+            }
+            stamps = (SIM_EPOCH_NS + first * 1_000_000 + results["x"].stamps_ns).tolist()
+            for k, stamp in enumerate(stamps):
+                for axis in "xy":
+                    angle, deformation, tau, load_cell, _ = (c[k] for c in columns[axis])
+                    writer.write_raw(
+                        topics.joint_states(axis),
+                        stamp,
+                        encoders[axis].encode(stamp, (angle, deformation), (tau, ks * deformation)),
+                    )
+                    force = (load_cell, 0.0) if axis == "x" else (0.0, load_cell)
+                    writer.write_raw(topics.load_cell(axis), stamp, wrench.encode(stamp, *force))
+                writer.write_raw(
+                    topics.applied_force,
+                    stamp,
+                    wrench.encode(stamp, columns["x"][4][k], columns["y"][4][k]),
+                )
+    return 2 * n_total
 
 
 FLOOR = r"""
@@ -159,18 +178,33 @@ print(written)
 """
 
 
-def run_measured(command: list[str]) -> tuple[float, float, str]:
-    """(wall time s, peak RSS MB, stdout) of a child process; exits on its failure."""
+#: Prepended to each measured program: at exit it reports the process's own peak resident set
+#: (VmHWM of /proc/self/status).  Not the rusage of the child: on Linux that starts from the
+#: parent's peak at fork, so a child of a big parent would seem big.
+PEAK_AT_EXIT = """
+import atexit, os, sys
+def _report_peak():
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("VmHWM:"):
+                os.write(2, ("\\nPEAK_KB " + line.split()[1] + "\\n").encode())
+atexit.register(_report_peak)
+"""
+
+REPLAY = PEAK_AT_EXIT + "from rfsea_ros.cli.main import main\nsys.exit(main(sys.argv[1:]))\n"
+
+
+def run_measured(program: str, *args: str) -> tuple[float, float, str]:
+    """(wall time s, peak RSS MB, stdout) of a Python program in a child; exits on its failure."""
     start = time.perf_counter()
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _, status, usage = os.wait4(process.pid, 0)
+    result = subprocess.run(
+        [sys.executable, "-c", program, *args], capture_output=True, text=True, check=False
+    )
     elapsed = time.perf_counter() - start
-    out = process.stdout.read() if process.stdout else ""
-    err = process.stderr.read() if process.stderr else ""
-    process.returncode = os.waitstatus_to_exitcode(status)
-    if process.returncode != 0:
-        sys.exit(f"{' '.join(command)} failed ({process.returncode}): {err.strip()}")
-    return elapsed, usage.ru_maxrss / 1024.0, out  # ru_maxrss is in KiB on Linux
+    if result.returncode != 0:
+        sys.exit(f"{' '.join(args)} failed ({result.returncode}): {result.stderr.strip()}")
+    peaks = [line.split()[1] for line in result.stderr.splitlines() if line.startswith("PEAK_KB")]
+    return elapsed, int(peaks[-1]) / 1024.0, result.stdout
 
 
 def message_count(bag: Path) -> int:
@@ -192,7 +226,6 @@ def main() -> int:
     args = parser.parse_args()
     work = args.keep or Path(tempfile.mkdtemp(prefix="rfsea-bench-replay-"))
     work.mkdir(parents=True, exist_ok=True)
-    python = sys.executable
     rows = []
     ok = True
     try:
@@ -207,18 +240,18 @@ def main() -> int:
             for out in (floor_out, replay_out, smoother_out):
                 shutil.rmtree(out, ignore_errors=True)
             hour_only = seconds >= 3600.0
-            replay = [python, "-m", "rfsea_ros.cli", "replay", str(bag), "-q", "-o"]
+            replay = ("replay", str(bag), "-q", "-o")
             if hour_only:
                 floor_time = floor_rss = math.nan
                 floor_messages = 0
             else:
                 floor_time, floor_rss, printed = run_measured(
-                    [python, "-c", FLOOR, str(bag), str(floor_out)]
+                    PEAK_AT_EXIT + FLOOR, str(bag), str(floor_out)
                 )
                 floor_messages = int(printed.split()[-1])
-            replay_time, replay_rss, _ = run_measured(replay + [str(replay_out)])
+            replay_time, replay_rss, _ = run_measured(REPLAY, *replay, str(replay_out))
             smoother_time, smoother_rss, _ = run_measured(
-                replay + [str(smoother_out), "--observer", "smoother"]
+                REPLAY, *replay, str(smoother_out), "--observer", "smoother"
             )
             replay_messages = message_count(replay_out)
             if not hour_only and floor_messages != replay_messages:
