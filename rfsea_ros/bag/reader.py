@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, Iterator, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -207,7 +207,11 @@ def stage_axes(path: str | Path, topics: Topics | None = None) -> list[str]:
 def read_stage_bag(
     path: str | Path, *, topics: Topics | None = None, progress: Reporter | None = None
 ) -> StageBag:
-    """Read the joint states (and reference forces) of every axis present in a bag."""
+    """Read the joint states (and reference forces) of every axis present in a bag, in memory.
+
+    For bags that fit in memory (scripts, tests); ``rfsea replay`` streams
+    instead (:func:`scan_stage_bag`).
+    """
     topics = topics or Topics()
     reader = open_reader(path)
     try:
@@ -263,24 +267,6 @@ def _deserialize(reader: Any, rawdata: bytes, connection: Any, path: Any) -> Any
         return reader.deserialize(rawdata, connection.msgtype)
     except Exception as err:  # the library raises several unrelated types on corrupt data
         raise BagError(f"{path}: cannot decode a message on {connection.topic}: {err}") from err
-
-
-def iterate_raw(path: str | Path) -> Iterator[tuple[Any, int, bytes]]:
-    """Every message of a bag as (connection, log time ns, raw CDR), in time order."""
-    reader = open_reader(path)
-    try:
-        yield from reader.messages()
-    finally:
-        reader.close()
-
-
-def reader_connections(path: str | Path) -> tuple[list[Any], Any]:
-    """The connections of a bag and the reader's typestore (for copying topics)."""
-    reader = open_reader(path)
-    try:
-        return list(reader.connections), reader.typestore
-    finally:
-        reader.close()
 
 
 # -- streaming: a bag scanned once into columns on disk ------------------------------------------
