@@ -1069,6 +1069,10 @@ def smooth_states(forward: KalmanObserver, steps: list[Step]) -> NDArray[np.floa
     return np.array(smoothed)
 
 
+#: Most settled smoother gains kept at once (one per distinct sample interval, ns).
+GAIN_CACHE_SIZE = 4096
+
+
 def smooth_backward(forward: KalmanObserver, steps_last_first: Iterable[Step]) -> Iterator[Matrix]:
     """The RTS backward recursion, streaming: steps last first in, smoothed states last first out.
 
@@ -1090,6 +1094,8 @@ def smooth_backward(forward: KalmanObserver, steps_last_first: Iterable[Step]) -
             if later_prior is None and posterior is None:  # both settled: one gain per interval
                 gain = gains.get(later_interval)
                 if gain is None:
+                    if len(gains) >= GAIN_CACHE_SIZE:  # stamps with ns jitter: a new interval
+                        gains.clear()  # at nearly every sample; the cache stays bounded
                     gain = gains[later_interval] = linalg.solve(
                         model.steady_prior, a @ steady_posterior, assume_a="pos"
                     ).T
