@@ -451,6 +451,7 @@ def combined_slots(
                 heads[axis] = next(streams[axis], None)
         x, y, _ = force_vector(None, 0.0, other=latest)
         slots[last_axis].append((last_row[2], stamp, x, y))
+    report.update(done)
     report.close()
     for table in slots.values():
         table.flush()
