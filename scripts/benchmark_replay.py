@@ -19,8 +19,8 @@ Peak memory is the child's own peak resident set size (``VmHWM``, read by the ch
 at exit); time is its wall time.  Targets (issue 9): replay peak RSS <= 300 MB at
 every length, replay time <= 1.3 x the floor's.  Exit status 1 if a target is not met.
 
-``--hour`` also replays a one-hour bag (7.2 M joint states; about 20 minutes here)
-for its peak memory only.
+``--hour`` also replays a one-hour bag (7.2 M joint states) for its peak memory only:
+about 45 minutes here (writing the 2.3 GB bag, then each replay 12-14 minutes).
 
 Run:  .venv/bin/python scripts/benchmark_replay.py [--lengths 60 600] [--hour] [--keep DIR]
 """
