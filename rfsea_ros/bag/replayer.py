@@ -41,8 +41,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 import rfsea_core
-from rfsea_core.errors import InputError, ParameterError
+from rfsea_core.errors import InputError, ParameterError, SampleRejected
 from rfsea_core.evaluation import SETTLE_S
+from rfsea_core.fixed_lag import FixedLagSmoother
 from rfsea_core.kalman import FORCE, RtsSmoother, smooth_backward
 from rfsea_core.observers import run_streaming
 from rfsea_ros.bag.errors import BagError
@@ -282,15 +283,19 @@ def estimate_axis(
     dt = nominal_interval_of_chunks(valid_stamps)
     obs = rfsea_core.make_observer(observer, params, dt, **dict(settings or {}))
     smoother = isinstance(obs, RtsSmoother)
-    forward: Any = obs.forward if isinstance(obs, RtsSmoother) else obs
+    lagged = isinstance(obs, FixedLagSmoother)
+    two_passes = smoother or lagged
+    forward: Any = obs.forward if smoother else obs
     store = StepStore(spool, f"{scan.axis}.forward", forward.design.n_states) if smoother else None
+    emitted = RecordFile(spool / f"{scan.axis}.smoothed", SMOOTHED) if lagged else None
     goods = RecordFile(spool / f"{scan.axis}.good", np.dtype([("good", "?")]))
     outputs = RecordFile(spool / f"{scan.axis}.outputs", OUTPUT)
     decide = _Outputs(outputs)
-    report = (progress or silent)(f"estimating {scan.axis}", scan.size * (2 if smoother else 1))
+    report = (progress or silent)(f"estimating {scan.axis}", scan.size * (2 if two_passes else 1))
     done = gated = 0
     forward.reset()
-    forward.recorder = store
+    if smoother:
+        forward.recorder = store
     try:
         for chunk in scan.samples.chunks():
             valid = chunk["valid"]
@@ -298,13 +303,17 @@ def estimate_axis(
             columns = np.column_stack(
                 [rows["motor_angle"], rows["spring_deformation"], rows["motor_torque"]]
             )
-            record = run_streaming(
-                forward.update, columns, rows["stamp"], lambda: forward.estimate_std
-            )
-            gated += int((~record.accepted).sum())
+            if emitted is not None:
+                accepted = _run_lagged(obs, columns, rows["stamp"], emitted)
+            else:
+                record = run_streaming(
+                    forward.update, columns, rows["stamp"], lambda: forward.estimate_std
+                )
+                accepted = record.accepted
+            gated += int((~accepted).sum())
             good = np.zeros(chunk.size, dtype=bool)
-            good[np.flatnonzero(valid)[record.accepted]] = True
-            if smoother:
+            good[np.flatnonzero(valid)[accepted]] = True
+            if two_passes:
                 goods.extend(good.view([("good", "?")]))
             else:
                 estimate = np.full(chunk.size, np.nan)
@@ -314,10 +323,19 @@ def estimate_axis(
                 )
             done += chunk.size
             report.update(done)
+        if emitted is not None:  # the end of the stream: the pending samples' estimates
+            _append_smoothed(emitted, obs.flush())
     finally:
-        forward.recorder = None
+        if smoother:
+            forward.recorder = None
+    smoothed = None
     if store is not None:
         smoothed = _smooth_on_disk(forward, store, spool / f"{scan.axis}.smoothed")
+    elif emitted is not None:
+        smoothed = emitted
+    if smoothed is not None:
+        # every accepted sample has one smoothed estimate, in order; a rejected one repeats
+        # the previous estimate (as the core's batch run_detailed)
         offset = 0
         for chunk, good_chunk in zip(scan.samples.chunks(), goods.chunks()):
             good = good_chunk["good"]
@@ -329,6 +347,7 @@ def estimate_axis(
             done += chunk.size
             report.update(done)
         smoothed.close()
+    if store is not None:
         store.close()
     goods.close()
     report.close()
@@ -349,13 +368,44 @@ def estimate_axis(
     )
 
 
+#: A smoothed estimate on disk.
+SMOOTHED = np.dtype([("force", "<f8")])
+
+
+def _run_lagged(
+    smoother: FixedLagSmoother,
+    columns: NDArray[np.float64],
+    stamps: NDArray[np.int64],
+    emitted: RecordFile,
+) -> NDArray[np.bool_]:
+    """Feed the fixed-lag smoother one chunk; write the estimates it completes; the accepted mask.
+
+    The estimates come oldest first, one per accepted sample, so the file
+    holds them in the order of the accepted samples.
+    """
+    accepted = np.ones(columns.shape[0], dtype=bool)
+    for k, ((angle, deformation, torque), stamp) in enumerate(
+        zip(columns.tolist(), stamps.tolist())
+    ):
+        try:
+            _append_smoothed(emitted, smoother.update(angle, deformation, torque, stamp))
+        except SampleRejected:
+            accepted[k] = False
+    return accepted
+
+
+def _append_smoothed(emitted: RecordFile, estimates: list[Any]) -> None:
+    for estimate in estimates:
+        emitted.append((estimate.force,))
+
+
 def _smooth_on_disk(forward: Any, store: StepStore, path: Path) -> RecordFile:
     """The smoothed force of every recorded step, in forward order, in a file.
 
     The backward pass reads the steps last first and yields the states last
     first; they are written back to their places a chunk at a time.
     """
-    smoothed = RecordFile(path, np.dtype([("force", "<f8")]))
+    smoothed = RecordFile(path, SMOOTHED)
     end = len(store)
     block: list[float] = []
     for state in smooth_backward(forward, store.backward()):

@@ -65,6 +65,7 @@ def batch(observer: str, columns: dict[str, np.ndarray], dt: float = 1e-3) -> np
         ("fast_push", "kalman"),
         ("fast_push", "lfo"),
         ("thesis_drive", "smoother"),
+        ("thesis_drive", "fixed_lag"),
     ],
 )
 def test_streaming_replay_of_the_example_bags_equals_the_core_batch_run(
@@ -83,13 +84,16 @@ def test_streaming_replay_of_the_example_bags_equals_the_core_batch_run(
     )
 
 
+@pytest.mark.parametrize("observer", ["smoother", "fixed_lag"])
 def test_streaming_smoother_over_restarts_gaps_and_an_outlier_equals_the_in_memory_one(
-    tiny_chunks, tmp_path
+    tiny_chunks, tmp_path, observer
 ):
     """The covariances on disk (not settled after a restart, a bridged gap, an outlier) too.
 
-    Two axes, so the combined topic is checked as well: each of its messages
-    carries both axes' smoothed estimates at its stamp.
+    The fixed-lag smoother's estimates, completed up to its lag after their
+    samples and across chunks, land on the right samples too.  Two axes, so
+    the combined topic is checked as well: each of its messages carries both
+    axes' smoothed estimates at its stamp.
     """
     params = rfsea_core.ActuatorParams()
     sc = scenario("fast_push")
@@ -117,7 +121,7 @@ def test_streaming_smoother_over_restarts_gaps_and_an_outlier_equals_the_in_memo
     results["x"] = results["x"]._replace(spring_deformation=spiked)
     bag = write_simulation_bag(tmp_path / "gappy", results, {"x": params, "y": params})
     out = tmp_path / "out"
-    report = replay(bag, out, observer="smoother")
+    report = replay(bag, out, observer=observer)
     assert report.axes["x"].rejected == {"outlier": 1}
     assert any("jump forward" in line for line in report.axes["x"].jumps)
     expected = {}
@@ -125,7 +129,7 @@ def test_streaming_smoother_over_restarts_gaps_and_an_outlier_equals_the_in_memo
         columns = joint_arrays(bag, axis)
         stamps, estimates = replayed(out, f"/stage/{axis}/external_force", axis)
         assert stamps == columns["stamps"].tolist()
-        expected[axis] = dict(zip(stamps, batch("smoother", columns)))
+        expected[axis] = dict(zip(stamps, batch(observer, columns)))
         np.testing.assert_array_equal(estimates, list(expected[axis].values()))
     combined = [m for _, m in read_all(out)["/stage/external_force"]]
     assert len(combined) == keep.sum()
