@@ -283,9 +283,9 @@ def estimate_axis(
     dt = nominal_interval_of_chunks(valid_stamps)
     obs = rfsea_core.make_observer(observer, params, dt, **dict(settings or {}))
     smoother = isinstance(obs, RtsSmoother)
-    lagged = isinstance(obs, FixedLagSmoother)
-    two_passes = smoother or lagged
-    forward: Any = obs.forward if smoother else obs
+    lagged = obs if isinstance(obs, FixedLagSmoother) else None
+    two_passes = smoother or lagged is not None
+    forward: Any = obs.forward if isinstance(obs, RtsSmoother) else obs
     store = StepStore(spool, f"{scan.axis}.forward", forward.design.n_states) if smoother else None
     emitted = RecordFile(spool / f"{scan.axis}.smoothed", SMOOTHED) if lagged else None
     goods = RecordFile(spool / f"{scan.axis}.good", np.dtype([("good", "?")]))
@@ -303,8 +303,8 @@ def estimate_axis(
             columns = np.column_stack(
                 [rows["motor_angle"], rows["spring_deformation"], rows["motor_torque"]]
             )
-            if emitted is not None:
-                accepted = _run_lagged(obs, columns, rows["stamp"], emitted)
+            if lagged is not None and emitted is not None:
+                accepted = _run_lagged(lagged, columns, rows["stamp"], emitted)
             else:
                 record = run_streaming(
                     forward.update, columns, rows["stamp"], lambda: forward.estimate_std
@@ -323,8 +323,8 @@ def estimate_axis(
                 )
             done += chunk.size
             report.update(done)
-        if emitted is not None:  # the end of the stream: the pending samples' estimates
-            _append_smoothed(emitted, obs.flush())
+        if lagged is not None and emitted is not None:  # the end: the pending samples'
+            _append_smoothed(emitted, lagged.flush())
     finally:
         if smoother:
             forward.recorder = None
