@@ -13,7 +13,7 @@ combines the two into /stage/external_force and offers the tare.
 controller:=spring or estimate adds a zero_force_controller, enabled from the
 start, in place of the torque profile, and a simulated hand holding the load
 (hand:=auto is slow_oscillation then, none otherwise; profile:=auto is the
-thesis's force without a controller, none with one); sim_plant's diagnostics
+thesis's force without a controller or a hand, none with either); sim_plant's diagnostics
 report the mass and damping the hand feels.
 
 The drivers are lifecycle nodes brought up by launch: configured once their
@@ -98,7 +98,9 @@ def generate_launch_description() -> LaunchDescription:
             LaunchConfiguration("profile"),
             "' != 'auto' else ('none' if ",
             *with_controller,
-            " else 'thesis')",
+            " or '",
+            LaunchConfiguration("hand"),
+            "' not in ('auto', 'none') else 'thesis')",
         ]
     )
     hand = PythonExpression(

@@ -193,16 +193,17 @@ AUTO_HAND = "slow_oscillation"
 def resolved(values: dict[str, Any]) -> dict[str, Any]:
     """``values`` (defaults for missing ones) with ``auto`` made concrete for the controller.
 
-    Without a controller: the thesis's force profile, no hand.  With one: no
-    scripted force (a force the loop does not resist would carry the load to
-    its end stop) and the hand :data:`AUTO_HAND`.
+    Without a controller: no hand, and the thesis's force profile unless a
+    hand is asked for.  With one: the hand :data:`AUTO_HAND` and no scripted
+    force (a force the loop does not resist would carry the load to its end
+    stop).
     """
     values = {**{setting.name: setting.default for setting in SETTINGS}, **values}
     controlled = values["controller"] != "none"
-    if values["profile"] == "auto":
-        values["profile"] = "none" if controlled else "thesis"
     if values["hand"] == "auto":
         values["hand"] = AUTO_HAND if controlled else "none"
+    if values["profile"] == "auto":
+        values["profile"] = "none" if controlled or values["hand"] != "none" else "thesis"
     return values
 
 
@@ -294,7 +295,7 @@ def felt_summary(stage: Stage) -> str:
         )
     lines.append(
         "misfit: RMS of the hand force the mass-damper fit leaves unexplained, % of its RMS "
-        "(large with the motor off: the spring and motor sit between)"
+        "(the loop is no pure mass and damper: the spring, saturation, quantization)"
     )
     return "\n".join(lines)
 
@@ -313,7 +314,7 @@ SETTINGS = (
     Setting(
         "profile",
         "auto",
-        "scripted external force (auto: thesis, none with a controller)",
+        "scripted external force (auto: thesis, none with a controller or a hand)",
         choices=("auto", *PROFILES),
     ),
     Setting("profile_period_s", 0.0, "repeat the profile with this period, s (0: once)"),

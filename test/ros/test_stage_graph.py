@@ -168,11 +168,10 @@ def felt_in_the_stage(graph, controller: str, seconds: float):
 
 def test_the_zero_force_loops_close_through_the_graph(graph):
     # Motor off, the hand drags the load, the spring and the reflected motor (Mr ~ 405 kg,
-    # Br ~ 3900 N s/m in total): at 0.5 Hz through a 2 kN/m grip it feels far more damping
-    # than the load's own 200 N s/m (the mass is not resolved at 0.5 Hz: the spring sits
-    # between).  The thesis's spring loop leaves about the load's own impedance; the estimate
-    # loop takes part of that away too (issue targets: spring <= 40 kg and <= 260 N s/m,
-    # estimate below the spring loop).
+    # Br ~ 3900 N s/m in total): far more than the load's own 27 kg and 200 N s/m.  The
+    # thesis's spring loop leaves about the load's own impedance; the estimate loop takes
+    # part of that away too (issue targets: spring <= 40 kg and <= 260 N s/m, estimate below
+    # the spring loop).
     off, _ = felt_in_the_stage(graph, "none", 3.0)
     remove_all(graph)
     spring, stage = felt_in_the_stage(graph, "spring", 3.0)
@@ -181,7 +180,7 @@ def test_the_zero_force_loops_close_through_the_graph(graph):
     remove_all(graph)
     estimate, _ = felt_in_the_stage(graph, "estimate", 3.0)
     load_mass, load_damping = PARAMS.load_mass, PARAMS.load_damping
-    assert off.damping > 5 * load_damping
+    assert off.mass > 5 * load_mass and off.damping > 10 * load_damping
     assert 0.7 * load_mass < spring.mass <= 40.0 and 0.7 * load_damping < spring.damping <= 260.0
     assert estimate.mass < 0.9 * spring.mass and estimate.damping < 0.75 * spring.damping
     for felt in (spring, estimate):
