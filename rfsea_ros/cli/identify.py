@@ -245,30 +245,55 @@ def parameter_file_text(
     return "\n".join(lines) + "\n"
 
 
-def check_output(path: Path, *, overwrite: bool) -> Path:
+def check_output(path: Path, *, overwrite: bool, inputs: Sequence[Path] = ()) -> Path:
     """``path`` as a parameter file to write: not a directory, new unless ``overwrite``.
 
-    Called before any work, and again just before writing.
+    It may not be, or lie inside, any of ``inputs`` (the bag, the ``--params``
+    file), symlinks resolved; an existing file is replaced only with
+    ``overwrite`` and only if it is a ROS 2 parameter file (never another
+    file).  Called before any work, and again just before writing.
     """
     path = Path(path).expanduser()
     if path.is_dir():
         raise RfseaError(f"output {path} is a directory; give a file name (params.yaml)")
-    if path.exists() and not overwrite:
-        raise RfseaError(f"output {path} exists; pass --overwrite to replace it")
+    resolved = path.resolve()
+    for source in inputs:
+        source = Path(source).expanduser().resolve()
+        if resolved == source or source in resolved.parents:
+            raise RfseaError(
+                f"output {path} is or lies inside the input {source}; write it elsewhere"
+            )
+    if path.exists():
+        if not overwrite:
+            raise RfseaError(f"output {path} exists; pass --overwrite to replace it")
+        if not _is_parameter_file(path):
+            raise RfseaError(
+                f"output {path} exists and is not a ROS 2 parameter file; refusing to replace it"
+            )
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise RfseaError(f"cannot write {path}: directory {directory} does not exist")
     return path
 
 
-def write_parameter_file(path: Path, text: str, *, overwrite: bool, axes: Sequence[str]) -> Path:
+def _is_parameter_file(path: Path) -> bool:
+    """Whether ``path`` reads as a ROS 2 parameter file with at least one section."""
+    try:
+        return bool(read_parameter_file(path))
+    except RfseaError:
+        return False
+
+
+def write_parameter_file(
+    path: Path, text: str, *, overwrite: bool, axes: Sequence[str], inputs: Sequence[Path] = ()
+) -> Path:
     """Write ``text`` to ``path`` whole or not at all, after checking ``load_params`` reads it.
 
     An existing file is replaced only with ``overwrite``; the text goes to a
     temporary file beside it first, is read back with
     :func:`rfsea_core.load_params` for every axis, and only then takes its place.
     """
-    path = check_output(path, overwrite=overwrite)
+    path = check_output(path, overwrite=overwrite, inputs=inputs)
     directory = path.parent if str(path.parent) else Path(".")
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=directory)
     try:

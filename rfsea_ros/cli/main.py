@@ -637,7 +637,8 @@ def _identify(args: argparse.Namespace) -> int:
         raise InputError(f"--fade-in must be 0 or more seconds, got {args.fade_in!r}")
     if args.travel is not None and not (0.0 < args.travel < 100.0):
         raise InputError(f"--travel must be a positive length in m, got {args.travel!r}")
-    output = cli.check_output(args.output, overwrite=args.overwrite)
+    inputs = [args.bag] + ([args.params] if args.params is not None else [])
+    output = cli.check_output(args.output, overwrite=args.overwrite, inputs=inputs)
     bag, axes = cli.read_axes(args.bag, args.axis, _topics(args))
     base = args.params if args.params is not None else "Table 1"
     nominal = {axis: rfsea_core.load_params(args.params, axis) for axis in ("x", "y")}
@@ -678,7 +679,10 @@ def _identify(args: argparse.Namespace) -> int:
     text = cli.parameter_file_text(
         params, notes, header, {axis: found[axis].result.std for axis in found}
     )
-    print(f"wrote {cli.write_parameter_file(output, text, overwrite=args.overwrite, axes='xy')}")
+    written = cli.write_parameter_file(
+        output, text, overwrite=args.overwrite, axes="xy", inputs=inputs
+    )
+    print(f"wrote {written}")
     if not args.no_plot:
         for axis, result in found.items():
             figure = output.with_name(f"{output.stem}_{axis}_frf.png")

@@ -229,3 +229,26 @@ def test_analyze_refuses_a_bag_that_is_too_short_in_one_line(bags, tmp_path, cap
     status = main(["analyze", "-o", str(tmp_path / "a"), "--bag", str(bags["short"])])
     one_line_error(capsys, status, "record too short", "at least 11 s")
     assert not (tmp_path / "a").exists()
+
+
+def test_identify_never_writes_into_its_inputs_nor_over_another_file(bags, tmp_path, capsys):
+    bag = bags["good"]
+    metadata = bag / "metadata.yaml"
+    before = metadata.read_bytes()
+    for output in (metadata, bag / "params.yaml"):
+        status = main(["identify", str(bag), "-o", str(output), "--overwrite", "--no-plot"])
+        one_line_error(capsys, status, "lies inside the input")
+    assert metadata.read_bytes() == before and not (bag / "params.yaml").exists()
+    params = tmp_path / "given.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    x:\n      load_mass: 30.0\n")
+    status = main(["identify", str(bag), "-o", str(params), "--params", str(params), "--overwrite"])
+    one_line_error(capsys, status, "is or lies inside the input")
+    other = tmp_path / "notes.txt"
+    other.write_text("a lab notebook, not a parameter file\n")
+    status = main(["identify", str(bag), "-o", str(other), "--overwrite", "--no-plot"])
+    one_line_error(capsys, status, "not a ROS 2 parameter file")
+    assert other.read_text() == "a lab notebook, not a parameter file\n"
+    # a parameter file (the last run's) is replaced with --overwrite
+    status = main(["identify", str(bag), "-o", str(params), "--overwrite", "--no-plot"])
+    assert status == 0, capsys.readouterr()
+    assert "identified from good" in params.read_text()
