@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 from .errors import BagError
 from .reader import jazzy_typestore, message_types
@@ -57,34 +57,15 @@ class BagOutput:
     def __init__(
         self, output: str | Path, *, overwrite: bool, inputs: tuple[Path, ...] = ()
     ) -> None:
-        output = Path(output).expanduser()
-        if output.name in ("", ".", ".."):
-            raise BagError(f"output {output} names no bag directory; give a new directory name")
-        resolved = output.resolve()
-        for source in inputs:
-            source = Path(source).expanduser().resolve()
-            if resolved == source:
-                raise BagError(f"output {output} is the input bag; choose another output path")
-            if source in resolved.parents:
-                raise BagError(
-                    f"output {output} lies inside the input bag {source}; choose a path outside it"
-                )
-            if resolved in source.parents:
-                raise BagError(
-                    f"output {output} contains the input bag {source}; choose another output path"
-                )
+        output = checked_output_path(output, inputs, "bag directory")
         if output.exists() or output.is_symlink():
             if not overwrite:
                 raise BagError(f"output {output} exists; pass --overwrite to replace it")
             if not is_bag_directory(output):
                 raise BagError(f"output {output} exists and is not a bag; refusing to replace it")
-        parent = output.parent
-        if not parent.is_dir():
-            raise BagError(f"output directory {parent} does not exist")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise BagError(f"output directory {parent} is not writable")
+        check_parent_writable(output)
         self.output = output
-        self._partial = parent / f".{output.name}.rfsea-partial-{os.getpid()}"
+        self._partial = output.parent / f".{output.name}.rfsea-partial-{os.getpid()}"
         self.path = self._partial / output.name
 
     def __enter__(self) -> Path:
@@ -117,6 +98,39 @@ class BagOutput:
             shutil.rmtree(old) if old.is_dir() else old.unlink()
         else:
             self.path.rename(output)
+
+
+def checked_output_path(output: str | Path, inputs: Iterable[Path], kind: str) -> Path:
+    """``output`` expanded, refused (BagError) if it names no ``kind`` or overlaps an input.
+
+    It may not be an input, lie inside one, or contain one (symlinks resolved).
+    """
+    output = Path(output).expanduser()
+    if output.name in ("", ".", ".."):
+        raise BagError(f"output {output} names no {kind}; give a new directory name")
+    resolved = output.resolve()
+    for source in inputs:
+        source = Path(source).expanduser().resolve()
+        if resolved == source:
+            raise BagError(f"output {output} is the input bag; choose another output path")
+        if source in resolved.parents:
+            raise BagError(
+                f"output {output} lies inside the input bag {source}; choose a path outside it"
+            )
+        if resolved in source.parents:
+            raise BagError(
+                f"output {output} contains the input bag {source}; choose another output path"
+            )
+    return output
+
+
+def check_parent_writable(output: Path) -> None:
+    """Refuse (BagError) an output whose directory is missing or not writable."""
+    parent = output.parent
+    if not parent.is_dir():
+        raise BagError(f"output directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise BagError(f"output directory {parent} is not writable")
 
 
 def _remove_stale_partials(output: Path) -> None:

@@ -44,8 +44,9 @@ from rfsea_core.evaluation import SETTLE_S
 from ..bag.errors import BagError
 from ..bag.progress import Reporter, silent
 from ..bag.reader import open_reader
+from ..bag.writer import check_parent_writable, checked_output_path
+from ..cdr import JointStateDecoder, decode_wrench_stamped
 from ..contract import AXES, Topics
-from ..ros.cdr import JointStateDecoder, decode_wrench_stamped
 from .report_stats import (
     CrossCorrelation,
     ErrorStatistics,
@@ -120,23 +121,7 @@ class ReportOutput:
     def __init__(
         self, output: str | Path, *, overwrite: bool, inputs: tuple[Path, ...] = ()
     ) -> None:
-        output = Path(output).expanduser()
-        if output.name in ("", ".", ".."):
-            raise BagError(f"output {output} names no directory; give a directory name")
-        resolved = output.resolve()
-        for source in inputs:
-            source = Path(source).expanduser().resolve()
-            if resolved == source:
-                raise BagError(f"output {output} is the input bag; choose another directory")
-            if source in resolved.parents:
-                raise BagError(
-                    f"output {output} lies inside the input bag {source}; choose a directory "
-                    "outside it"
-                )
-            if resolved in source.parents:
-                raise BagError(
-                    f"output {output} contains the input bag {source}; choose another directory"
-                )
+        output = checked_output_path(output, inputs, "directory")
         if output.exists() or output.is_symlink():
             if not output.is_dir() or output.is_symlink():
                 raise BagError(f"output {output} exists and is not a directory")
@@ -147,13 +132,9 @@ class ReportOutput:
                 raise BagError(
                     f"output {output} holds other files than a report's; refusing to replace it"
                 )
-        parent = output.parent
-        if not parent.is_dir():
-            raise BagError(f"output directory {parent} does not exist")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise BagError(f"output directory {parent} is not writable")
+        check_parent_writable(output)
         self.output = output
-        self._partial = parent / f".{output.name}.rfsea-partial-{os.getpid()}"
+        self._partial = output.parent / f".{output.name}.rfsea-partial-{os.getpid()}"
 
     def __enter__(self) -> Path:
         if self._partial.exists():
