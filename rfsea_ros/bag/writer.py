@@ -70,34 +70,40 @@ class BagOutput:
 
     def __enter__(self) -> Path:
         _remove_stale_partials(self.output)
-        if self._partial.exists():
-            shutil.rmtree(self._partial)
-        try:
-            self._partial.mkdir()
-        except OSError as err:
-            raise BagError(f"cannot write in {self.output.parent}: {err.strerror}") from err
+        start_partial(self._partial, self.output)
         return self.path
 
     def __exit__(self, exc_type: Any, exc: Any, traceback: Any) -> None:
         try:
             if exc_type is None:
                 _name_data_files_as_rosbag2(self.path)
-                self._move_into_place()
+                move_into_place(self.path, self.output)
         finally:
             if self._partial.exists():
                 shutil.rmtree(self._partial, ignore_errors=True)
 
-    def _move_into_place(self) -> None:
-        output = self.output
-        if output.exists() or output.is_symlink():
-            old = output.parent / f".{output.name}.rfsea-old-{os.getpid()}"
-            if old.exists():
-                shutil.rmtree(old)
-            output.rename(old)
-            self.path.rename(output)
-            shutil.rmtree(old) if old.is_dir() else old.unlink()
-        else:
-            self.path.rename(output)
+
+def start_partial(partial: Path, output: Path) -> None:
+    """A fresh, empty temporary directory ``partial`` (beside ``output``); BagError if not."""
+    if partial.exists():
+        shutil.rmtree(partial)
+    try:
+        partial.mkdir()
+    except OSError as err:
+        raise BagError(f"cannot write in {output.parent}: {err.strerror}") from err
+
+
+def move_into_place(staged: Path, output: Path) -> None:
+    """``staged`` takes ``output``'s place; an old output goes only once the new one is there."""
+    if output.exists() or output.is_symlink():
+        old = output.parent / f".{output.name}.rfsea-old-{os.getpid()}"
+        if old.exists():
+            shutil.rmtree(old)
+        output.rename(old)
+        staged.rename(output)
+        shutil.rmtree(old) if old.is_dir() else old.unlink()
+    else:
+        staged.rename(output)
 
 
 def checked_output_path(output: str | Path, inputs: Iterable[Path], kind: str) -> Path:

@@ -44,7 +44,12 @@ from rfsea_core.evaluation import SETTLE_S
 from ..bag.errors import BagError
 from ..bag.progress import Reporter, silent
 from ..bag.reader import open_reader
-from ..bag.writer import check_parent_writable, checked_output_path
+from ..bag.writer import (
+    check_parent_writable,
+    checked_output_path,
+    move_into_place,
+    start_partial,
+)
 from ..cdr import JointStateDecoder, decode_wrench_stamped
 from ..contract import AXES, Topics
 from .report_stats import (
@@ -137,24 +142,13 @@ class ReportOutput:
         self._partial = output.parent / f".{output.name}.rfsea-partial-{os.getpid()}"
 
     def __enter__(self) -> Path:
-        if self._partial.exists():
-            shutil.rmtree(self._partial)
-        try:
-            self._partial.mkdir()
-        except OSError as err:
-            raise BagError(f"cannot write in {self.output.parent}: {err.strerror}") from err
+        start_partial(self._partial, self.output)
         return self._partial
 
     def __exit__(self, exc_type: Any, exc: Any, traceback: Any) -> None:
         try:
             if exc_type is None:
-                if self.output.exists():
-                    old = self.output.parent / f".{self.output.name}.rfsea-old-{os.getpid()}"
-                    self.output.rename(old)
-                    self._partial.rename(self.output)
-                    shutil.rmtree(old, ignore_errors=True)
-                else:
-                    self._partial.rename(self.output)
+                move_into_place(self._partial, self.output)
         finally:
             if self._partial.exists():
                 shutil.rmtree(self._partial, ignore_errors=True)
