@@ -177,6 +177,28 @@ class FixedLagSmoother:
         self._stamps[slot] = stamp_ns
         return out
 
+    def update_many(
+        self, columns: NDArray[np.float64], stamps_ns: NDArray[np.int64] | None = None
+    ) -> tuple[NDArray[np.bool_], list[SmoothedEstimate]]:
+        """:meth:`update` over validated ``(n, 3)`` columns (angle, deformation, torque).
+
+        Returns the accepted mask and the smoothed estimates the samples
+        completed, oldest first (a stream fed chunk by chunk, then
+        :meth:`flush`, gives what one batch run gives).
+        """
+        size = columns.shape[0]
+        accepted = np.ones(size, dtype=bool)
+        completed: list[SmoothedEstimate] = []
+        stamp_list = [None] * size if stamps_ns is None else stamps_ns.tolist()
+        for k, ((angle, deformation, torque), stamp) in enumerate(
+            zip(columns.tolist(), stamp_list)
+        ):
+            try:
+                completed.extend(self.update(angle, deformation, torque, stamp))
+            except SampleRejected:
+                accepted[k] = False
+        return accepted, completed
+
     def flush(self) -> list[SmoothedEstimate]:
         """The pending samples' estimates with what has been seen (end of stream), oldest first."""
         out = []
@@ -238,19 +260,8 @@ class FixedLagSmoother:
         self.reset()
         size = columns.shape[0]
         force = np.full(size, np.nan)
-        accepted = np.ones(size, dtype=bool)
-        stamp_list = [None] * size if stamps is None else stamps.tolist()
-        for k, ((angle, deformation, torque), stamp) in enumerate(
-            zip(columns.tolist(), stamp_list)
-        ):
-            try:
-                smoothed = self.update(angle, deformation, torque, stamp)
-            except SampleRejected:
-                accepted[k] = False
-                continue
-            for estimate in smoothed:
-                force[estimate.sample] = estimate.force
-        for estimate in self.flush():
+        accepted, smoothed = self.update_many(columns, stamps)
+        for estimate in smoothed + self.flush():
             force[estimate.sample] = estimate.force
         last = np.maximum.accumulate(np.where(accepted, np.arange(size), -1))
         force = np.where(last >= 0, force[last.clip(min=0)], np.nan)

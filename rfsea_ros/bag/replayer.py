@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import rfsea_core
-from rfsea_core.errors import InputError, ParameterError, SampleRejected
+from rfsea_core.errors import InputError, ParameterError
 from rfsea_core.evaluation import SETTLE_S
 from rfsea_core.fixed_lag import FixedLagSmoother
 from rfsea_core.kalman import FORCE, RtsSmoother, smooth_backward
@@ -304,7 +304,8 @@ def estimate_axis(
                 [rows["motor_angle"], rows["spring_deformation"], rows["motor_torque"]]
             )
             if lagged is not None and emitted is not None:
-                accepted = _run_lagged(lagged, columns, rows["stamp"], emitted)
+                accepted, completed = lagged.update_many(columns, rows["stamp"])
+                _append_smoothed(emitted, completed)
             else:
                 record = run_streaming(
                     forward.update, columns, rows["stamp"], lambda: forward.estimate_std
@@ -370,28 +371,6 @@ def estimate_axis(
 
 #: A smoothed estimate on disk.
 SMOOTHED = np.dtype([("force", "<f8")])
-
-
-def _run_lagged(
-    smoother: FixedLagSmoother,
-    columns: NDArray[np.float64],
-    stamps: NDArray[np.int64],
-    emitted: RecordFile,
-) -> NDArray[np.bool_]:
-    """Feed the fixed-lag smoother one chunk; write the estimates it completes; the accepted mask.
-
-    The estimates come oldest first, one per accepted sample, so the file
-    holds them in the order of the accepted samples.
-    """
-    accepted = np.ones(columns.shape[0], dtype=bool)
-    for k, ((angle, deformation, torque), stamp) in enumerate(
-        zip(columns.tolist(), stamps.tolist())
-    ):
-        try:
-            _append_smoothed(emitted, smoother.update(angle, deformation, torque, stamp))
-        except SampleRejected:
-            accepted[k] = False
-    return accepted
 
 
 def _append_smoothed(emitted: RecordFile, estimates: list[Any]) -> None:
