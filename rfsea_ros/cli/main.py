@@ -196,20 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a load-free calibration bag (bags/calibration, rfsea simulate calibration): its "
         "measured frequency responses are drawn over the model's (as the thesis's Figs. 6-8)",
     )
-    p.add_argument(
-        "--period",
-        type=float,
-        default=2.0,
-        metavar="S",
-        help="with --bag: the excitation's period, s (default 2, the calibration profile's)",
-    )
-    p.add_argument(
-        "--fade-in",
-        type=float,
-        default=1.0,
-        metavar="S",
-        help="with --bag: the excitation's fade-in, s (default 1); it and one period are left out",
-    )
+    _add_excitation_timing(p, "with --bag: ")
     p.set_defaults(run=_analyze)
 
     p = sub.add_parser(
@@ -302,20 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="hold a parameter at a known value, e.g. load_mass=27 or Ml=27 (repeat)",
     )
     _add_params(p)
-    p.add_argument(
-        "--period",
-        type=float,
-        default=2.0,
-        metavar="S",
-        help="period of the excitation, s (default 2, that of the calibration profile)",
-    )
-    p.add_argument(
-        "--fade-in",
-        type=float,
-        default=1.0,
-        metavar="S",
-        help="fade-in of the excitation, s (default 1); it and one period are left out",
-    )
+    _add_excitation_timing(p)
     p.add_argument(
         "--travel",
         type=float,
@@ -417,6 +391,32 @@ def _add_params(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="ROS 2 parameter file with x:/y: axis blocks (default: Table 1 of the thesis)",
     )
+
+
+def _add_excitation_timing(p: argparse.ArgumentParser, when: str = "") -> None:
+    """--period and --fade-in of a calibration excitation (checked by _check_excitation_timing)."""
+    p.add_argument(
+        "--period",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help=f"{when}period of the excitation, s (default 2, that of the calibration profile)",
+    )
+    p.add_argument(
+        "--fade-in",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help=f"{when}fade-in of the excitation, s (default 1); it and one period are left out",
+    )
+
+
+def _check_excitation_timing(args: argparse.Namespace) -> None:
+    """Refuse (InputError) a --period or --fade-in that is no sensible number of seconds."""
+    if not 0.0 < args.period < 1e6:
+        raise InputError(f"--period must be a positive number of seconds, got {args.period!r}")
+    if not 0.0 <= args.fade_in < 1e6:
+        raise InputError(f"--fade-in must be 0 or more seconds, got {args.fade_in!r}")
 
 
 def _add_observer_settings(p: argparse.ArgumentParser) -> None:
@@ -581,10 +581,7 @@ def _measured_response(args: argparse.Namespace) -> Any:
 
     from . import identify as cli
 
-    if not 0.0 < args.period < 1e6:
-        raise InputError(f"--period must be a positive number of seconds, got {args.period!r}")
-    if not 0.0 <= args.fade_in < 1e6:
-        raise InputError(f"--fade-in must be 0 or more seconds, got {args.fade_in!r}")
+    _check_excitation_timing(args)
     bag, _ = cli.read_axes(args.bag, [args.axis], Topics())
     record = cli.uniform_record(bag, args.axis)
     try:
@@ -631,10 +628,7 @@ def _identify(args: argparse.Namespace) -> int:
     from . import identify as cli
 
     fixed = cli.parse_fixed(args.fix)
-    if not 0.0 < args.period < 1e6:
-        raise InputError(f"--period must be a positive number of seconds, got {args.period!r}")
-    if not 0.0 <= args.fade_in < 1e6:
-        raise InputError(f"--fade-in must be 0 or more seconds, got {args.fade_in!r}")
+    _check_excitation_timing(args)
     if args.travel is not None and not (0.0 < args.travel < 100.0):
         raise InputError(f"--travel must be a positive length in m, got {args.travel!r}")
     inputs = [args.bag] + ([args.params] if args.params is not None else [])
