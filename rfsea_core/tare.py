@@ -1,4 +1,12 @@
-"""Taring an external-force estimate: average it over a window at rest."""
+"""Taring an external-force estimate: average it over a window at rest.
+
+A tare removes the small bias of an unloaded stage (a few newtons of
+friction or model error).  A large bias is more likely a load: someone
+leaning on the stage, a fixture left on it.  Tared away, that load would
+shift every later estimate and every force limit that reads it, so
+:meth:`TareWindow.tare` refuses a bias beyond a limit
+(:class:`TareRefused`) unless forced.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +15,24 @@ from collections import deque
 
 from .errors import RfseaError
 from .validation import positive_integer, positive_number
+
+#: The largest tare bias accepted without forcing it, N.
+DEFAULT_MAX_BIAS_N = 5.0
+
+
+class TareRefused(RfseaError):
+    """The tare bias would exceed its limit: likely a load on the stage (forcing tares anyway).
+
+    ``bias_n`` is the bias the tare would have set, ``limit_n`` the limit, N.
+    """
+
+    def __init__(self, bias_n: float, limit_n: float) -> None:
+        super().__init__(
+            f"the bias would be {bias_n:+.3f} N, beyond the limit of {limit_n:g} N: "
+            "is something pushing on the load?"
+        )
+        self.bias_n = bias_n
+        self.limit_n = limit_n
 
 
 class TareWindow:
@@ -48,3 +74,20 @@ class TareWindow:
                 f"more than {self.max_std:g} N"
             )
         return mean
+
+    def tare(
+        self, max_bias_n: float, *, previous_bias_n: float = 0.0, force: bool = False
+    ) -> float:
+        """The new tare bias, N: ``previous_bias_n`` plus the window's mean (:meth:`bias`).
+
+        ``previous_bias_n`` is the bias already subtracted from the estimates
+        the window holds (0 for raw estimates).  A new bias beyond
+        ``max_bias_n`` in magnitude raises :class:`TareRefused`, unless
+        ``force``; a window not full or not at rest is refused either way
+        (its mean is no bias).
+        """
+        limit = positive_number(max_bias_n, "tare_max_bias_n")
+        new_bias = previous_bias_n + self.bias()
+        if abs(new_bias) > limit and not force:
+            raise TareRefused(new_bias, limit)
+        return new_bias

@@ -23,9 +23,12 @@ Either way it publishes ``/stage/external_force`` (both axes, once every
 axis has reached a stamp, each axis's estimate at that stamp).
 ``/stage/tare`` (std_srvs/Trigger) averages each axis's estimate over the
 last ``tare_window_s`` and subtracts it from then on, provided the stage is
-at rest (standard deviation below ``tare_max_std``); the biases are on
-``/stage/<a>/force_bias`` (latched; drivers that estimate apply them).
-``/stage/clear_tare`` removes them.
+at rest (standard deviation below ``tare_max_std``) and no bias exceeds
+``tare_max_bias_n`` (5 N: a larger one is more likely someone leaning on the
+load than a bias; the answer says so and nothing changes);
+``/stage/force_tare`` (std_srvs/Trigger) tares beyond that limit too, with a
+warning in the log.  The biases are on ``/stage/<a>/force_bias`` (latched;
+drivers that estimate apply them).  ``/stage/clear_tare`` removes them.
 
 The observer and its settings are parameters and can be changed at run time
 (``ros2 param set``): a change is validated by building the new observers
@@ -49,7 +52,7 @@ from typing import Any, Mapping
 from rclpy.node import Node
 
 from rfsea_core.errors import RfseaError, SampleRejected
-from rfsea_core.tare import TareWindow
+from rfsea_core.tare import TareRefused, TareWindow
 
 from ..contract import external_force_topic, force_bias_topic, joint_states_topic
 from ..ros.cdr import JointStateDecoder, decode_wrench_stamped
@@ -58,6 +61,7 @@ from ..ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, diagnostic_
 from ..ros.estimation import (
     OFFLINE_ONLY,
     STREAMING_OBSERVERS,
+    TARE_SETTINGS,
     AxisEstimation,
     Combiner,
     EstimatorSettings,
@@ -103,8 +107,12 @@ SETTINGS = (
         note=OFFLINE_ONLY,
     ),
     *estimator_setting_table(read_only=False),
+    *TARE_SETTINGS,
     Setting("diagnostics_period_s", 1.0, "diagnostics period, s"),
 )
+
+#: The services that tare: within ``tare_max_bias_n``, and regardless of it.
+TARE_SERVICE, FORCE_TARE_SERVICE = "/stage/tare", "/stage/force_tare"
 
 
 class ForceEstimator(ValidatedParameters, Node):
@@ -174,7 +182,8 @@ class ForceEstimator(ValidatedParameters, Node):
                     )
         from std_srvs.srv import Trigger
 
-        self.create_service(Trigger, "/stage/tare", self._on_tare)
+        self.create_service(Trigger, TARE_SERVICE, lambda q, r: self._tare(r, force=False))
+        self.create_service(Trigger, FORCE_TARE_SERVICE, lambda q, r: self._tare(r, force=True))
         self.create_service(Trigger, "/stage/clear_tare", self._on_clear_tare)
         self._diagnostics = DiagnosticsPublisher(self)
         self._received_estimates = {a: 0 for a in self.axes}
@@ -267,21 +276,47 @@ class ForceEstimator(ValidatedParameters, Node):
         self.combiner.add(axis, stamp_ns, force)
 
     # -- tare --------------------------------------------------------------------
-    def _on_tare(self, request: Any, response: Any) -> Any:
-        try:
-            if self.estimations:
-                biases = {axis: e.tare_bias() for axis, e in self.estimations.items()}
-            else:  # the drivers' estimates have their current bias subtracted already
-                with self._tare_lock:
-                    windows = {axis: self._driver_tares[axis].bias() for axis in self.axes}
-                biases = {axis: self.biases[axis] + windows[axis] for axis in self.axes}
-        except RfseaError as err:
-            response.success, response.message = False, f"tare refused: {err}"
-            return response
+    def _new_bias(self, axis: str, force: bool) -> float:
+        """The axis's new bias; RfseaError when refused (TareRefused: beyond the limit)."""
+        if self.estimations:
+            return self.estimations[axis].tare_bias(force=force)
+        # the drivers' estimates have their current bias subtracted already
+        limit = self.settings[axis].tare_max_bias_n
+        with self._tare_lock:
+            return self._driver_tares[axis].tare(
+                limit, previous_bias_n=self.biases[axis], force=force
+            )
+
+    def _tare(self, response: Any, *, force: bool) -> Any:
+        """``/stage/tare`` (``force`` false) and ``/stage/force_tare``: every axis or none."""
+        biases: dict[str, float] = {}
+        for axis in self.axes:
+            try:
+                biases[axis] = self._new_bias(axis, force)
+            except TareRefused as err:
+                response.success = False
+                response.message = (
+                    f"tare refused: axis {axis}: {err} Nothing changed; unload the stage, or "
+                    f"call {FORCE_TARE_SERVICE} to tare anyway (the limit is tare_max_bias_n)"
+                )
+                self.get_logger().warning(response.message)
+                return response
+            except RfseaError as err:
+                response.success, response.message = False, f"tare refused: axis {axis}: {err}"
+                return response
         self._set_biases(biases)
         response.success = True
         response.message = "tared: " + ", ".join(f"{a} {b:+.3f} N" for a, b in biases.items())
-        self.get_logger().info(response.message)
+        beyond = [a for a, b in biases.items() if abs(b) > self.settings[a].tare_max_bias_n]
+        if force and beyond:
+            limit = self.settings[beyond[0]].tare_max_bias_n
+            response.message = (
+                f"{response.message} (forced: beyond tare_max_bias_n = {limit:g} N on axis "
+                f"{', '.join(beyond)}; once that load goes, every estimate is off by it)"
+            )
+            self.get_logger().warning(response.message)
+        else:
+            self.get_logger().info(response.message)
         return response
 
     def _on_clear_tare(self, request: Any, response: Any) -> Any:

@@ -36,7 +36,7 @@ from rfsea_core.factory import make_observer
 from rfsea_core.fixed_lag import FixedLagSmoother, SmoothedEstimate, lag_samples
 from rfsea_core.observers import RecentSamples
 from rfsea_core.params import ActuatorParams
-from rfsea_core.tare import TareWindow
+from rfsea_core.tare import DEFAULT_MAX_BIAS_N, TareWindow
 
 from ..contract import external_force_topic, smoothed_force_topic, spring_force_topic
 from ..messages import JointSample
@@ -80,6 +80,16 @@ ESTIMATOR_SETTINGS = (
     Setting("std_error_n", 10.0, "diagnostics ERROR when the estimate's std exceeds this, N"),
 )
 
+#: The tare's limit, declared by the node that offers ``/stage/tare`` (the force estimator).
+TARE_SETTINGS = (
+    Setting(
+        "tare_max_bias_n",
+        DEFAULT_MAX_BIAS_N,
+        "tare: /stage/tare refuses a bias beyond this (a load on the stage?), "
+        "/stage/force_tare tares anyway, N",
+    ),
+)
+
 
 def force_std_topic(axis: str) -> str:
     """``/stage/<axis>/external_force_std``: the standard deviation of the axis's estimate, N."""
@@ -104,6 +114,7 @@ class EstimatorSettings:
     std_warn_n: float
     std_error_n: float
     smoother_lag_s: float = 0.0
+    tare_max_bias_n: float = DEFAULT_MAX_BIAS_N
 
     def build_observer(self) -> Any:
         """A fresh observer: cheap (its interval grid fills lazily, as intervals occur)."""
@@ -193,6 +204,7 @@ def estimator_settings(values: Mapping[str, Any], params: ActuatorParams) -> Est
         warn,
         error,
         lag,
+        number(values.get("tare_max_bias_n", DEFAULT_MAX_BIAS_N), "tare_max_bias_n", positive=True),
     )
     TareWindow(settings.tare_samples, settings.tare_max_std)  # validates the tare settings
     settings.build_smoother(settings.build_observer())
@@ -377,10 +389,14 @@ class AxisEstimation:
                 self.tare = TareWindow(settings.tare_samples, settings.tare_max_std)
             self.settings = settings
 
-    def tare_bias(self) -> float:
-        """The mean raw estimate over the tare window (RfseaError when not full or not at rest)."""
+    def tare_bias(self, *, force: bool = False) -> float:
+        """The mean raw estimate over the tare window, the new bias.
+
+        RfseaError when the window is not full or not at rest; TareRefused when the bias
+        exceeds ``tare_max_bias_n`` and not ``force``.
+        """
         with self._lock:
-            return self.tare.bias()
+            return self.tare.tare(self.settings.tare_max_bias_n, force=force)
 
     # -- diagnostics ------------------------------------------------------------------
     def _health_counts(self) -> tuple[int, int, int]:

@@ -233,7 +233,8 @@ def test_run_time_parameter_changes_are_validated(graph):
 
 
 def test_tare_subtracts_the_bias_at_rest_and_refuses_in_motion(graph):
-    estimator, probe, publisher = start_estimator(graph, tare_window_s=0.1)
+    # the 5 N bias is at the default tare_max_bias_n: allow it (the limit is tested below)
+    estimator, probe, publisher = start_estimator(graph, tare_window_s=0.1, tare_max_bias_n=10.0)
     client = probe.create_client(Trigger, "/stage/tare")
     # at rest under a constant 5 N push balanced by the motor: x_s = 5 N / Ks, torque = -5/Nm
     deformation = 5.0 / PARAMS.spring_stiffness
@@ -563,3 +564,82 @@ def test_a_node_started_into_a_running_graph_handles_its_first_message(graph):
     finally:
         stop.set()
         flooder.join(timeout=5)
+
+
+def rest_at(axis: str, force_n: float, first: int, count: int) -> list[JointState]:
+    """Samples at rest under a constant push ``force_n`` balanced by the motor."""
+    deformation = force_n / PARAMS.spring_stiffness
+    torque = -force_n / PARAMS.transmission_ratio
+    return [
+        joint_state(axis, EPOCH + (first + k) * 1_000_000, 0.0, deformation, torque)
+        for k in range(count)
+    ]
+
+
+def test_a_tare_beyond_tare_max_bias_n_is_refused_and_force_tare_tares_it(graph):
+    # someone leans on the load with 12 N: beyond the default 5 N limit
+    estimator, probe, publisher = start_estimator(graph, tare_window_s=0.1)
+    assert estimator.settings["x"].tare_max_bias_n == 5.0
+    tare = probe.create_client(Trigger, "/stage/tare")
+    force_tare = probe.create_client(Trigger, "/stage/force_tare")
+    publish_all(publisher, rest_at("x", 12.0, 0, 300))
+    wait_for(lambda: probe.count("/stage/x/external_force") == 300, 20, "estimates at rest")
+    assert abs(probe.get("/stage/x/external_force")[-1].wrench.force.x - 12.0) < 0.05
+    biases_before = probe.count("/stage/x/force_bias")
+    refused = call_service(probe, tare, Trigger.Request())
+    assert not refused.success
+    for part in ("axis x", "bias would be +12.0", "limit of 5 N", "/stage/force_tare"):
+        assert part in refused.message, refused.message
+    assert estimator.biases["x"] == 0.0 and estimator.estimations["x"].bias == 0.0
+    # the estimates go on unchanged (a later one proves the graph delivers), no new bias
+    publish_all(publisher, rest_at("x", 12.0, 300, 20))
+    wait_for(lambda: probe.count("/stage/x/external_force") == 320, 10, "estimates after refusal")
+    assert abs(probe.get("/stage/x/external_force")[-1].wrench.force.x - 12.0) < 0.05
+    assert probe.count("/stage/x/force_bias") == biases_before
+    forced = call_service(probe, force_tare, Trigger.Request())
+    assert forced.success and "forced" in forced.message, forced.message
+    assert abs(estimator.biases["x"] - 12.0) < 0.05
+    wait_for(
+        lambda: any(
+            abs(m.wrench.force.x - estimator.biases["x"]) < 1e-12
+            for m in probe.get("/stage/x/force_bias")
+        ),
+        5,
+        "the forced bias published",
+    )
+    publish_all(publisher, rest_at("x", 12.0, 320, 20))
+    wait_for(lambda: probe.count("/stage/x/external_force") == 340, 10, "estimates after force")
+    assert abs(probe.get("/stage/x/external_force")[-1].wrench.force.x) < 0.05
+
+
+def test_combining_drivers_the_limit_holds_for_the_total_bias(graph):
+    # the drivers' estimates arrive with the current bias subtracted: a second tare adds to it
+    estimator = graph.add(
+        ForceEstimator(
+            subscribe=False,
+            parameter_overrides=[
+                Parameter("axes", value=["x", "y"]),
+                Parameter("source", value="drivers"),
+                Parameter("sample_interval_s", value=DT),
+                Parameter("tare_window_s", value=0.05),
+            ],
+        )
+    )
+    probe = graph.add(Probe())
+    tare = probe.create_client(Trigger, "/stage/tare")
+
+    def estimates(x: float, y: float, first: int) -> None:
+        for k in range(first, first + 60):
+            estimator.on_axis_estimate("x", EPOCH + k * 1_000_000, x)
+            estimator.on_axis_estimate("y", EPOCH + k * 1_000_000, y)
+
+    estimates(3.0, -1.0, 0)
+    assert call_service(probe, tare, Trigger.Request()).success
+    assert estimator.biases == pytest.approx({"x": 3.0, "y": -1.0})
+    estimates(3.0, 0.0, 60)  # x reads 3 N more: 6 N in all, refused; y is not tared either
+    refused = call_service(probe, tare, Trigger.Request())
+    assert not refused.success and "axis x" in refused.message and "+6.000 N" in refused.message
+    assert estimator.biases == pytest.approx({"x": 3.0, "y": -1.0})
+    estimates(-1.0, 0.5, 120)
+    assert call_service(probe, tare, Trigger.Request()).success
+    assert estimator.biases == pytest.approx({"x": 2.0, "y": -0.5})
