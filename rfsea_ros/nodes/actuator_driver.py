@@ -55,6 +55,7 @@ from ..ros.estimation import (
     estimator_settings,
 )
 from ..ros.executable import print_help, spin_node, wants_help
+from ..ros.lifecycle import guard_lifecycle_services
 from ..ros.parameters import (
     Setting,
     axis_help_rows,
@@ -127,6 +128,7 @@ class ActuatorDriver(LifecycleNode):
         **kwargs: Any,
     ) -> None:
         super().__init__(node_name or "actuator_driver", **kwargs)
+        guard_lifecycle_services(self)  # an invalid transition is refused, never raised
         declare_settings(self, SETTINGS, defaults={"axis": axis or "x"})
         self.axis = axis_name(self.get_parameter("axis").value)
         declare_axis_parameters(self, self.axis, encoder=True, limits=True)
