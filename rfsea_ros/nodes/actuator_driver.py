@@ -17,6 +17,23 @@ the torque applied over it are known, and publishes
 ``/stage/<a>/external_force``, ``/stage/<a>/spring_force`` and
 ``/stage/<a>/external_force_std`` as ``force_estimator`` does (run
 ``force_estimator -p source:=drivers`` for the combined topic and the tare).
+
+With ``controller`` set to ``spring`` or ``estimate`` it runs the zero-force
+controller in the same loop (no DDS hop between the encoders and the
+torque), enabled and disabled by ``/stage/zero_force/enable``
+(``start_enabled:=true`` from the start); while it is enabled the axis takes
+no torque command from anyone else.
+
+The safety layer (:mod:`rfsea_core.safety`) sees every sample first and can
+veto any controller: a latched protective stop (torque off) on a force, a
+speed, the travel limit, a torque saturated too long, sensors that are not
+plausible (stamps, stalls, bursts, the two encoders disagreeing, the
+estimator refusing the readings) or a drive fault.  ``/stage/<a>/safety``
+says the state and the cause; ``/stage/<a>/reset_stop`` clears a stop once
+the axis is safe.  One command source per axis: the first publisher whose
+commands arrive holds the axis until it falls silent for the watchdog
+timeout; others are refused and named in the diagnostics.  On activation and
+after a reset the torque ramps in from zero over ``activation_ramp_s``.
 """
 
 from __future__ import annotations
@@ -31,9 +48,11 @@ from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
 
 from rfsea_core.command_guard import CommandGuard, GuardedCommand
+from rfsea_core.control import CONTROLLER_MODES, ZeroForceController
 from rfsea_core.encoders import EncoderGeometry
-from rfsea_core.errors import RfseaError
+from rfsea_core.errors import ParameterError, RfseaError
 from rfsea_core.params import ActuatorParams
+from rfsea_core.safety import SAFETY_DOCS, SafetyLimits, SafetyMonitor
 
 from ..contract import (
     FRAME_ID,
@@ -70,6 +89,7 @@ from ..ros.parameters import (
     number,
     reject_unknown_overrides,
 )
+from ..ros.safety_status import ACTIVE, INACTIVE, STOPPED, safety_qos, safety_status, safety_topic
 from ..ros.transport import JointStatePublisher, command_qos, latched_qos, sensor_qos
 from . import parameter_names
 from .backends import ActuatorBackend, EncoderReading, backend_class, make_backend
@@ -96,7 +116,25 @@ SETTINGS = (
         note=OFFLINE_ONLY,
     ),
     *estimator_setting_table(read_only=True),
+    Setting(
+        "controller",
+        "none",
+        "run this zero-force controller in the sampling loop (none: take torque commands)",
+        choices=("none", *CONTROLLER_MODES),
+    ),
+    Setting("start_enabled", False, "the in-driver controller is enabled from the start"),
+    Setting("activation_ramp_s", 0.2, "on activation and after a reset, torque ramps in over, s"),
+    *(
+        Setting(f"safety.{name}", default, SAFETY_DOCS[name])
+        for name, default in SafetyLimits().as_dict().items()
+    ),
 )
+
+#: How often the driver checks for stalled samples and writes its command without a sample, s.
+TICK_S = 0.01
+
+#: A command whose publication sequence number is this far past the owner's is another source.
+LEASE_SEQUENCE_WINDOW = 200
 
 _NO_COMMAND = GuardedCommand(0.0, 0.0, False, False, False)
 
@@ -109,6 +147,9 @@ class _Configuration(NamedTuple):
     guard: CommandGuard
     diagnostics_period_s: float
     estimation: EstimatorSettings | None
+    safety: SafetyLimits
+    controller: ZeroForceController | None
+    activation_ramp_s: float
 
 
 class ActuatorDriver(LifecycleNode):
@@ -157,12 +198,32 @@ class ActuatorDriver(LifecycleNode):
         """The driver's configuration from parameter values; ParameterError naming a bad one."""
         params = axis_params(values, self.axis)
         observer = values["observer"]
+        limits = {name: values[f"safety.{name}"] for name in SafetyLimits().as_dict()}
+        try:
+            safety = SafetyLimits(**limits)
+        except TypeError as err:  # cannot happen: the names come from the dataclass
+            raise ParameterError(f"safety parameters: {err}") from None
+        travel = drive_limits(values, self.axis).travel_limit
+        if safety.soft_limit_margin_m >= travel:
+            raise ParameterError(
+                f"parameter 'safety.soft_limit_margin_m' ({safety.soft_limit_margin_m:g} m) must "
+                f"be smaller than {self.axis}.limits.travel_limit ({travel:g} m)"
+            )
+        controller = None
+        if values["controller"] != "none":
+            from .zero_force_controller import checked_controller
+
+            dt = number(values["sample_interval_s"], "sample_interval_s", positive=True)
+            controller = checked_controller(values["controller"], values, self.axis, dt, {})
         return _Configuration(
             params,
             encoder_geometry(values, self.axis),
             CommandGuard(drive_limits(values, self.axis), params.torque_constant),
             number(values["diagnostics_period_s"], "diagnostics_period_s", positive=True),
             None if observer == "none" else estimator_settings(values, params),
+            safety,
+            controller,
+            number(values["activation_ramp_s"], "activation_ramp_s", minimum=0.0),
         )
 
     def on_configure(self, state: State) -> TransitionCallbackReturn:
@@ -179,6 +240,15 @@ class ActuatorDriver(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.params, self.geometry, self.guard = config.params, config.geometry, config.guard
         period, estimator_settings_ = config.diagnostics_period_s, config.estimation
+        self.monitor = SafetyMonitor(
+            config.params,
+            config.safety,
+            self.guard.limits.travel_limit,
+            self.guard.max_torque,
+        )
+        self.controller = config.controller
+        self._ramp_s = config.activation_ramp_s
+        self._controller_enabled = bool(values["start_enabled"]) and self.controller is not None
         if not self.geometry.matches(self.params):
             self.get_logger().warning(
                 f"encoder geometry gives {self.geometry.motor_angle_per_count:.6g} rad and "
@@ -186,8 +256,10 @@ class ActuatorDriver(LifecycleNode):
                 f"but the observers assume {self.params.motor_angle_quantum:.6g} rad and "
                 f"{self.params.spring_deformation_quantum:.6g} m"
             )
+        from diagnostic_msgs.msg import DiagnosticStatus
         from geometry_msgs.msg import WrenchStamped
         from std_msgs.msg import Float64
+        from std_srvs.srv import SetBool, Trigger
 
         loop = DataLoop(self)
         self._joint_pub = JointStatePublisher(
@@ -216,24 +288,51 @@ class ActuatorDriver(LifecycleNode):
         self._zero_position: float | None = None
         self._load_position = 0.0
         self._last_command = _NO_COMMAND
+        self._applied_torque = 0.0
+        self._reported_torque = 0.0
+        self._ramp_start_s: float | None = None
+        self._lease_sequence: int | None = None
+        self._lease_s = 0.0
+        self._safety_state = ""
         self._reset_counters()
+        self._safety_pub = self.create_publisher(
+            DiagnosticStatus, safety_topic(self.axis), safety_qos()
+        )
+        self._driver_services = [
+            self.create_service(Trigger, f"/stage/{self.axis}/reset_stop", self._on_reset_stop)
+        ]
+        if self.controller is not None:
+            self._driver_services.append(
+                self.create_service(SetBool, "/stage/zero_force/enable", self._on_enable)
+            )
         backend.open(loop, self.axis, self._on_reading)
         self._backend = backend
-        loop.every(min(self.guard.limits.watchdog_timeout_s / 2, 0.05), self._enforce)
+        loop.every(TICK_S, self._on_tick)
         self._loop = loop
         loop.start()
         self._diag_timer = self.create_timer(period, self._publish_diagnostics, clock=self._steady)
         estimating = f", observer {estimator_settings_.observer}" if estimator_settings_ else ""
+        if self.controller is not None:
+            state = "enabled" if self._controller_enabled else "disabled"
+            estimating += f", {self.controller.mode} zero-force controller {state}"
         source = values["backend"] if backend.description == "custom" else backend.description
         self.get_logger().info(f"axis {self.axis} configured (backend {source}{estimating})")
+        self._publish_safety()
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         """Start applying torque commands (zero torque until the first one arrives)."""
         with self._lock:
-            self.guard.reset(now_s=self._steady_s())  # no command within the timeout: zero torque
+            now = self._steady_s()
+            self.guard.reset(now_s=now)  # no command within the timeout: zero torque
+            self.monitor.arm(now)
             self._commands_since_activation = 0
+            self._ramp_start_s = now
+            self._lease_sequence = None
+            if self.controller is not None:
+                self.controller.engage()
             self._active = True
+        self._publish_safety()
         self.get_logger().info(f"axis {self.axis} active: torque commands are applied")
         return super().on_activate(state)
 
@@ -242,7 +341,11 @@ class ActuatorDriver(LifecycleNode):
         with self._lock:
             self._active = False
             self.guard.reset()
+            self.monitor.disarm()
             self._write(_NO_COMMAND)
+            if self.controller is not None:
+                self.controller.engage()
+        self._publish_safety()
         self.get_logger().info(f"axis {self.axis} inactive: zero torque")
         return super().on_deactivate(state)
 
@@ -279,6 +382,9 @@ class ActuatorDriver(LifecycleNode):
             self._backend.close()
             self._backend = None
         self.destroy_timer(self._diag_timer)
+        for service in self._driver_services:
+            self.destroy_service(service)
+        self.destroy_publisher(self._safety_pub)
         if self._bias_sub is not None:
             self.destroy_subscription(self._bias_sub)
         self.destroy_publisher(self._diagnostics.publisher)
@@ -305,9 +411,35 @@ class ActuatorDriver(LifecycleNode):
             except RfseaError:
                 self._malformed_commands += 1
                 return
+            if self._controller_enabled:
+                self._refused_commands += 1  # the in-driver controller owns the axis
+                return
+            if not self._lease_allows(info.get("publication_sequence_number"), now):
+                self._refused_commands += 1
+                return
             self._commands += 1
             self._commands_since_activation += 1
             self._saturations += self.guard.command(torque, now - age)
+
+    def _lease_allows(self, sequence: int | None, now_s: float) -> bool:
+        """Whether a command continues the stream of the source that holds the axis.
+
+        Messages carry no publisher identity here, but each publisher numbers
+        its messages: the holder's numbers increase by one (more across lost
+        messages); another source's stream does not continue them.  A holder
+        silent for the watchdog timeout lets the axis go.
+        """
+        if sequence is None:
+            return True  # the middleware does not number messages: no lease
+        held = self._lease_sequence
+        silent = now_s - self._lease_s > self.guard.limits.watchdog_timeout_s
+        if held is None or silent or held < sequence <= held + LEASE_SEQUENCE_WINDOW:
+            if held is None or silent:
+                self._lease_holders += 1
+            self._lease_sequence = sequence
+            self._lease_s = now_s
+            return True
+        return False
 
     def _on_bias(self, msg: Any) -> None:
         if self.estimation is not None:
@@ -324,6 +456,22 @@ class ActuatorDriver(LifecycleNode):
         self._load_position = load_position - self._zero_position
         self._readings += 1
         torque = self.params.torque_constant * reading.motor_current
+        arrival = self._steady_s()
+        with self._lock:
+            applied = self._reported_torque  # what the drive applied since the last sample
+            verdict = self.monitor.on_sample(
+                reading.stamp_ns,
+                arrival,
+                motor_angle,
+                spring_deformation,
+                applied,
+                self._load_position,
+            )
+        if not verdict.accepted:
+            self._refused_samples += 1
+            self._enforce()
+            return
+        self._reported_torque = torque
         self._joint_pub.publish(
             reading.stamp_ns,
             [motor_angle, spring_deformation],
@@ -331,22 +479,75 @@ class ActuatorDriver(LifecycleNode):
         )
         estimation = self.estimation
         if estimation is not None:
-            estimation.on_sample(
+            estimate = estimation.on_sample(
                 JointSample(reading.stamp_ns, motor_angle, spring_deformation, torque)
             )
+            with self._lock:
+                self.monitor.on_estimator_verdict(estimate is None)
+                if estimate is not None and abs(estimate) > self.monitor.limits.max_force_n:
+                    self.monitor.trip(
+                        f"estimated external force {estimate:+.1f} N beyond "
+                        f"{self.monitor.limits.max_force_n:g} N"
+                    )
+        controller = self.controller
+        if controller is not None:
+            with self._lock:
+                commanding = self._controller_enabled and self._active
+                commanding = commanding and not self.monitor.stopped
+                command = controller.update(
+                    motor_angle,
+                    spring_deformation,
+                    stamp_ns=reading.stamp_ns,
+                    tau_applied=applied,
+                )
+                if commanding:
+                    self._saturations += self.guard.command(command, arrival)
+                    self._commands += 1
+                    self._commands_since_activation += 1
         self._enforce()
 
-    def _enforce(self) -> None:
-        """Write the guarded command (on each sample and every half watchdog timeout)."""
+    def _on_tick(self) -> None:
+        """The stall check and a drive fault, then the command (also without samples)."""
         with self._lock:
             if self._backend is None:
                 return
+            fault = self._backend_fault()
+            if fault and self._active:
+                self.monitor.trip(f"drive fault: {fault}")
+            if self._active:
+                self.monitor.on_tick(self._steady_s())
+        self._enforce()
+
+    def _backend_fault(self) -> str | None:
+        check = getattr(self._backend, "fault", None)
+        return check() if callable(check) else None
+
+    def _enforce(self) -> None:
+        """Write the guarded command (on each sample and every tick); zero when stopped."""
+        with self._lock:
+            if self._backend is None:
+                return
+            now = self._steady_s()
             if not self._active:
                 command = _NO_COMMAND
             else:
-                command = self.guard.apply(self._steady_s(), self._load_position)
+                command = self.guard.apply(now, self._load_position)
                 self._log_transitions(command)
+                if self.monitor.stopped:
+                    command = command._replace(torque=0.0, current=0.0)
+                elif self._ramp_start_s is not None and self._ramp_s > 0.0:
+                    share = (now - self._ramp_start_s) / self._ramp_s
+                    if share >= 1.0:
+                        self._ramp_start_s = None
+                    else:
+                        share = max(0.0, share)
+                        command = command._replace(
+                            torque=share * command.torque, current=share * command.current
+                        )
             self._write(command)
+        state = self._current_safety_state()
+        if state != self._safety_state:
+            self._publish_safety()
 
     def _log_transitions(self, command: GuardedCommand) -> None:
         last = self._last_command
@@ -371,11 +572,106 @@ class ActuatorDriver(LifecycleNode):
 
     def _write(self, command: GuardedCommand) -> None:
         self._last_command = command
+        self._applied_torque = command.torque
         if self._backend is not None:
             self._backend.write_current(command.current)
 
     def _steady_s(self) -> float:
-        return self._steady.now().nanoseconds * 1e-9
+        """The steady clock, s (the data loop's thread never touches the executor's clocks)."""
+        return time.monotonic()
+
+    # -- safety: services and state ------------------------------------------------
+    def _on_reset_stop(self, request: Any, response: Any) -> Any:
+        """``/stage/<a>/reset_stop``: clear a latched stop (and a drive fault) once it is safe."""
+        with self._lock:
+            if not self._active:
+                response.success = False
+                response.message = f"axis {self.axis} is not active: nothing to reset"
+                return response
+            was = self.monitor.cause
+            reset_fault = getattr(self._backend, "reset_fault", None)
+            if self._backend_fault() and callable(reset_fault) and not reset_fault():
+                response.success = False
+                response.message = f"axis {self.axis}: the drive's fault is not cleared yet"
+                return response
+            done, message = self.monitor.reset(self._steady_s())
+            if done and was:
+                self._ramp_start_s = self._steady_s()  # from zero again
+                self.guard.reset(now_s=self._steady_s())
+                self._lease_sequence = None
+                if self.controller is not None:
+                    self.controller.engage()
+        response.success = done
+        response.message = f"axis {self.axis}: {message}"
+        (self.get_logger().warning if done else self.get_logger().error)(response.message)
+        self._publish_safety()
+        return response
+
+    def _on_enable(self, request: Any, response: Any) -> Any:
+        """``/stage/zero_force/enable``: the in-driver controller on or off (bumpless)."""
+        with self._lock:
+            enable = bool(request.data)
+            if enable and not self._controller_enabled and self.controller is not None:
+                self.controller.engage()
+                self.guard.reset(now_s=self._steady_s())
+            self._controller_enabled = enable
+        mode = self.controller.mode if self.controller is not None else "none"
+        response.success = True
+        response.message = (
+            f"axis {self.axis}: {mode} zero-force control {'enabled' if enable else 'disabled'}"
+        )
+        self.get_logger().info(response.message)
+        return response
+
+    def _current_safety_state(self) -> str:
+        if self.monitor.stopped:
+            return STOPPED
+        return ACTIVE if self._active else INACTIVE
+
+    def _publish_safety(self) -> None:
+        """``/stage/<a>/safety``: the state now (on every change and with the diagnostics)."""
+        state = self._current_safety_state()
+        self._safety_state = state
+        if state == STOPPED:
+            level, cause = ERROR, self.monitor.cause
+        elif state == INACTIVE:
+            level, cause = WARN, "the driver is not active (zero torque)"
+        else:
+            level, cause = OK, ""
+        self._safety_pub.publish(
+            safety_status(
+                self.axis,
+                state,
+                cause,
+                level,
+                {
+                    "stops": self.monitor.stops,
+                    "command_owner": self._command_owner(),
+                    "encoder_residual_n": f"{self.monitor.encoder_residual:.2f}",
+                    "load_speed_mps": f"{self.monitor.load_speed:.4f}",
+                    "saturated_s": f"{self.monitor.saturated_s:.3f}",
+                    "learnt_torque_error": f"{self.monitor.torque_error[0]:+.3f}",
+                    "learnt_motor_friction_nm": f"{self.monitor.torque_error[1]:+.5f}",
+                },
+            )
+        )
+
+    def _command_owner(self) -> str:
+        if self.controller is not None and self._controller_enabled:
+            return f"{self.controller.mode} controller in this driver"
+        if self._lease_sequence is None:
+            return "none"
+        publishers = self._command_publishers()
+        return publishers[0] if len(publishers) == 1 else "a publisher of " + ", ".join(publishers)
+
+    def _command_publishers(self) -> list[str]:
+        try:
+            infos = self.get_publishers_info_by_topic(
+                self.resolve_topic_name(torque_command_topic(self.axis))
+            )
+        except Exception:  # noqa: BLE001 - the graph is being torn down
+            return []
+        return sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}" for info in infos)
 
     # -- diagnostics -----------------------------------------------------------
     def _reset_counters(self) -> None:
@@ -384,6 +680,8 @@ class ActuatorDriver(LifecycleNode):
             self._malformed_commands
         ) = 0
         self._commands_since_activation = 0
+        self._refused_commands = self._refused_samples = self._lease_holders = 0
+        self._refused_seen = 0
         self._diag_readings = 0
         self._diag_time = time.monotonic()
 
@@ -392,7 +690,20 @@ class ActuatorDriver(LifecycleNode):
         rate = (self._readings - self._diag_readings) / max(now - self._diag_time, 1e-9)
         self._diag_readings, self._diag_time = self._readings, now
         command = self._last_command
-        if self._active and command.watchdog_expired and self._commands_since_activation:
+        publishers = self._command_publishers()
+        refused_now = self._refused_commands - self._refused_seen
+        self._refused_seen = self._refused_commands
+        if self.monitor.stopped:
+            level, message = ERROR, f"protective stop: {self.monitor.cause}"
+        elif refused_now and self._active:
+            level, message = (
+                WARN,
+                (
+                    f"commands from a second source refused ({refused_now}); the axis is held by "
+                    f"{self._command_owner()}; publishers: {', '.join(publishers) or 'none'}"
+                ),
+            )
+        elif self._active and command.watchdog_expired and self._commands_since_activation:
             level, message = ERROR, "torque commands stopped: watchdog holds zero torque"
         elif self._active and command.watchdog_expired:
             level, message = OK, "active, waiting for torque commands (zero torque)"
@@ -421,6 +732,16 @@ class ActuatorDriver(LifecycleNode):
                 "stale_commands_dropped": self._stale_commands,
                 "malformed_commands": self._malformed_commands,
                 "commands_ignored_inactive": self._commands_while_inactive,
+                "commands_refused_other_source": self._refused_commands,
+                "command_owner": self._command_owner(),
+                "command_publishers": ", ".join(publishers) or "none",
+                "samples_refused": self._refused_samples,
+                "safety_state": self._current_safety_state(),
+                "safety_cause": self.monitor.cause,
+                "protective_stops": self.monitor.stops,
+                "encoder_residual_n": f"{self.monitor.encoder_residual:.2f}",
+                "controller": self.controller.mode if self.controller else "none",
+                "controller_enabled": self._controller_enabled,
             },
         )
         statuses = [status]
@@ -436,6 +757,7 @@ class ActuatorDriver(LifecycleNode):
                 )
             )
         self._diagnostics.publish(statuses)
+        self._publish_safety()
 
 
 def command_age_s(info: dict[str, Any], now_ns: int) -> float:

@@ -37,6 +37,11 @@ def rig(graph):
             axis="x",
             node_name="actuator_driver_x",
             parameter_overrides=[
+                Parameter("activation_ramp_s", value=0.0),  # the ramp has its own tests
+                # the command path under test drives a free load hard: the safety layer's force
+                # and speed stops (their own tests) are out of its way
+                Parameter("safety.max_force_n", value=1e4),
+                Parameter("safety.max_speed_mps", value=100.0),
                 Parameter("x.limits.watchdog_timeout_s", value=0.1),
                 Parameter("diagnostics_period_s", value=0.2),
             ],
@@ -63,6 +68,15 @@ def rig(graph):
 
 def currents_since(probe, start: int) -> list[float]:
     return [m.data for m in probe.get("/stage/x/hw/current_command")[start:]]
+
+
+def wait_for_current(probe, amperes: float, what: str) -> None:
+    """Wait until the latest current command the plant received is ``amperes``."""
+    wait_for(
+        lambda: probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(amperes),
+        5,
+        what,
+    )
 
 
 def send_torque(publisher, value: float, seconds: float, rate: float = 200.0) -> None:
@@ -115,7 +129,10 @@ def test_lifecycle_transitions_do_what_they_say(rig):
 
     transition(Transition.TRANSITION_DEACTIVATE)
     assert state() == StateMsg.PRIMARY_STATE_INACTIVE
-    start = probe.count("/stage/x/hw/current_command")
+    # currents written before the deactivation may still be in flight: count from a zero on
+    mark = probe.count("/stage/x/hw/current_command")
+    wait_for(lambda: 0.0 in currents_since(probe, mark), 5, "the zero current of deactivation")
+    start = mark + currents_since(probe, mark).index(0.0)
     send_torque(torque, 0.01, 0.3)
     assert set(currents_since(probe, start)) == {0.0}
 
@@ -132,7 +149,7 @@ def test_watchdog_zeroes_torque_when_commands_stop(rig):
     transition(Transition.TRANSITION_CONFIGURE)
     transition(Transition.TRANSITION_ACTIVATE)
     send_torque(torque, 0.005, 0.4)
-    assert probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(0.005 / KT)
+    wait_for_current(probe, 0.005 / KT, "the commanded current")
     stopped = time.monotonic()
     wait_for(
         lambda: probe.get("/stage/x/hw/current_command")[-1].data == 0.0,
@@ -148,7 +165,7 @@ def test_watchdog_zeroes_torque_when_commands_stop(rig):
     )
     assert "watchdog" in status.message
     send_torque(torque, 0.005, 0.2)  # commands again: torque again
-    assert probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(0.005 / KT)
+    wait_for_current(probe, 0.005 / KT, "the current again")
 
 
 def test_torque_and_current_limits_saturate_and_are_reported(rig):
@@ -158,10 +175,14 @@ def test_torque_and_current_limits_saturate_and_are_reported(rig):
     limit_torque = min(driver.guard.limits.torque_limit, driver.guard.limits.current_limit * KT)
     send_torque(torque, 10.0, 0.05)
     send_torque(torque, -10.0, 0.05)
-    currents = currents_since(probe, 0)
-    assert max(currents) == pytest.approx(limit_torque / KT) and min(currents) == pytest.approx(
-        -limit_torque / KT
+    wait_for(
+        lambda: min(currents_since(probe, 0)) == pytest.approx(-limit_torque / KT),
+        5,
+        "the negative limit applied",
     )
+    currents = currents_since(probe, 0)
+    assert max(currents) == pytest.approx(limit_torque / KT)
+    assert min(currents) == pytest.approx(-limit_torque / KT)
     assert driver._saturations > 0
     values = wait_for(
         lambda: (
@@ -175,7 +196,14 @@ def test_torque_and_current_limits_saturate_and_are_reported(rig):
     assert values.level in (b"\x00", b"\x01")
 
 
-def test_travel_limit_refuses_torque_that_pushes_further_out(graph):
+def test_the_load_nearing_its_travel_limit_is_a_protective_stop(graph):
+    """Driven towards the travel limit, the axis stops (torque off) within the soft margin.
+
+    The stop is latched: a reset is refused while the load is still within the
+    margin, and commands (even pulling back) are not applied.
+    """
+    from std_srvs.srv import Trigger
+
     graph.add(
         SimPlant(
             parameter_overrides=[Parameter("axes", value=["x"]), Parameter("rate_hz", value=200.0)]
@@ -187,7 +215,11 @@ def test_travel_limit_refuses_torque_that_pushes_further_out(graph):
             node_name="actuator_driver_x",
             parameter_overrides=[
                 Parameter("autostart", value=True),
-                Parameter("x.limits.travel_limit", value=0.001),
+                Parameter("activation_ramp_s", value=0.0),
+                Parameter("x.limits.travel_limit", value=0.002),
+                Parameter("safety.soft_limit_margin_m", value=0.001),
+                Parameter("safety.max_force_n", value=1e4),
+                Parameter("safety.max_speed_mps", value=100.0),
             ],
         )
     )
@@ -195,13 +227,18 @@ def test_travel_limit_refuses_torque_that_pushes_further_out(graph):
     probe.record("/stage/x/joint_states", JointState)
     probe.record("/stage/x/hw/current_command", Float64)
     torque = probe.create_publisher(Float64, "/stage/x/torque_command", sensor_qos())
+    reset = probe.create_client(Trigger, "/stage/x/reset_stop")
     wait_for(lambda: probe.count("/stage/x/joint_states") > 5, 10, "joint states")
     send_torque(torque, 0.02, 1.0)
+    assert driver.monitor.stopped and "travel limit" in driver.monitor.cause
     position = driver._load_position
-    assert position > 0.001  # it moved out and past the limit
-    assert probe.get("/stage/x/hw/current_command")[-1].data == 0.0
-    send_torque(torque, -0.02, 0.1)  # pulling back in is allowed
-    assert probe.get("/stage/x/hw/current_command")[-1].data == pytest.approx(-0.02 / KT)
+    assert 0.001 < position  # it moved into the margin (and coasts on with the torque off)
+    wait_for_current(probe, 0.0, "zero current")
+    send_torque(torque, -0.02, 0.1)  # latched: not even pulling back is applied
+    wait_for_current(probe, 0.0, "zero current while stopped")
+    answer = call_service(probe, reset, Trigger.Request())
+    assert not answer.success
+    assert "travel limit" in answer.message or "moves" in answer.message
 
 
 def test_axis_y_from_the_command_line_is_the_y_axis(ros_context):
