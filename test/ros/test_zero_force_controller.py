@@ -14,6 +14,15 @@ from std_srvs.srv import SetBool
 import rfsea_core
 from rfsea_core.errors import ParameterError
 from rfsea_ros.nodes.zero_force_controller import ZeroForceControllerNode
+from rfsea_ros.ros.diagnostics import ERROR, OK
+from rfsea_ros.ros.safety_status import (
+    ACTIVE,
+    INACTIVE,
+    STOPPED,
+    safety_qos,
+    safety_status,
+    safety_topic,
+)
 from rfsea_ros.ros.transport import sensor_qos
 from test.ros.conftest import call_service, wait_for
 from test.ros.probes import Probe
@@ -122,3 +131,119 @@ def test_stale_joint_states_give_one_zero_command_then_recover(graph):
     resumed = [m.data for m in probe.get("/stage/x/torque_command")[before + 1 :]]
     assert abs(resumed[0]) < 0.01, resumed[:5]
     assert all(abs(v) <= 0.068 for v in resumed)
+
+
+# -- refused samples and the drivers' safety state ---------------------------------------------
+
+
+def feed_stamped(publisher, indices, deformation: float, torque: float) -> None:
+    """Joint states stamped EPOCH + index ms, one per index (repeat an index: a frozen stamp)."""
+    for k in indices:
+        publisher.publish(joint_state(EPOCH + k * 1_000_000, 0.0, deformation, torque))
+        time.sleep(0.001)
+
+
+def diagnostics_say(probe, level: bytes, text: str) -> bool:
+    return any(
+        s.name == "rfsea zero_force x" and s.level == level and text in s.message
+        for m in probe.get("/diagnostics")
+        for s in m.status
+    )
+
+
+def commands(probe) -> list[float]:
+    return [m.data for m in probe.get("/stage/x/torque_command")]
+
+
+def test_refused_samples_get_no_command_then_one_zero_after_the_stale_timeout(graph):
+    # stamps that stop moving: every sample refused; the last torque must not be re-published
+    # (that kept the driver's watchdog fed and the hand pushed with it forever)
+    # a stale timeout well above the test process's own pauses (one zero command is expected)
+    node, probe, publisher, _ = start(
+        graph, start_enabled=True, stale_timeout_s=0.2, diagnostics_period_s=0.1
+    )
+    probe.record("/diagnostics", DiagnosticArray)
+    controller = node.controllers["x"]
+    feed_stamped(publisher, range(300), 1e-4, 0.0)  # the driver reports zero torque applied
+    wait_for(lambda: node.accepted_stamp_ns("x") == EPOCH + 299 * 1_000_000, 10, "all accepted")
+    # frozen at the last accepted stamp, and still coming when the stale timer must fire: it
+    # counts the time since the last accepted sample, not since the last message
+    refused = "samples refused: stamps not increasing"
+    frozen, deadline = 0, time.monotonic() + 10.0
+    while not diagnostics_say(probe, DiagnosticStatus.ERROR, refused):
+        assert time.monotonic() < deadline, "no ERROR while refused samples kept coming"
+        feed_stamped(publisher, [299], 1e-4, 0.01)
+        frozen += 1
+    wait_for(lambda: controller.status.rejected == frozen, 10, "the frozen samples refused")
+    # stamps move again (the driver now reports 0.01 N m): commands resume from it; they are
+    # delivered after anything published meanwhile, so what came between is known
+    feed_stamped(publisher, range(300, 500), 1e-4, 0.01)
+    wait_for(lambda: node.accepted_stamp_ns("x") == EPOCH + 499 * 1_000_000, 10, "resumed")
+    wait_for(lambda: 0.01 in commands(probe), 10, "the first command after resuming")
+    sent = commands(probe)
+    resumed = sent.index(0.01)  # the first command after resuming: from the reported torque
+    assert sent[resumed - 1] == 0.0, sent[resumed - 3 : resumed + 2]  # the one zero command
+    assert abs(sent[resumed - 2]) > 0.01  # before it, the loop pushing on the 14 N spring force
+    # nothing for the refused samples: one command per accepted sample and per zero command
+    # (a machine busy enough to pause the samples for stale_timeout_s adds a zero of its own)
+    assert resumed <= 300 + node._stale_events["x"], (resumed, frozen)
+
+
+def test_a_change_of_the_drivers_safety_state_engages_from_the_reported_torque(graph):
+    node, probe, publisher, _ = start(graph, start_enabled=True, stale_timeout_s=1.0)
+    safety = probe.create_publisher(DiagnosticStatus, safety_topic("x"), safety_qos())
+    safety.publish(safety_status("x", ACTIVE, "", OK, {}))
+    wait_for(lambda: node.driver_state("x") == (ACTIVE, ""), 10, "the driver's state")
+    controller = node.controllers["x"]
+    ramp_step = controller.dt / controller.settings.engage_s  # share of the way per sample
+    # active: the loop ramps up to its steady command for a 14 N spring force
+    feed_stamped(publisher, range(300), 1e-4, 0.0)
+    wait_for(lambda: node.accepted_stamp_ns("x") == EPOCH + 299 * 1_000_000, 10, "phase 1")
+    safety.publish(safety_status("x", STOPPED, "spring force 120 N > 100 N", ERROR, {}))
+    wait_for(lambda: node.driver_state("x")[0] == STOPPED, 10, "stopped")
+    # stopped: the driver applies (and reports) zero; the controller listens, commands nothing
+    feed_stamped(publisher, range(300, 500), 1e-4, 0.0)
+    wait_for(lambda: node.accepted_stamp_ns("x") == EPOCH + 499 * 1_000_000, 10, "phase 2")
+    safety.publish(safety_status("x", ACTIVE, "", OK, {}))
+    wait_for(lambda: node.driver_state("x")[0] == ACTIVE, 10, "active again")
+    feed_stamped(publisher, range(500, 700), 1e-4, 0.0)
+    wait_for(lambda: node.accepted_stamp_ns("x") == EPOCH + 699 * 1_000_000, 10, "phase 3")
+    wait_for(lambda: sum(v == 0.0 for v in commands(probe)) >= 2, 10, "the re-engaged start")
+    wait_for(lambda: len(commands(probe)) >= commands(probe).index(0.0, 1) + 20, 10, "ramp")
+    sent = commands(probe)
+    engaged = sent.index(0.0, 1)
+    assert engaged <= 300, "commands while the driver was stopped"
+    steady = sent[engaged - 1]
+    assert abs(steady) > 0.01 and abs(sent[engaged - 2] - steady) < 1e-9  # phase 1 had settled
+    # phase 3 ramps from the reported 0 to the same steady command, a share k * ramp_step at k
+    for k in range(20):
+        assert sent[engaged + k] == pytest.approx(k * ramp_step * steady, rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.parametrize(
+    "state, level", [(STOPPED, DiagnosticStatus.WARN), (INACTIVE, DiagnosticStatus.OK)]
+)
+def test_nothing_is_published_while_the_driver_is_not_active(graph, state, level):
+    node, probe, publisher, _ = start(
+        graph, start_enabled=True, stale_timeout_s=1.0, diagnostics_period_s=0.1
+    )
+    probe.record("/diagnostics", DiagnosticArray)
+    # published before the controller's subscription matches: transient local delivers it
+    safety = probe.create_publisher(DiagnosticStatus, safety_topic("x"), safety_qos())
+    safety.publish(safety_status("x", state, "protective stop: test", ERROR, {}))
+    wait_for(lambda: node.driver_state("x") == (state, "protective stop: test"), 10, "state")
+    feed_stamped(publisher, range(300), 1e-4, 0.0)
+    wait_for(lambda: node.accepted_stamp_ns("x") == EPOCH + 299 * 1_000_000, 10, "samples in")
+    wait_for(
+        lambda: diagnostics_say(probe, level, f"driver {state} (protective stop: test)"),
+        5,
+        "diagnostics saying why nothing is commanded",
+    )
+    safety.publish(safety_status("x", ACTIVE, "", OK, {}))
+    wait_for(lambda: node.driver_state("x")[0] == ACTIVE, 10, "active")
+    feed_stamped(publisher, range(300, 400), 1e-4, 0.0)
+    wait_for(lambda: len(commands(probe)) >= 20, 10, "commands once active")
+    sent = commands(probe)
+    # the first command delivered is the first of the active phase: the bumpless start
+    assert len(sent) <= 100 and sent[0] == 0.0
+    assert sent[2] == pytest.approx(2 * sent[1], rel=1e-9) and sent[1] != 0.0
