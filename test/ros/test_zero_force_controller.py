@@ -247,3 +247,27 @@ def test_nothing_is_published_while_the_driver_is_not_active(graph, state, level
     # the first command delivered is the first of the active phase: the bumpless start
     assert len(sent) <= 100 and sent[0] == 0.0
     assert sent[2] == pytest.approx(2 * sent[1], rel=1e-9) and sent[1] != 0.0
+
+
+def test_the_reason_given_for_a_refusal_is_the_controller_s_own_check():
+    # each sample below is refused by a real controller (its counter grows), and named
+    from rfsea_ros.messages import JointSample
+    from rfsea_ros.nodes.zero_force_controller import refusal_reason
+
+    controller = rfsea_core.make_controller("spring", PARAMS, 1e-3)
+    last = EPOCH + 10 * 1_000_000
+    for k in range(11):
+        controller.update(0.0, 1e-5, stamp_ns=EPOCH + k * 1_000_000, tau_applied=0.0)
+    cases = [
+        (JointSample(last + 1_000_000, 0.0, 100.0, 0.0), "physically impossible"),
+        (JointSample(last, 0.0, 1e-5, 0.0), "stamps not increasing (stamp +0.000000 s"),
+        (JointSample(last - 3_000_000, 0.0, 1e-5, 0.0), "stamps not increasing (stamp -0.003"),
+        (JointSample(last + 1_000_000, 0.0, 1e-3, 0.0), "gated: the spring force stepped"),
+    ]
+    for sample, reason in cases:
+        rejected = controller.status.rejected
+        controller.update(
+            sample.motor_angle, sample.spring_deformation, stamp_ns=sample.stamp_ns, tau_applied=0.0
+        )
+        assert controller.status.rejected == rejected + 1, sample
+        assert reason in refusal_reason(sample, last), (sample, refusal_reason(sample, last))
