@@ -221,21 +221,38 @@ def test_a_change_of_the_drivers_safety_state_engages_from_the_reported_torque(g
 
 
 @pytest.mark.parametrize(
-    "state, level", [(STOPPED, DiagnosticStatus.WARN), (INACTIVE, DiagnosticStatus.OK)]
+    "state, cause, level",
+    [
+        (STOPPED, "protective stop: test", DiagnosticStatus.WARN),
+        (INACTIVE, "protective stop: test", DiagnosticStatus.OK),
+        (None, "unreadable safety status", DiagnosticStatus.WARN),  # no state: taken as stopped
+    ],
 )
-def test_nothing_is_published_while_the_driver_is_not_active(graph, state, level):
+def test_nothing_is_published_while_the_driver_is_not_active(graph, state, cause, level):
+    # the driver's state is out before the controller starts: transient local delivers it
+    source = graph.add(Probe("safety_source"))
+    safety = source.create_publisher(DiagnosticStatus, safety_topic("x"), safety_qos())
+    if state is None:
+        safety.publish(DiagnosticStatus(name="rfsea safety x", message="no state key"))
+    else:
+        safety.publish(safety_status("x", state, cause, ERROR, {}))
     node, probe, publisher, _ = start(
         graph, start_enabled=True, stale_timeout_s=1.0, diagnostics_period_s=0.1
     )
     probe.record("/diagnostics", DiagnosticArray)
-    # published before the controller's subscription matches: transient local delivers it
-    safety = probe.create_publisher(DiagnosticStatus, safety_topic("x"), safety_qos())
-    safety.publish(safety_status("x", state, "protective stop: test", ERROR, {}))
-    wait_for(lambda: node.driver_state("x") == (state, "protective stop: test"), 10, "state")
+    state = state or STOPPED
+    wait_for(
+        lambda: (
+            (node.driver_state("x") or ("", ""))[0] == state
+            and node.driver_state("x")[1].startswith(cause)
+        ),
+        10,
+        "the driver's state",
+    )
     feed_stamped(publisher, range(300), 1e-4, 0.0)
     wait_for(lambda: node.accepted_stamp_ns("x") == EPOCH + 299 * 1_000_000, 10, "samples in")
     wait_for(
-        lambda: diagnostics_say(probe, level, f"driver {state} (protective stop: test)"),
+        lambda: diagnostics_say(probe, level, f"driver {state} ({cause}"),
         5,
         "diagnostics saying why nothing is commanded",
     )
