@@ -10,8 +10,9 @@ its own sampling loop (its `observer` parameter), so no sample is lost
 between the encoders and the observer; force_estimator (source:=drivers)
 combines the two into /stage/external_force and offers the tare.
 
-controller:=spring or estimate adds a zero_force_controller, enabled from the
-start, in place of the torque profile, and a simulated hand holding the load
+controller:=spring or estimate runs that zero-force controller in each driver's
+sampling loop (no DDS hop between the encoders and the torque), enabled from the
+start, in place of the torque profile, and a simulated hand holds the load
 (hand:=auto is slow_oscillation then, none otherwise; profile:=auto is the
 thesis's force without a controller or a hand, none with either); sim_plant's diagnostics
 report the mass and damping the hand feels.
@@ -37,7 +38,7 @@ from launch_ros.parameter_descriptions import ParameterValue
 from lifecycle_msgs.msg import Transition
 
 
-def lifecycle_driver(axis, params_file, observer, interval):
+def lifecycle_driver(axis, params_file, observer, interval, controller):
     """One axis's driver and the launch actions that configure and activate it."""
     driver = LifecycleNode(
         package="rfsea_ros",
@@ -52,6 +53,10 @@ def lifecycle_driver(axis, params_file, observer, interval):
                 "axis": ParameterValue(axis, value_type=str),
                 "observer": observer,
                 "sample_interval_s": interval,
+                "controller": ParameterValue(controller, value_type=str),
+                "start_enabled": ParameterValue(
+                    PythonExpression(["'", controller, "' != 'none'"]), value_type=bool
+                ),
             },
         ],
     )
@@ -83,7 +88,8 @@ def lifecycle_driver(axis, params_file, observer, interval):
 def generate_launch_description() -> LaunchDescription:
     """The stage's graph: sim_plant, two lifecycle drivers, force_estimator, torque_profile.
 
-    With a controller: zero_force_controller instead of torque_profile, and the hand.
+    With a controller: the drivers run it in their sampling loops (no torque_profile), and the
+    hand holds the load.
     """
     default_params = os.path.join(get_package_share_directory("rfsea_ros"), "config", "rfsea.yaml")
     params_file = LaunchConfiguration("params_file")
@@ -174,7 +180,7 @@ def generate_launch_description() -> LaunchDescription:
     drivers = [
         action
         for axis in ("x", "y")
-        for action in lifecycle_driver(axis, params_file, observer, interval)
+        for action in lifecycle_driver(axis, params_file, observer, interval, controller)
     ]
     estimator = Node(
         package="rfsea_ros",
@@ -201,19 +207,4 @@ def generate_launch_description() -> LaunchDescription:
             )
         ),
     )
-    zero_force = Node(
-        package="rfsea_ros",
-        executable="zero_force_controller",
-        name="zero_force_controller",
-        output="screen",
-        parameters=[
-            params_file,
-            {
-                "mode": ParameterValue(controller, value_type=str),
-                "start_enabled": True,
-                "sample_interval_s": interval,
-            },
-        ],
-        condition=IfCondition(PythonExpression(with_controller)),
-    )
-    return LaunchDescription([*arguments, sim_plant, *drivers, estimator, torque, zero_force])
+    return LaunchDescription([*arguments, sim_plant, *drivers, estimator, torque])

@@ -54,7 +54,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import asdict, dataclass, fields
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -168,37 +168,52 @@ class MotionFilter:
         self.omega = w
         self._a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(w**3), -3 * w**2, -3 * w]])
         self._b = np.array([0.0, 0.0, w**3])
-        self._discrete: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
-        self.states = np.zeros((3, signals))  # rows: position, velocity, acceleration
+        self._discrete: dict[int, tuple[tuple[float, ...], tuple[float, ...]]] = {}
+        self._signals = signals
+        # per signal [position, velocity, acceleration], plain floats (this runs per sample)
+        self._state = [[0.0, 0.0, 0.0] for _ in range(signals)]
         self.started = False
+
+    @property
+    def states(self) -> NDArray[np.float64]:
+        """The states, shape (3, signals): rows position, velocity, acceleration."""
+        return np.array(self._state, dtype=np.float64).T
+
+    def signal(self, index: int) -> tuple[float, float, float]:
+        """(position, velocity, acceleration) of one signal."""
+        p, v, a = self._state[index]
+        return p, v, a
 
     def reset(self) -> None:
         """Forget the signals; the next values start the filter at rest."""
         self.started = False
-        self.states[:] = 0.0
+        self._state = [[0.0, 0.0, 0.0] for _ in range(self._signals)]
 
-    def _transition(self, interval_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _transition(self, interval_s: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
         key = max(1, int(round(interval_s * 1e5)))
         cached = self._discrete.get(key)
         if cached is None:
             span = key * 1e-5
             ad = expm(self._a * span)
             bd = np.linalg.solve(self._a, (ad - np.eye(3)) @ self._b)
-            cached = (ad, bd)
+            cached = (tuple(ad.ravel().tolist()), tuple(bd.tolist()))
             if len(self._discrete) < 1024:
                 self._discrete[key] = cached
         return cached
 
-    def step(self, held: NDArray[np.float64], interval_s: float) -> None:
+    def step(self, held: Sequence[float], interval_s: float) -> None:
         """Advance over ``interval_s`` with the signals held at ``held`` (exact)."""
         if not self.started or interval_s <= 0.0:
             if not self.started:
-                self.states[:] = 0.0
-                self.states[0] = held
+                self._state = [[float(value), 0.0, 0.0] for value in held]
                 self.started = True
             return
-        ad, bd = self._transition(interval_s)
-        self.states = ad @ self.states + np.outer(bd, held)
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22), (b0, b1, b2) = self._transition(interval_s)
+        for state, value in zip(self._state, held):
+            p, v, a = state
+            state[0] = a00 * p + a01 * v + a02 * a + b0 * value
+            state[1] = a10 * p + a11 * v + a12 * a + b1 * value
+            state[2] = a20 * p + a21 * v + a22 * a + b2 * value
 
 
 class SafetyMonitor:
@@ -233,12 +248,12 @@ class SafetyMonitor:
         self._last_accepted_s: float | None = None
         self._armed_s: float | None = None
         self._filter = MotionFilter(limits.motion_filter_hz, 3)  # θm, x_s, τm
-        self._previous = np.zeros(3)
+        self._previous = [0.0, 0.0]
         self._saturation: deque[tuple[float, float]] = deque()
-        self._error_bounds = np.array([limits.residual_torque_share, limits.residual_friction_nm])
+        self._error_bounds = (limits.residual_torque_share, limits.residual_friction_nm)
         n = params.transmission_ratio
         # a prior of no error, as strong as 0.1 s of data with 10 N of torque and the motor turning
-        self._prior = np.diag([100.0 * 10.0**2, 100.0 * n * n])
+        self._prior = (100.0 * 10.0**2, 100.0 * n * n)
         self._rejections: deque[bool] = deque(maxlen=limits.rejected_window)
         self.restart()
 
@@ -261,8 +276,8 @@ class SafetyMonitor:
     @property
     def load_speed(self) -> float:
         """The filtered load velocity, m/s (x_s' + θm'/Nm)."""
-        velocity = self._filter.states[1]
-        return float(velocity[1] + velocity[0] / self.params.transmission_ratio)
+        motor_rate = self._filter.signal(0)[1]
+        return self._filter.signal(1)[1] + motor_rate / self.params.transmission_ratio
 
     @property
     def encoder_residual(self) -> float:
@@ -283,10 +298,10 @@ class SafetyMonitor:
         self._backlog_s = 0.0
         self._residual = 0.0
         self._residual_since_s: float | None = None
-        self._fit_normal = np.zeros((2, 2))  # exponentially weighted normal equations
-        self._fit_moment = np.zeros(2)
+        # exponentially weighted normal equations of the torque-error fit: s11, s12, s22, m1, m2
+        self._fit = (0.0, 0.0, 0.0, 0.0, 0.0)
         #: the torque error learnt: (share of the recorded torque, motor Coulomb friction N m)
-        self.torque_error = np.zeros(2)
+        self.torque_error = (0.0, 0.0)
         self._saturation.clear()
         self._saturated_sum = 0.0
         self._rejections.clear()
@@ -384,15 +399,14 @@ class SafetyMonitor:
         self._spring_force = p.spring_stiffness * spring_deformation
         self._load_position = load_position
         previous = self._previous
-        held = np.array(
-            [
+        if self._filter.started:
+            held = (
                 0.5 * (previous[0] + motor_angle),
                 0.5 * (previous[1] + spring_deformation),
                 applied_torque,
-            ]
-        )
-        if not self._filter.started:
-            held[:2] = motor_angle, spring_deformation
+            )
+        else:
+            held = (motor_angle, spring_deformation, applied_torque)
         self._filter.step(held, interval_s)
         previous[0], previous[1] = motor_angle, spring_deformation
         if self._stopped:
@@ -408,9 +422,18 @@ class SafetyMonitor:
             self.trip(cause)
         return SafetyVerdict(True, self._stopped, self._cause)
 
+    @property
+    def sensing(self) -> bool:
+        """Whether a sample was accepted since arming (before one, the driver applies no torque)."""
+        return self._last_accepted_s is not None
+
     def on_tick(self, now_s: float) -> SafetyVerdict:
-        """The stall check, on the driver's timer (steady seconds)."""
-        since = self._last_accepted_s if self._last_accepted_s is not None else self._armed_s
+        """The stall check, on the driver's timer (steady seconds).
+
+        It counts from the last accepted sample; before the first one after
+        arming there is nothing to stall (the driver applies no torque then).
+        """
+        since = self._last_accepted_s
         if not self._stopped and self._armed_s is not None and since is not None:
             gap = now_s - since
             if gap > self.limits.max_sample_gap_s:
@@ -470,9 +493,9 @@ class SafetyMonitor:
     def _encoder_cause(self, now_s: float, interval_s: float) -> str:
         """The encoder cross-check: what the torque error the stage may have cannot explain."""
         p, limits = self.params, self.limits
-        (angle, deformation, torque), (rate, deformation_rate, _), (accel, deformation_accel, _) = (
-            self._filter.states.tolist()
-        )
+        _, rate, accel = self._filter.signal(0)
+        deformation, deformation_rate, deformation_accel = self._filter.signal(1)
+        torque = self._filter.signal(2)[0]
         n = p.transmission_ratio
         motor_side = n * (p.motor_inertia * accel + p.motor_damping * rate - torque)
         known_friction = getattr(p, "motor_coulomb_friction", 0.0)
@@ -485,15 +508,28 @@ class SafetyMonitor:
         )
         residual = motor_side - spring_side
         # a torque constant off and unknown motor friction are learnt (each is tens of N here)
-        regressors = np.array([n * torque, n * math.tanh(rate / _FRICTION_RATE)])
-        unexplained = residual + float(regressors @ self.torque_error)
+        r1, r2 = n * torque, n * math.tanh(rate / _FRICTION_RATE)
+        share, friction = self.torque_error
+        unexplained = residual + r1 * share + r2 * friction
         self._residual = unexplained
         if abs(unexplained) < 0.5 * limits.max_residual_n and interval_s > 0.0:
             forget = math.exp(-interval_s / limits.residual_memory_s)
-            self._fit_normal = forget * self._fit_normal + np.outer(regressors, regressors)
-            self._fit_moment = forget * self._fit_moment - regressors * residual
-            fitted = np.linalg.solve(self._fit_normal + self._prior, self._fit_moment)
-            self.torque_error = np.clip(fitted, -self._error_bounds, self._error_bounds)
+            s11, s12, s22, m1, m2 = self._fit
+            s11 = forget * s11 + r1 * r1
+            s12 = forget * s12 + r1 * r2
+            s22 = forget * s22 + r2 * r2
+            m1 = forget * m1 - r1 * residual
+            m2 = forget * m2 - r2 * residual
+            self._fit = (s11, s12, s22, m1, m2)
+            p11, p22 = s11 + self._prior[0], s22 + self._prior[1]
+            det = p11 * p22 - s12 * s12
+            bound_share, bound_friction = self._error_bounds
+            share = (p22 * m1 - s12 * m2) / det
+            friction = (p11 * m2 - s12 * m1) / det
+            self.torque_error = (
+                max(-bound_share, min(bound_share, share)),
+                max(-bound_friction, min(bound_friction, friction)),
+            )
         # what the declared uncertainty of Jm and Bm may explain
         allowed = limits.max_residual_n + limits.residual_motor_share * n * (
             p.motor_inertia * abs(accel) + p.motor_damping * abs(rate)

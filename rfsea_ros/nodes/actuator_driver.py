@@ -305,6 +305,8 @@ class ActuatorDriver(LifecycleNode):
             self._driver_services.append(
                 self.create_service(SetBool, "/stage/zero_force/enable", self._on_enable)
             )
+        self._samples_are_the_clock = bool(getattr(backend, "samples_are_the_clock", False))
+        self._last_stamp_s = 0.0
         backend.open(loop, self.axis, self._on_reading)
         self._backend = backend
         loop.every(TICK_S, self._on_tick)
@@ -325,7 +327,7 @@ class ActuatorDriver(LifecycleNode):
         with self._lock:
             now = self._steady_s()
             self.guard.reset(now_s=now)  # no command within the timeout: zero torque
-            self.monitor.arm(now)
+            self.monitor.arm(self._monitor_now())
             self._commands_since_activation = 0
             self._ramp_start_s = now
             self._lease_sequence = None
@@ -456,7 +458,10 @@ class ActuatorDriver(LifecycleNode):
         self._load_position = load_position - self._zero_position
         self._readings += 1
         torque = self.params.torque_constant * reading.motor_current
-        arrival = self._steady_s()
+        # a simulation stepped in this process: no sample is late however slow the machine
+        if self._samples_are_the_clock:
+            self._last_stamp_s = reading.stamp_ns * 1e-9
+        arrival = self._monitor_now()
         with self._lock:
             applied = self._reported_torque  # what the drive applied since the last sample
             verdict = self.monitor.on_sample(
@@ -501,7 +506,7 @@ class ActuatorDriver(LifecycleNode):
                     tau_applied=applied,
                 )
                 if commanding:
-                    self._saturations += self.guard.command(command, arrival)
+                    self._saturations += self.guard.command(command, self._steady_s())
                     self._commands += 1
                     self._commands_since_activation += 1
         self._enforce()
@@ -514,7 +519,7 @@ class ActuatorDriver(LifecycleNode):
             fault = self._backend_fault()
             if fault and self._active:
                 self.monitor.trip(f"drive fault: {fault}")
-            if self._active:
+            if self._active and not self._samples_are_the_clock:
                 self.monitor.on_tick(self._steady_s())
         self._enforce()
 
@@ -533,7 +538,7 @@ class ActuatorDriver(LifecycleNode):
             else:
                 command = self.guard.apply(now, self._load_position)
                 self._log_transitions(command)
-                if self.monitor.stopped:
+                if self.monitor.stopped or not self.monitor.sensing:
                     command = command._replace(torque=0.0, current=0.0)
                 elif self._ramp_start_s is not None and self._ramp_s > 0.0:
                     share = (now - self._ramp_start_s) / self._ramp_s
@@ -547,6 +552,11 @@ class ActuatorDriver(LifecycleNode):
             self._write(command)
         state = self._current_safety_state()
         if state != self._safety_state:
+            if state == STOPPED:
+                self.get_logger().error(
+                    f"axis {self.axis}: PROTECTIVE STOP, torque off: {self.monitor.cause}; "
+                    f"/stage/{self.axis}/reset_stop clears it once the axis is safe"
+                )
             self._publish_safety()
 
     def _log_transitions(self, command: GuardedCommand) -> None:
@@ -576,6 +586,10 @@ class ActuatorDriver(LifecycleNode):
         if self._backend is not None:
             self._backend.write_current(command.current)
 
+    def _monitor_now(self) -> float:
+        """The safety monitor's clock: steady s, or the samples' own for an in-process plant."""
+        return self._last_stamp_s if self._samples_are_the_clock else time.monotonic()
+
     def _steady_s(self) -> float:
         """The steady clock, s (the data loop's thread never touches the executor's clocks)."""
         return time.monotonic()
@@ -594,7 +608,7 @@ class ActuatorDriver(LifecycleNode):
                 response.success = False
                 response.message = f"axis {self.axis}: the drive's fault is not cleared yet"
                 return response
-            done, message = self.monitor.reset(self._steady_s())
+            done, message = self.monitor.reset(self._monitor_now())
             if done and was:
                 self._ramp_start_s = self._steady_s()  # from zero again
                 self.guard.reset(now_s=self._steady_s())

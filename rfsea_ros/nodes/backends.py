@@ -142,6 +142,10 @@ class InProcessPlantBackend(ActuatorBackend):
 
     description = "sim (sim_plant in this process)"
 
+    #: The plant steps only when it delivers a sample: its stamps are the clock (a stall of the
+    #: process stalls the physics too), so the driver's stall and burst checks use them.
+    samples_are_the_clock = True
+
     def __init__(self, plant: Any) -> None:
         self._plant = plant
         self._axis: str | None = None

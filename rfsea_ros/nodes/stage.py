@@ -4,10 +4,11 @@ Runs sim_plant, one actuator_driver per axis (configured and activated, each
 estimating the external force in its sampling loop), force_estimator
 (combining the two, and the tare services) and a torque_profile (the
 thesis's 2 A, 8 Hz drive) in one executor, with the scripted external force
-``profile``.  With ``controller:=spring`` or ``estimate`` a
-zero_force_controller, enabled, drives the motors instead of the profile, a
-simulated hand holds the load (``hand``), and the end of the run tells the
-mass and damping the hand felt.  Plant and drivers are connected in-process, as drives on a
+``profile``.  With ``controller:=spring`` or ``estimate`` each driver runs
+that zero-force controller in its sampling loop, enabled, instead of the
+profile, a simulated hand holds the load (``hand``), and the end of the run
+tells the mass and damping the hand felt.  Plant and drivers are connected in-process, as
+drives on a
 fieldbus are, so no sample is lost between them; every topic of the contract
 is published for the rest of the graph.  While it runs it prints a compact
 live view (true force = the simulated load cell, spring force, estimate, per
@@ -48,7 +49,6 @@ from .backends import InProcessPlantBackend
 from .force_estimator import ForceEstimator
 from .sim_plant import PROFILES, SimPlant
 from .torque_profile import TorqueProfile
-from .zero_force_controller import ZeroForceControllerNode
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 
@@ -177,14 +177,18 @@ class Stage(NamedTuple):
     drivers: list[ActuatorDriver]
     estimator: ForceEstimator
     torque: TorqueProfile | None
-    controller: ZeroForceControllerNode | None = None
+    controller: str = "none"  # the zero-force controller the drivers run (none, spring, estimate)
 
     @property
     def nodes(self) -> list[Node]:
-        """Every node of the stage: plant, drivers, estimator, torque profile and controller."""
-        optional = [n for n in (self.torque, self.controller) if n is not None]
+        """Every node of the stage: plant, drivers, estimator and torque profile."""
+        optional = [self.torque] if self.torque is not None else []
         return [self.plant, *self.drivers, self.estimator, *optional]
 
+
+#: The drivers' force limit when no hand holds the simulated load, N: the thesis's 50 N
+#: with its 2 A drive puts about +-100 N on the spring, and no person is there to protect.
+UNHELD_FORCE_LIMIT_N = 200.0
 
 #: The motion the simulated hand makes when a controller runs and ``hand`` is ``auto``.
 AUTO_HAND = "slow_oscillation"
@@ -236,6 +240,13 @@ def build_stage(values: dict[str, Any]) -> Stage:
                 Parameter("autostart", value=True),
                 Parameter("observer", value=values["observer"]),
                 Parameter("sample_interval_s", value=1.0 / rate),
+                Parameter("controller", value=values["controller"]),
+                Parameter("start_enabled", value=values["controller"] != "none"),
+                *(
+                    [Parameter("safety.max_force_n", value=UNHELD_FORCE_LIMIT_N)]
+                    if values["hand"] == "none"
+                    else []
+                ),
             ],
         )
         for a in axes
@@ -255,22 +266,13 @@ def build_stage(values: dict[str, Any]) -> Stage:
                     axis, stamp, force
                 )
             )
-    torque, controller = None, None
-    if values["controller"] != "none":
-        controller = ZeroForceControllerNode(
-            parameter_overrides=[
-                Parameter("axes", value=axes),
-                Parameter("mode", value=values["controller"]),
-                Parameter("sample_interval_s", value=1.0 / rate),
-                Parameter("start_enabled", value=True),
-            ]
-        )
-    elif values["drive"]:
+    torque = None
+    if values["controller"] == "none" and values["drive"]:
         torque = TorqueProfile(
             parameter_overrides=[Parameter("axes", value=axes), Parameter("rate_hz", value=rate)]
         )
     plant.start()
-    return Stage(plant, drivers, estimator, torque, controller)
+    return Stage(plant, drivers, estimator, torque, str(values["controller"]))
 
 
 def felt_summary(stage: Stage) -> str:
@@ -278,7 +280,7 @@ def felt_summary(stage: Stage) -> str:
     plant = stage.plant
     if plant.hand is None:
         return ""
-    mode = stage.controller.mode if stage.controller is not None else "no controller"
+    mode = stage.controller if stage.controller != "none" else "no controller"
     lines = [
         f"felt by the hand ({plant.hand.motion.name}, grip {plant.hand.coupling.label}; {mode}):",
         f"{'axis':<5}{'mass':>10}{'damping':>15}{'misfit':>8}{'peak force':>13}{'peak torque':>14}",

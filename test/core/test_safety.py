@@ -416,11 +416,16 @@ def test_samples_with_frozen_stamps_do_not_keep_the_stall_check_quiet() -> None:
     assert 49 * DT + limits.max_sample_gap_s < k * DT <= 49 * DT + limits.max_sample_gap_s + 2 * DT
 
 
-def test_an_armed_monitor_without_any_sample_stops() -> None:
+def test_an_armed_monitor_is_not_sensing_until_its_first_sample() -> None:
+    """Before the first sample after arming there is nothing to stall; the driver holds zero."""
     m = SafetyMonitor(P, SafetyLimits(), 0.1, TORQUE_LIMIT)
     m.arm(5.0)
-    assert not m.on_tick(5.05).stopped
-    assert m.on_tick(5.2).stopped
+    assert not m.sensing
+    assert not m.on_tick(60.0).stopped
+    m.on_sample(1, 60.0, 0.0, 0.0, 0.0, 0.0)
+    assert m.sensing
+    assert not m.on_tick(60.05).stopped
+    assert m.on_tick(60.2).stopped
 
 
 def test_a_disarmed_monitor_does_not_check_for_stalls() -> None:

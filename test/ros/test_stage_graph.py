@@ -175,7 +175,9 @@ def test_the_zero_force_loops_close_through_the_graph(graph):
     off, _ = felt_in_the_stage(graph, "none", 3.0)
     remove_all(graph)
     spring, stage = felt_in_the_stage(graph, "spring", 3.0)
-    assert stage.controller is not None and stage.controller.enabled
+    assert stage.controller == "spring"
+    assert all(d.controller is not None and d.controller.mode == "spring" for d in stage.drivers)
+    assert all(d._controller_enabled for d in stage.drivers)  # in the drivers' sampling loops
     assert stage.torque is None  # the controller, not the drive profile, commands the motor
     remove_all(graph)
     estimate, _ = felt_in_the_stage(graph, "estimate", 3.0)
