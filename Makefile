@@ -43,6 +43,7 @@ benchmark: $(INSTALLED)
 	$(PY) scripts/measure_report_memory.py || status=1; \
 	$(PY) scripts/benchmark_replay.py || status=1; \
 	$(PY) scripts/benchmark_zero_force.py || status=1; \
+	$(PY) scripts/benchmark_safety.py || status=1; \
 	$(PY) scripts/benchmark_identify.py || status=1; \
 	$(PY) scripts/benchmark_estimator_latency.py || status=1; \
 	$(PY) scripts/measure_loop_delay.py --busy || status=1; \
