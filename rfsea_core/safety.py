@@ -150,17 +150,23 @@ class SafetyVerdict(NamedTuple):
     cause: str  # why it stopped ("" while running)
 
 
+#: (Ad, the held input's Bd, the ramp's rise Bd) as flat tuples of floats.
+_Transition = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
+
+
 class MotionFilter:
     """Position, velocity and acceleration of several signals: a third-order low-pass.
 
     Each signal y goes through (s + w)^-3 w^3 in state-variable form, so its
     filtered position, velocity and acceleration are all states (none feeds
     the input straight through, which would put w^2 times every sample's step
-    into the acceleration).  The input is held over each interval at the mean
-    of the interval's two end values (:meth:`step` takes both), which centres
-    a sampled position on its interval as a torque applied over it is; each
-    interval is stepped exactly (ZOH), cached on a 10 us grid, so irregular
-    intervals are exact.  The first sample sets the states at rest on it.
+    into the acceleration).  Over each interval an input is either held (a
+    torque applied over it) or the straight line between its two samples (a
+    sampled position: held at either end, or at their mean, a position's
+    saw-tooth would bias the acceleration by w^3 dt^2 / 12 times the velocity,
+    ~80 N of motor inertia at 200 Hz); each interval is stepped exactly,
+    cached on a 10 us grid, so irregular intervals are exact.  The first sample
+    sets the states at rest on it.
     """
 
     def __init__(self, cutoff_hz: float, signals: int) -> None:
@@ -168,7 +174,7 @@ class MotionFilter:
         self.omega = w
         self._a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(w**3), -3 * w**2, -3 * w]])
         self._b = np.array([0.0, 0.0, w**3])
-        self._discrete: dict[int, tuple[tuple[float, ...], tuple[float, ...]]] = {}
+        self._discrete: dict[int, _Transition] = {}
         self._signals = signals
         # per signal [position, velocity, acceleration], plain floats (this runs per sample)
         self._state = [[0.0, 0.0, 0.0] for _ in range(signals)]
@@ -189,31 +195,54 @@ class MotionFilter:
         self.started = False
         self._state = [[0.0, 0.0, 0.0] for _ in range(self._signals)]
 
-    def _transition(self, interval_s: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    def _transition(self, interval_s: float) -> _Transition:
+        """(Ad, Bd for a held input, Bd of a ramp's rise) over the interval, as flat tuples."""
         key = max(1, int(round(interval_s * 1e5)))
         cached = self._discrete.get(key)
         if cached is None:
             span = key * 1e-5
-            ad = expm(self._a * span)
-            bd = np.linalg.solve(self._a, (ad - np.eye(3)) @ self._b)
-            cached = (tuple(ad.ravel().tolist()), tuple(bd.tolist()))
+            # expm([[A T, B T, 0], [0, 0, 1], [0, 0, 0]]) holds Ad, the held input's integral
+            # and the integral of a ramp's rise, weighted (1 - s/T) s before the interval's end
+            augmented = np.zeros((5, 5))
+            augmented[:3, :3] = self._a * span
+            augmented[:3, 3] = self._b * span
+            augmented[3, 4] = 1.0
+            blocks = expm(augmented)
+            held, ramp = blocks[:3, 3], blocks[:3, 4]
+            cached = (
+                tuple(blocks[:3, :3].ravel().tolist()),
+                tuple(held.tolist()),
+                tuple(ramp.tolist()),
+            )
             if len(self._discrete) < 1024:
                 self._discrete[key] = cached
         return cached
 
-    def step(self, held: Sequence[float], interval_s: float) -> None:
-        """Advance over ``interval_s`` with the signals held at ``held`` (exact)."""
+    def step(
+        self, start: Sequence[float], interval_s: float, end: Sequence[float] | None = None
+    ) -> None:
+        """Advance over ``interval_s``: each input held at ``start``, or linear to ``end`` (exact).
+
+        With ``end`` the input is the straight line between the two samples
+        (a first-order hold): a sampled position then needs no hold of its
+        own, and a ramp is filtered without the saw-tooth of a held one.
+        """
         if not self.started or interval_s <= 0.0:
             if not self.started:
-                self._state = [[float(value), 0.0, 0.0] for value in held]
+                values = start if end is None else end
+                self._state = [[float(value), 0.0, 0.0] for value in values]
                 self.started = True
             return
-        (a00, a01, a02, a10, a11, a12, a20, a21, a22), (b0, b1, b2) = self._transition(interval_s)
-        for state, value in zip(self._state, held):
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22), (b0, b1, b2), (r0, r1, r2) = (
+            self._transition(interval_s)
+        )
+        ends = start if end is None else end
+        for state, first, last in zip(self._state, start, ends):
             p, v, a = state
-            state[0] = a00 * p + a01 * v + a02 * a + b0 * value
-            state[1] = a10 * p + a11 * v + a12 * a + b1 * value
-            state[2] = a20 * p + a21 * v + a22 * a + b2 * value
+            rise = last - first
+            state[0] = a00 * p + a01 * v + a02 * a + b0 * first + r0 * rise
+            state[1] = a10 * p + a11 * v + a12 * a + b1 * first + r1 * rise
+            state[2] = a20 * p + a21 * v + a22 * a + b2 * first + r2 * rise
 
 
 class SafetyMonitor:
@@ -399,15 +428,12 @@ class SafetyMonitor:
         self._spring_force = p.spring_stiffness * spring_deformation
         self._load_position = load_position
         previous = self._previous
-        if self._filter.started:
-            held = (
-                0.5 * (previous[0] + motor_angle),
-                0.5 * (previous[1] + spring_deformation),
-                applied_torque,
-            )
-        else:
-            held = (motor_angle, spring_deformation, applied_torque)
-        self._filter.step(held, interval_s)
+        # the positions along the line between their samples, the torque held as applied
+        self._filter.step(
+            (previous[0], previous[1], applied_torque),
+            interval_s,
+            (motor_angle, spring_deformation, applied_torque),
+        )
         previous[0], previous[1] = motor_angle, spring_deformation
         if self._stopped:
             return SafetyVerdict(True, True, self._cause)
