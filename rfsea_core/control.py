@@ -64,6 +64,7 @@ from .errors import ParameterError, SampleRejected
 from .model import zoh
 from .observers import RESTART, LinearObserver, SampleClock, check_sample, load_force_observer
 from .params import ActuatorParams
+from .passivity import PassivityController, PassivitySettings
 from .validation import check_interval, is_real, non_negative_number, positive_number
 
 ControllerMode = Literal["spring", "estimate"]
@@ -118,13 +119,22 @@ class ControllerSettings:
     spring_step_limit_n : float
         A spring-force change larger than this per nominal interval is a
         corrupt reading: refused, N.
+    passivity_max_damping : float
+        Largest damping the passivity controller adds on the load, N s/m
+        (0 turns it off; its observer still observes).
+    passivity_memory_s : float
+        Time over which the passivity observer's energy forgets, s.
+    passivity_dissipate_s : float
+        Time over which the passivity controller dissipates an energy deficit, s.
+    passivity_cutoff_hz : float
+        Cut-off of the passivity observer's filter of the load's motion, Hz.
     """
 
     dob_cutoff_hz: float = 40.0
     force_gain: float = 10.0
     force_rate_gain: float = 0.02
     rate_cutoff_hz: float = 100.0
-    mass_compensation: float = 0.2
+    mass_compensation: float = 0.0
     damping_compensation: float = 0.5
     reaction_cutoff_hz: float = 40.0
     reaction_limit_n: float = 200.0
@@ -134,6 +144,10 @@ class ControllerSettings:
     torque_limit: float = 0.068
     reset_after_s: float = 0.25
     spring_step_limit_n: float = 30.0
+    passivity_max_damping: float = 3000.0
+    passivity_memory_s: float = 0.5
+    passivity_dissipate_s: float = 0.02
+    passivity_cutoff_hz: float = 30.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -146,25 +160,38 @@ class ControllerSettings:
 
 
 _MAY_BE_ZERO = frozenset(
-    {"force_gain", "force_rate_gain", "mass_compensation", "damping_compensation", "engage_s"}
+    {
+        "force_gain",
+        "force_rate_gain",
+        "mass_compensation",
+        "damping_compensation",
+        "engage_s",
+        "passivity_max_damping",
+    }
 )
 
-#: Per-mode defaults, chosen with ``scripts/benchmark_zero_force.py``: the spring loop keeps a
-#: light PD on the quantized Ks x_s (its derivative amplifies the 1.4 N quantum); the estimate
-#: loop needs a stiff inner loop to stay stable with every grip and plant error, at the price
-#: of torque chatter from that quantum.
+#: Per-mode defaults, chosen with ``scripts/benchmark_zero_force.py``: both loops must be
+#: linearly stable with every grip of ``interaction.HAND_COUPLINGS`` (to 30 kN/m with 5 N s/m),
+#: every plant error and 2-3 ms of delay.  The spring loop's stiff grips need a firmer PD
+#: (kp 20, kd 0.2 s) than before; its derivative is filtered at 30 Hz, so that the 1.4 N
+#: quantum of Ks x_s costs no more torque chatter than the lighter PD did.  The estimate
+#: loop needs a stiff inner loop to stay stable with every grip and plant error, at the
+#: price of torque chatter from that quantum; with the 30 kN/m, 5 N s/m grip no share of the
+#: load's inertia can be taken over (0.05 is unstable with Bl 30 % low), only half of Bl.
 MODE_DEFAULTS: dict[str, dict[str, float]] = {
     "spring": {
         "dob_cutoff_hz": 40.0,
-        "force_gain": 10.0,
-        "force_rate_gain": 0.02,
-        "rate_cutoff_hz": 100.0,
+        "force_gain": 20.0,
+        "force_rate_gain": 0.2,
+        "rate_cutoff_hz": 30.0,
     },
     "estimate": {
         "dob_cutoff_hz": 40.0,
         "force_gain": 40.0,
-        "force_rate_gain": 0.2,
+        "force_rate_gain": 0.3,
         "rate_cutoff_hz": 100.0,
+        "mass_compensation": 0.0,
+        "damping_compensation": 0.5,
     },
 }
 
@@ -184,6 +211,10 @@ SETTING_DOCS = {
     "torque_limit": "largest torque returned, N m",
     "reset_after_s": "a sample gap longer than this restarts the controller, s",
     "spring_step_limit_n": "a spring-force jump larger than this per 1 ms is a corrupt reading, N",
+    "passivity_max_damping": "largest damping the passivity controller adds, N s/m (0: off)",
+    "passivity_memory_s": "time over which the passivity observer's energy forgets, s",
+    "passivity_dissipate_s": "time over which an energy deficit is dissipated, s",
+    "passivity_cutoff_hz": "cut-off of the passivity observer's motion filter, Hz",
 }
 
 
@@ -275,6 +306,9 @@ class ControllerStatus(NamedTuple):
     rejected: int  # samples not used (non-finite, absurd, stamps not increasing, gated)
     saturated: int  # samples whose torque was clipped at the limit
     restarts: int  # (re)starts: the first sample, long gaps
+    passivity_energy: float  # the energy the hand has put in, as the passivity observer sees it, J
+    passivity_dissipated: float  # energy the passivity controller's damping dissipated so far, J
+    passivity_damping: float  # the damping it adds at the last sample, N s/m (0: inactive)
 
 
 class ZeroForceController:
@@ -299,6 +333,7 @@ class ZeroForceController:
         if mode == "estimate":
             self.observer = reaction_observer(params, settings, dt)
         self.loop = inner_loop(params, settings)
+        self.passivity = PassivityController(params, passivity_settings(params, settings))
         self._nominal_ns = int(round(self.dt * 1e9))
         self._clock = SampleClock(self._nominal_ns, int(round(settings.reset_after_s * 1e9)))
         self._discrete: dict[int, tuple[Matrix, Matrix]] = {}
@@ -318,6 +353,7 @@ class ZeroForceController:
         self._trusted = self.mode == "spring"
         if self.observer is not None:
             self.observer.reset()
+        self.passivity.reset()
 
     def engage(self) -> None:
         """Ramp the output in from the applied torque again (a controller that was listening)."""
@@ -342,6 +378,9 @@ class ZeroForceController:
             self.rejected,
             self.saturated,
             self.restarts,
+            self.passivity.last.energy,
+            self.passivity.state.dissipated,
+            self.passivity.last.damping,
         )
 
     def discrete(self, interval_ns: int) -> tuple[Matrix, Matrix]:
@@ -386,6 +425,7 @@ class ZeroForceController:
             self._x = None
             self._share = 0.0
             interval_ns = self._nominal_ns
+            self.passivity.reset()
         spring_force = self.params.spring_stiffness * spring_deformation
         last = self._last_spring_force
         limit_n = self.settings.spring_step_limit_n * max(1.0, interval_ns / self._nominal_ns)
@@ -402,6 +442,8 @@ class ZeroForceController:
         reference = self._reference(
             motor_angle, spring_deformation, stamp_ns, applied, interval_ns, restarted
         )
+        # the passivity controller's damping on the load (0 while the port is passive)
+        reference += self.passivity.update(motor_angle, spring_deformation, interval_ns * 1e-9)
         self._reference_n = reference
         w = np.array([spring_force, -self.params.transmission_ratio * applied, reference])
         if self._x is None:
@@ -458,6 +500,20 @@ class ZeroForceController:
         if self._share == 0.0 or not math.isfinite(reaction):
             return 0.0
         return -self._share * reaction
+
+
+def passivity_settings(params: ActuatorParams, settings: ControllerSettings) -> PassivitySettings:
+    """The passivity observer's and controller's settings of a zero-force controller.
+
+    The force it may add is the torque limit's at the screw, Nm ``torque_limit``.
+    """
+    return PassivitySettings(
+        cutoff_hz=settings.passivity_cutoff_hz,
+        memory_s=settings.passivity_memory_s,
+        dissipate_s=settings.passivity_dissipate_s,
+        max_damping=settings.passivity_max_damping,
+        max_force_n=params.transmission_ratio * settings.torque_limit,
+    )
 
 
 def reaction_observer(

@@ -6,9 +6,11 @@ impedances span a relaxed hold to a firm grasp: endpoint stiffness of a few
 hundred N/m for a relaxed arm (Tsuji et al., "Human hand impedance
 characteristics during maintained posture", Biol. Cybern. 72, 1995), rising
 with grasp force (Takagi et al., "Endpoint stiffness magnitude increases
-linearly with a stronger power grasp", Sci. Rep. 10, 2020), to ~10 kN/m for a
-stiff grip on a handle.  :data:`HAND_COUPLINGS` covers 500 N/m to 10 kN/m, each
-with a low and a moderate damping (the low one is the harder case).
+linearly with a stronger power grasp", Sci. Rep. 10, 2020), to 10-30 kN/m for a
+stiff grip on a handle.  :data:`HAND_COUPLINGS` covers 500 N/m to 30 kN/m, each
+with 5 and 100 N s/m (the low damping is the harder case: a stiff, lightly
+damped grip puts the hand-load mode at 4-6 Hz, where the loops' delayed
+cancellation of the motor's reflected inertia is least passive).
 
 - :func:`simulate_interaction`: the full RFSEA model with the hand as part of
   the continuous dynamics (exact ZOH per sample), quantized encoders, the
@@ -53,14 +55,14 @@ class HandCoupling(NamedTuple):
 
 
 #: The couplings of the benchmark and the design tool: a relaxed hold to a stiff grip.
-HAND_COUPLINGS = (
-    HandCoupling(500.0, 10.0),
-    HandCoupling(500.0, 50.0),
-    HandCoupling(2000.0, 10.0),
-    HandCoupling(2000.0, 50.0),
-    HandCoupling(10000.0, 10.0),
-    HandCoupling(10000.0, 100.0),
+HAND_COUPLINGS = tuple(
+    HandCoupling(stiffness, damping)
+    for stiffness in (500.0, 2000.0, 10000.0, 30000.0)
+    for damping in (5.0, 100.0)
 )
+
+#: The stiffest, least damped grip of :data:`HAND_COUPLINGS`: the hardest case.
+STIFF_GRIP = HandCoupling(30000.0, 5.0)
 
 #: x_h(t) [m] and x_h'(t) [m/s] of a motion, vectorized over time.
 Trajectory = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]]
@@ -114,10 +116,16 @@ HAND_MOTIONS = (
     ),
 )
 
+#: The fast push, then the hand held still for 1.85 s: a loop that limit-cycles keeps
+#: swinging after the push (see :func:`limit_cycles`); a stable one comes to rest.
+PUSH_AND_HOLD = HandMotion(
+    "push_and_hold", "-1.5 cm in 0.35 s, then held", 2.5, minimum_jerk(-0.015, 0.3, 0.35)
+)
+
 
 def hand_motion(name: str) -> HandMotion:
-    """The motion of :data:`HAND_MOTIONS` called ``name``."""
-    for motion in HAND_MOTIONS:
+    """The motion of :data:`HAND_MOTIONS` (or :data:`PUSH_AND_HOLD`) called ``name``."""
+    for motion in HAND_MOTIONS + (PUSH_AND_HOLD,):
         if motion.name == name:
             return motion
     known = ", ".join(m.name for m in HAND_MOTIONS)
@@ -261,6 +269,25 @@ def simulate_interaction(
         measured[:, 1].copy(),
         states,
     )
+
+
+def limit_cycles(result: InteractionResult, window_s: float = 0.4) -> bool:
+    """Whether a run whose hand has come to rest ends in a sustained oscillation.
+
+    Over the last two windows of ``window_s``: the torque saturates in the
+    last one, or the hand force still swings (RMS about its mean above 1 N)
+    and its swing has not fallen below 0.7 of the window before's.  A
+    decaying ring passes; quantization noise is far below 1 N of hand force.
+    """
+    samples = int(round(window_s / float(result.time[1] - result.time[0])))
+    if result.time.size < 2 * samples:
+        raise InputError(f"the run is shorter than two windows of {window_s} s")
+    last = result.hand_force[-samples:]
+    before = result.hand_force[-2 * samples : -samples]
+    if np.any(result.saturated[-samples:]):
+        return True
+    swing, swing_before = float(np.std(last)), float(np.std(before))
+    return swing > 1.0 and swing > 0.7 * swing_before
 
 
 class ApparentImpedance(NamedTuple):

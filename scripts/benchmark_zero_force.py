@@ -2,13 +2,20 @@
 """Interaction benchmark of the zero-force controllers (a script, not a test).
 
 A hand moves along its own trajectory and holds the load through an
-arm-and-grip impedance (``rfsea_core.interaction``: 500 N/m to 10 kN/m).  For
-the motor off, the thesis's ``spring`` loop and the ``estimate`` loop:
+arm-and-grip impedance (``rfsea_core.interaction``: 500 N/m to 30 kN/m, 5 and
+100 N s/m).  For the motor off, the thesis's ``spring`` loop and the
+``estimate`` loop (each with its passivity observer and controller, as
+``make_controller`` builds them):
 
 1. what the hand feels in each motion: apparent mass and damping (least
    squares of d_l = m a_l + b v_l), RMS and peak interaction force, peak torque
    against the drive's limit, samples clipped;
-2. the linear design figures on the full RFSEA model: felt impedance over
+2. for every grip of the range: whether the linear loop is stable (2 and 3 ms
+   of delay), whether the nonlinear interaction simulation (torque limit,
+   quantized encoders, 3 ms of delay) limit-cycles after a fast push and hold,
+   the p99 torque step, the felt mass and damping (slow oscillation), and what
+   the passivity controller did (samples active, energy dissipated);
+3. the linear design figures on the full RFSEA model: felt impedance over
    0.1-1.5 Hz, where Re Z < 0 starts, the least damped pole with the stiffest
    grip, torque-gain and delay margins, and every case (coupling x plant error
    of +-30 % in Ml, Bl, Ks x the command delay and one sample more) that is unstable.
@@ -51,6 +58,12 @@ HOLD = ia.HandCoupling(2000.0, 50.0)
 #: ISO/TS 15066 quasi-static limit for the hand (palm / fingers), N.
 HAND_FORCE_LIMIT_N = 140.0
 
+#: The chatter target: p99 of the torque's sample-to-sample step, N m (issue 15).
+TORQUE_STEP_TARGET = 0.005
+
+#: Today's (before issue 15) felt figures with the 2 kN/m hold, medians over the motions.
+BEFORE = {"spring": (26.6, 197.0), "estimate": (0.75 * 26.6, 0.51 * 197.0)}
+
 
 def verdict(met: bool, target: str) -> str:
     """``met`` or ``NOT met``; a target not met is remembered for the summary and exit status."""
@@ -67,8 +80,64 @@ def controllers(
 
 
 def torque_figures(result: ia.InteractionResult) -> tuple[float, float]:
-    """(jitter, clipped): the std of the torque's sample-to-sample change, N m; share clipped."""
-    return float(np.std(np.diff(result.motor_torque))), float(np.mean(result.saturated))
+    """(step, clipped): p99 of the torque's |sample-to-sample step|, N m; share clipped."""
+    return torque_step(result), float(np.mean(result.saturated))
+
+
+def torque_step(result: ia.InteractionResult) -> float:
+    """The p99 of the torque's |sample-to-sample step|, N m."""
+    return float(np.percentile(np.abs(np.diff(result.motor_torque)), 99))
+
+
+def grip_table(params: rfsea_core.ActuatorParams, delay: int) -> dict[str, list[str]]:
+    """Every grip of the range, both loops: linear and nonlinear stability, chatter, felt, PC.
+
+    Returns the (loop -> grips) that limit-cycle or are linearly unstable.
+    """
+    sim_delay = delay + 1
+    print(
+        f"Every grip of the range: linear loop at {delay} and {delay + 1} ms; interaction "
+        f"simulation at {sim_delay} ms"
+    )
+    header = (
+        f"{'loop':<10}{'grip':<20}{'linear':>9}{'push+hold':>11}{'tau p99':>9}"
+        f"{'m kg':>7}{'b N s/m':>9}{'PC on':>8}{'PC J':>8}"
+    )
+    print(header)
+    print("-" * len(header))
+    failing: dict[str, list[str]] = {"spring": [], "estimate": []}
+    for label in ("spring", "estimate"):
+        for grip in ia.HAND_COUPLINGS:
+            probe = rfsea_core.make_controller(label, params)
+            linear = all(
+                ia.is_stable(ia.closed_loop(probe, params, grip, d), coupled=True)
+                for d in (delay, delay + 1)
+            )
+            held = rfsea_core.make_controller(label, params)
+            hold = ia.simulate_interaction(
+                params, held, ia.PUSH_AND_HOLD, grip, delay_samples=sim_delay
+            )
+            cycles = ia.limit_cycles(hold)
+            moving = rfsea_core.make_controller(label, params)
+            oscillation = ia.simulate_interaction(
+                params, moving, ia.hand_motion("slow_oscillation"), grip, delay_samples=delay
+            )
+            fit = ia.apparent_impedance(oscillation)
+            step = max(torque_step(hold), torque_step(oscillation))
+            active = held.passivity.state.active / hold.time.size
+            dissipated = held.status.passivity_dissipated
+            if cycles or not linear:
+                failing[label].append(grip.label)
+            print(
+                f"{label:<10}{grip.label:<20}{'stable' if linear else 'UNSTABLE':>9}"
+                f"{'LIMIT CYCLE' if cycles else 'rests':>11}{step:>9.4f}{fit.mass:>7.1f}"
+                f"{fit.damping:>9.1f}{active:>8.1%}{dissipated:>8.3f}"
+            )
+    print(
+        "(push+hold: the fast push, then the hand still; rests / LIMIT CYCLE; PC on: share of\n"
+        " samples the passivity controller added damping in it, PC J: the energy it dissipated)\n"
+    )
+    return failing
 
 
 def interaction_table(
@@ -81,7 +150,7 @@ def interaction_table(
     hold = HOLD
     print(f"What the hand feels, hold {hold.label}, command delay {delay} ms")
     header = f"{'motion':<18}{'case':<10}{'m kg':>8}{'b N s/m':>9}{'F rms':>8}{'F peak':>8}"
-    header += f"{'tau peak':>10}{'jitter':>8}{'clipped':>9}"
+    header += f"{'tau peak':>10}{'step p99':>9}{'clipped':>9}"
     print(header)
     print("-" * len(header))
     found: dict[str, list[ia.ApparentImpedance]] = {}
@@ -92,13 +161,13 @@ def interaction_table(
             runs[motion.name, label] = result
             fit = ia.apparent_impedance(result)
             found.setdefault(label, []).append(fit)
-            jitter, clipped = torque_figures(result)
+            step, clipped = torque_figures(result)
             print(
                 f"{motion.name:<18}{label:<10}{fit.mass:>8.1f}{fit.damping:>9.1f}"
                 f"{fit.rms_force:>8.2f}{fit.peak_force:>8.2f}{fit.peak_torque:>10.4f}"
-                f"{jitter:>8.4f}{clipped:>9.1%}"
+                f"{step:>9.4f}{clipped:>9.1%}"
             )
-    print("(jitter: std of the torque's sample-to-sample change, N m)\n")
+    print("(step p99: the p99 of the torque's |sample-to-sample step|, N m)\n")
     return found, runs
 
 
@@ -109,7 +178,7 @@ def resolution_table(params: rfsea_core.ActuatorParams, delay: int) -> None:
     hold = HOLD
     motion = ia.hand_motion("slow_oscillation")
     print(f"Estimate loop against the spring encoder's resolution ({motion.name}, {hold.label})")
-    print(f"{'spring quantum':<34}{'m kg':>8}{'b N s/m':>9}{'jitter N m':>12}{'clipped':>9}")
+    print(f"{'spring quantum':<34}{'m kg':>8}{'b N s/m':>9}{'step p99':>12}{'clipped':>9}")
     quantum = params.spring_deformation_quantum
     cases = [
         (f"{quantum:.3g} m (thesis Sec. 4.3, 1.41 N)", params, True),
@@ -126,8 +195,8 @@ def resolution_table(params: rfsea_core.ActuatorParams, delay: int) -> None:
             plant, controller, motion, hold, delay_samples=delay, quantize_encoders=quantized
         )
         fit = ia.apparent_impedance(result)
-        jitter, clipped = torque_figures(result)
-        print(f"{label:<34}{fit.mass:>8.1f}{fit.damping:>9.1f}{jitter:>12.4f}{clipped:>9.1%}")
+        step, clipped = torque_figures(result)
+        print(f"{label:<34}{fit.mass:>8.1f}{fit.damping:>9.1f}{step:>12.4f}{clipped:>9.1%}")
     print()
 
 
@@ -136,6 +205,7 @@ def couplings_table(params: rfsea_core.ActuatorParams, delay: int) -> float:
     controller = rfsea_core.make_controller("estimate", params)
     print(f"Estimate loop, peak interaction force [N] per coupling, delay {delay} ms")
     print(f"{'motion':<18}" + "".join(f"{c.label:>20}" for c in ia.HAND_COUPLINGS[::2]))
+    print("(the 100 N s/m grips are run too; the largest peak counts all of them)")
     worst = 0.0
     for motion in ia.HAND_MOTIONS:
         row = f"{motion.name:<18}"
@@ -209,6 +279,7 @@ def main() -> int:
     felt, runs = interaction_table(params, args.delay)
     resolution_table(params, args.delay)
     worst_peak = couplings_table(params, args.delay)
+    failing = grip_table(params, args.delay)
     designs = design_summaries(params, args.delay)
     print(design_report(params, args.delay, designs) + "\n")
     plots(params, args.delay, runs, args.output)
@@ -217,6 +288,10 @@ def main() -> int:
     spring_b = float(np.median([f.damping for f in felt["spring"]]))
     estimate_m = float(np.median([f.mass for f in felt["estimate"]]))
     estimate_b = float(np.median([f.damping for f in felt["estimate"]]))
+    steps = {
+        label: max(torque_step(run) for (_, case), run in runs.items() if case == label)
+        for label in ("spring", "estimate")
+    }
     limit = min(run.torque_limit for (_, label), run in runs.items() if label != "motor off")
     peak_torque = max(f.peak_torque for fits in felt.values() for f in fits)
     print("Targets (medians over the motions)")
@@ -224,6 +299,27 @@ def main() -> int:
         f"  spring: {spring_m:.1f} kg <= 40, {spring_b:.0f} N s/m <= 260: "
         + verdict(spring_m <= 40 and spring_b <= 260, "spring loop <= 40 kg, <= 260 N s/m")
     )
+    for label, (m, b) in (("spring", (spring_m, spring_b)), ("estimate", (estimate_m, estimate_b))):
+        before_m, before_b = BEFORE[label]
+        print(
+            f"  {label}: {m:.1f} kg / {b:.0f} N s/m, before {before_m:.1f} / {before_b:.0f}: "
+            + verdict(
+                m <= before_m * 1.02 and b <= before_b * 1.02,
+                f"{label} loop's felt mass and damping no worse than before (2 %)",
+            )
+        )
+        print(
+            f"  {label}: p99 torque step {steps[label]:.4f} N m < {TORQUE_STEP_TARGET}: "
+            + verdict(
+                steps[label] < TORQUE_STEP_TARGET,
+                f"{label} loop's p99 torque step < {TORQUE_STEP_TARGET} N m",
+            )
+        )
+        print(
+            f"  {label}: every grip linearly stable and no limit cycle: "
+            + verdict(not failing[label], f"{label} loop stable on every grip")
+            + (f" ({'; '.join(failing[label])})" if failing[label] else "")
+        )
     print(
         f"  estimate / spring, mass: {estimate_m / spring_m:.2f} <= 0.5: "
         + verdict(estimate_m <= 0.5 * spring_m, "estimate loop's mass <= half of the spring loop's")

@@ -198,3 +198,93 @@ def test_unknown_modes_and_settings_are_refused() -> None:
         make_controller("admittance", P)
     with pytest.raises(ParameterError, match="dob_cutof"):
         make_controller("spring", P, dob_cutof_hz=10.0)
+
+
+# -- issue 15: the whole grip range, the passivity controller, chatter ----------------------
+
+
+@pytest.mark.parametrize("mode", CONTROLLER_MODES)
+def test_the_stiff_grip_does_not_limit_cycle(mode: str) -> None:
+    # 30 kN/m with 5 N s/m, 3 ms of delay, the torque limit and quantized encoders: a fast
+    # push, then the hand held still; the load must come to rest
+    controller = make_controller(mode, P)
+    result = ia.simulate_interaction(
+        P, controller, ia.PUSH_AND_HOLD, ia.STIFF_GRIP, delay_samples=3
+    )
+    assert not ia.limit_cycles(result)  # no saturation at the end, and any ring decays
+    tail = result.time > result.time[-1] - 0.4
+    assert np.max(np.abs(result.hand_force[tail])) < 10.0
+
+
+def test_the_old_spring_design_limit_cycles_with_the_stiff_grip() -> None:
+    # the check above can fail: the gains of before (kp 10, kd 0.02 s at 100 Hz) swing at
+    # the torque limit with that grip, as the issue reports (4-5 Hz, 60-109 N)
+    controller = make_controller(
+        "spring", P, force_gain=10.0, force_rate_gain=0.02, rate_cutoff_hz=100.0
+    )
+    result = ia.simulate_interaction(
+        P, controller, ia.PUSH_AND_HOLD, ia.STIFF_GRIP, delay_samples=3
+    )
+    assert ia.limit_cycles(result)
+    tail = result.time > result.time[-1] - 0.4
+    assert np.any(result.saturated[tail])
+
+
+@pytest.mark.parametrize("mode", CONTROLLER_MODES)
+def test_the_passivity_observer_reports_and_a_setting_turns_its_controller_off(mode: str) -> None:
+    # in normal use (the firm hold, a slow reach) the loops are passive: the observer's
+    # energy stays positive and its controller adds nothing, so off and on give one torque
+    motion = ia.hand_motion("slow_reach")
+    runs = {}
+    for max_damping in (0.0, 3000.0):
+        controller = make_controller(mode, P, passivity_max_damping=max_damping)
+        result = ia.simulate_interaction(P, controller, motion, HOLD, delay_samples=2)
+        runs[max_damping] = (ia.apparent_impedance(result), controller.status)
+    (felt_off, status_off), (felt_on, status_on) = runs.values()
+    assert status_off.passivity_dissipated == 0.0 and status_off.passivity_damping == 0.0
+    assert status_on.passivity_energy > 0.0
+    # at most a brush (a few samples), which leaves what the hand feels as it was
+    assert status_on.passivity_dissipated < 1e-4
+    assert felt_on.mass == pytest.approx(felt_off.mass, rel=0.02)
+    assert felt_on.damping == pytest.approx(felt_off.damping, rel=0.02)
+    # the status keeps its fields' order, the new ones last
+    assert status_on._fields[-3:] == (
+        "passivity_energy",
+        "passivity_dissipated",
+        "passivity_damping",
+    )
+    assert status_on._fields[:9] == (
+        "mode",
+        "estimate_share",
+        "trusted",
+        "reaction",
+        "reference",
+        "fallbacks",
+        "rejected",
+        "saturated",
+        "restarts",
+    )
+
+
+#: p99 of |torque step| with the firm hold, N m: what the loops achieve with the 1.41 N quantum
+#: of the spring encoder (issue 15's target of 0.005 N m is not reached yet; see the benchmark)
+CHATTER_BOUND = {"spring": 0.021, "estimate": 0.046}
+
+
+@pytest.mark.parametrize("mode", CONTROLLER_MODES)
+def test_the_torque_chatter_stays_within_its_bound(mode: str) -> None:
+    result = ia.simulate_interaction(
+        P, make_controller(mode, P), ia.hand_motion("fast_oscillation"), HOLD, delay_samples=2
+    )
+    steps = np.abs(np.diff(result.motor_torque))
+    assert np.percentile(steps, 99) < CHATTER_BOUND[mode]
+    # without quantization the same loop is smooth: the chatter is the encoder's, not the loop's
+    exact = ia.simulate_interaction(
+        P,
+        make_controller(mode, P),
+        ia.hand_motion("fast_oscillation"),
+        HOLD,
+        delay_samples=2,
+        quantize_encoders=False,
+    )
+    assert np.percentile(np.abs(np.diff(exact.motor_torque)), 99) < 0.1 * CHATTER_BOUND[mode]

@@ -104,3 +104,37 @@ def test_a_forgetting_fit_follows_a_change_and_weighs_as_it_says(rng) -> None:
     assert 40.0 < whole.result().mass < 60.0  # the whole run mixes the two
     with pytest.raises(InputError, match="memory_samples"):
         ia.ImpedanceFit(memory_samples=0.5)
+
+
+def synthetic_run(force: np.ndarray, saturated: np.ndarray | None = None) -> ia.InteractionResult:
+    """An interaction result with only the hand force (and the clipping flags) filled in."""
+    n = force.size
+    zeros = np.zeros(n)
+    flags = np.zeros(n, dtype=bool) if saturated is None else saturated
+    t = np.arange(n) * 1e-3
+    return ia.InteractionResult(
+        t, zeros, zeros, zeros, force, zeros, zeros, flags, 0.068, zeros, zeros, np.zeros((n, 4))
+    )
+
+
+def test_a_sustained_swing_is_a_limit_cycle_and_a_decaying_ring_is_not() -> None:
+    t = np.arange(2000) * 1e-3
+    swing = 20.0 * np.sin(2 * math.pi * 4.5 * t)
+    assert ia.limit_cycles(synthetic_run(swing))
+    ring = 20.0 * np.exp(-t / 0.3) * np.sin(2 * math.pi * 4.5 * t)  # e^-(0.4/0.3): 0.26 a window
+    assert not ia.limit_cycles(synthetic_run(ring))
+    still = 5.0 + 0.3 * np.sin(2 * math.pi * 40 * t)  # a held force with a little noise
+    assert not ia.limit_cycles(synthetic_run(still))
+    clipped = np.zeros(2000, dtype=bool)
+    clipped[-10] = True
+    assert ia.limit_cycles(synthetic_run(np.zeros(2000), clipped))
+    with pytest.raises(InputError, match="two windows"):
+        ia.limit_cycles(synthetic_run(np.zeros(500)))
+
+
+def test_the_grip_range_spans_a_relaxed_hold_to_a_stiff_grip() -> None:
+    stiffness = [c.stiffness for c in ia.HAND_COUPLINGS]
+    damping = [c.damping for c in ia.HAND_COUPLINGS]
+    assert min(stiffness) == 500.0 and max(stiffness) == 30000.0
+    assert min(damping) == 5.0 and max(damping) == 100.0
+    assert ia.STIFF_GRIP in ia.HAND_COUPLINGS
