@@ -128,6 +128,8 @@ class ControllerSettings:
         Time over which the passivity controller dissipates an energy deficit, s.
     passivity_cutoff_hz : float
         Cut-off of the passivity observer's filter of the load's motion, Hz.
+    passivity_tolerance_j : float
+        The passivity controller acts on an energy deficit beyond this only, J.
     """
 
     dob_cutoff_hz: float = 40.0
@@ -144,10 +146,11 @@ class ControllerSettings:
     torque_limit: float = 0.068
     reset_after_s: float = 0.25
     spring_step_limit_n: float = 30.0
-    passivity_max_damping: float = 3000.0
+    passivity_max_damping: float = 500.0
     passivity_memory_s: float = 0.5
     passivity_dissipate_s: float = 0.02
     passivity_cutoff_hz: float = 30.0
+    passivity_tolerance_j: float = 0.02
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -167,29 +170,33 @@ _MAY_BE_ZERO = frozenset(
         "damping_compensation",
         "engage_s",
         "passivity_max_damping",
+        "passivity_tolerance_j",
     }
 )
 
 #: Per-mode defaults, chosen with ``scripts/benchmark_zero_force.py``: both loops must be
 #: linearly stable with every grip of ``interaction.HAND_COUPLINGS`` (to 30 kN/m with 5 N s/m),
-#: every plant error and 2-3 ms of delay.  The spring loop's stiff grips need a firmer PD
-#: (kp 20, kd 0.2 s) than before; its derivative is filtered at 30 Hz, so that the 1.4 N
-#: quantum of Ks x_s costs no more torque chatter than the lighter PD did.  The estimate
-#: loop needs a stiff inner loop to stay stable with every grip and plant error, at the
-#: price of torque chatter from that quantum; with the 30 kN/m, 5 N s/m grip no share of the
-#: load's inertia can be taken over (0.05 is unstable with Bl 30 % low), only half of Bl.
+#: every plant error and 2-3 ms of delay.  The spring loop's stiff grips need more
+#: derivative (kd 0.3 s) than before and a lighter kp (5: 8 ms of delay margin left with
+#: the 2 kN/m hold and with the stiff grip, where kp 20 left 4 ms and saturated under lost
+#: samples); the derivative is filtered at 30 Hz, so that the 1.4 N quantum of Ks x_s costs
+#: no more torque chatter than the lighter PD did.  The estimate loop has the same PD (kp 10
+#: and more are unstable with some plant errors and the stiff grip; its kp 40 of before left
+#: 3 ms of margin and saturated under lost samples);
+#: with the 30 kN/m, 5 N s/m grip it can take over no share of the load's inertia (0.05 is
+#: unstable with the plant errors), only half of Bl.
 MODE_DEFAULTS: dict[str, dict[str, float]] = {
     "spring": {
         "dob_cutoff_hz": 40.0,
-        "force_gain": 20.0,
-        "force_rate_gain": 0.2,
+        "force_gain": 5.0,
+        "force_rate_gain": 0.3,
         "rate_cutoff_hz": 30.0,
     },
     "estimate": {
         "dob_cutoff_hz": 40.0,
-        "force_gain": 40.0,
+        "force_gain": 5.0,
         "force_rate_gain": 0.3,
-        "rate_cutoff_hz": 100.0,
+        "rate_cutoff_hz": 30.0,
         "mass_compensation": 0.0,
         "damping_compensation": 0.5,
     },
@@ -215,6 +222,7 @@ SETTING_DOCS = {
     "passivity_memory_s": "time over which the passivity observer's energy forgets, s",
     "passivity_dissipate_s": "time over which an energy deficit is dissipated, s",
     "passivity_cutoff_hz": "cut-off of the passivity observer's motion filter, Hz",
+    "passivity_tolerance_j": "the passivity controller acts on a deficit beyond this only, J",
 }
 
 
@@ -512,6 +520,7 @@ def passivity_settings(params: ActuatorParams, settings: ControllerSettings) -> 
         memory_s=settings.passivity_memory_s,
         dissipate_s=settings.passivity_dissipate_s,
         max_damping=settings.passivity_max_damping,
+        tolerance_j=settings.passivity_tolerance_j,
         max_force_n=params.transmission_ratio * settings.torque_limit,
     )
 

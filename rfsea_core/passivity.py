@@ -63,6 +63,18 @@ by ``max_force_n`` (the drive's torque limit times Nm).  Its realized force
 reaches the PO through the measured spring force, so the PO sees the PC's
 real effect, not what was asked.
 
+What it does not do
+-------------------
+An energy observer sees net energy only.  A loop that is linearly unstable
+with a stiff grip settles into a limit cycle at the torque limit in which the
+device gives out no more than the grip's few N s/m dissipate (30 kN/m with
+5 N s/m: ~5 mW, against the ~60 mW that 30 % of Bl is worth at that swing), so
+the observer cannot tell it from passive use.  The zero-force loops are
+therefore tuned to be linearly stable on the whole grip range (the start-up
+design check), and this controller is the net for gross activity: a negative
+damping the loop was told to render, a plant off the analysed errors
+(``test/core/test_passivity.py`` makes such a loop passive).
+
 One step (:func:`passivity_step`) serves the streaming
 :class:`PassivityController` and its batch :meth:`PassivityController.run`.
 """
@@ -102,13 +114,17 @@ class PassivitySettings:
         Largest force the controller adds, N.
     damping_credit : float
         Share (0..1) of the load's damping Bl credited as dissipation.
+    tolerance_j : float
+        The controller acts only on a deficit beyond this, J: the observer's own
+        errors (quantized encoders, lost samples) are not activity.
     """
 
     cutoff_hz: float = 30.0
     memory_s: float = 0.5
     dissipate_s: float = 0.02
-    max_damping: float = 3000.0
+    max_damping: float = 500.0
     max_force_n: float = 500.0
+    tolerance_j: float = 0.0
     damping_credit: float = 0.7
 
     def __post_init__(self) -> None:
@@ -118,7 +134,7 @@ class PassivitySettings:
                 raise ParameterError(f"parameter '{name}' must be > 0, got {value!r}")
         if math.isinf(self.cutoff_hz) or math.isinf(self.dissipate_s):
             raise ParameterError("parameters 'cutoff_hz' and 'dissipate_s' must be finite")
-        for name in ("max_damping", "max_force_n"):
+        for name in ("max_damping", "max_force_n", "tolerance_j"):
             value = getattr(self, name)
             if not (is_real(value) and math.isfinite(value) and value >= 0):
                 raise ParameterError(
@@ -230,12 +246,13 @@ def passivity_step(
     energy = reservoir + 0.5 * model.load_mass * vl * vl
     damping = added = 0.0
     dissipated, active = state.dissipated, state.active
-    if energy < 0.0 and settings.active:
+    deficit = -energy - settings.tolerance_j
+    if deficit > 0.0 and settings.active:
         active += 1
         v2 = vl * vl
         damping = settings.max_damping
-        if v2 * settings.dissipate_s * damping > -energy:
-            damping = -energy / (v2 * settings.dissipate_s)
+        if v2 * settings.dissipate_s * damping > deficit:
+            damping = deficit / (v2 * settings.dissipate_s)
         added = damping * vl
         if abs(added) > settings.max_force_n:
             added = math.copysign(settings.max_force_n, added)

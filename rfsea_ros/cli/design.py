@@ -66,8 +66,8 @@ def design_report(
         )
     lines.append(
         f"(m, b: fit of Z over {ia.HAND_BAND_HZ[0]:g}-{ia.HAND_BAND_HZ[1]:g} Hz; pole: the least "
-        "damped with a 10 kN/m grip;\n Kt range: torque-constant errors survived; +delay: "
-        "extra delay survived;\n unstable: of the grips x plant errors x delays)"
+        f"damped with a {ia.STIFF_GRIP.label} grip;\n Kt range: torque-constant errors "
+        "survived; +delay: extra delay survived;\n unstable: of the grips x plant errors x delays)"
     )
     for label, s in summaries.items():
         for case in s.unstable[:6]:

@@ -69,8 +69,17 @@ def test_the_spring_loop_leaves_about_the_loads_own_impedance() -> None:
 def test_the_estimate_loop_takes_over_its_shares_of_the_loads_impedance() -> None:
     # eq. (12) with the spring pushing by -(gm Ml a + gb Bl v): the hand feels
     # (1 - gm) Ml and (1 - gb) Bl (plus what the spring part's own motion adds)
+    # (the principle, with a stiff inner loop: kp 40; the default kp 5 tracks too slowly
+    # for the spring to take over inertia, which the stiff grips of the range forbid anyway)
+    stiff_inner = dict(force_gain=40.0, force_rate_gain=0.2, rate_cutoff_hz=100.0)
     for gm, gb in ((0.25, 0.5), (0.1, 0.3)):
-        found = felt("estimate", quantized=False, mass_compensation=gm, damping_compensation=gb)
+        found = felt(
+            "estimate",
+            quantized=False,
+            mass_compensation=gm,
+            damping_compensation=gb,
+            **stiff_inner,
+        )
         assert found.mass == pytest.approx((1 - gm) * TABLE_1["load_mass"], rel=0.15)
         assert found.damping == pytest.approx((1 - gb) * TABLE_1["load_damping"], rel=0.1)
 
@@ -236,7 +245,7 @@ def test_the_passivity_observer_reports_and_a_setting_turns_its_controller_off(m
     # energy stays positive and its controller adds nothing, so off and on give one torque
     motion = ia.hand_motion("slow_reach")
     runs = {}
-    for max_damping in (0.0, 3000.0):
+    for max_damping in (0.0, 500.0):
         controller = make_controller(mode, P, passivity_max_damping=max_damping)
         result = ia.simulate_interaction(P, controller, motion, HOLD, delay_samples=2)
         runs[max_damping] = (ia.apparent_impedance(result), controller.status)
@@ -268,7 +277,7 @@ def test_the_passivity_observer_reports_and_a_setting_turns_its_controller_off(m
 
 #: p99 of |torque step| with the firm hold, N m: what the loops achieve with the 1.41 N quantum
 #: of the spring encoder (issue 15's target of 0.005 N m is not reached yet; see the benchmark)
-CHATTER_BOUND = {"spring": 0.021, "estimate": 0.046}
+CHATTER_BOUND = {"spring": 0.021, "estimate": 0.021}
 
 
 @pytest.mark.parametrize("mode", CONTROLLER_MODES)

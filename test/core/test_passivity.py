@@ -152,7 +152,7 @@ def test_a_deliberately_active_loop_is_made_passive() -> None:
     # comes to rest when the hand does.
     hand, grip = ia.hand_motion("slow_reach"), ia.HandCoupling(2000.0, 20.0)
     runs = {}
-    for max_damping in (0.0, 3000.0):
+    for max_damping in (0.0, 500.0):
         controller = make_controller(
             "estimate",
             P,
@@ -166,9 +166,11 @@ def test_a_deliberately_active_loop_is_made_passive() -> None:
         runs[max_damping] = (true_energy, np.ptp(result.hand_force[tail]), controller.status)
     (energy_off, swing_off, status_off), (energy_on, swing_on, status_on) = runs.values()
     assert status_off.passivity_dissipated == 0.0
-    assert np.min(energy_off) < -0.3 and swing_off > 30.0  # active: a growing oscillation
+    assert np.min(energy_off) < -0.2 and swing_off > 10.0  # active: it swings on
+    assert energy_off[-1] < -0.2  # and has given the hand a net 0.2 J and more
     assert status_on.passivity_dissipated > 0.0
-    assert np.min(energy_on) > -0.05 and swing_on < 5.0
+    assert np.min(energy_on) > 0.5 * np.min(energy_off) and swing_on < 0.2 * swing_off
+    assert energy_on[-1] > -0.05  # about passive over the run (the tolerance is 0.02 J)
 
 
 @pytest.mark.parametrize(

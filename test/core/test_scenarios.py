@@ -182,7 +182,9 @@ def test_the_theses_explanations_of_the_gap_hold_in_the_pushes():
     k = int(np.argmax(np.abs(slow.velocity)))
     assert -0.05 < slow.velocity[k] < -0.025  # the thesis: about -0.03 m/s
     assert slow.damping_force[k] == pytest.approx(slow.gap[k], rel=0.1)
-    assert abs(slow.inertia_force[k]) < 0.1 * abs(slow.gap[k])
+    # Ml a over +-25 ms about that instant: a sample's acceleration carries the encoders' noise
+    around = slice(k - 25, k + 26)
+    assert abs(np.mean(slow.inertia_force[around])) < 0.1 * abs(slow.gap[k])
     fast = load_motion(scenario("zero_force_fast_push").run(p), p)
     k = int(np.argmax(np.abs(fast.gap)))
     assert fast.acceleration[k] == pytest.approx(-1.04, rel=0.15)  # the thesis's instant
