@@ -287,6 +287,8 @@ class ZeroForceControllerNode(Node):
                         "saturated": status.saturated,
                         "stale_events": self._stale_events[axis],
                         "torque_limit": controller.settings.torque_limit,
+                        "passivity_energy_j": f"{status.passivity_energy:.4f}",
+                        "passivity_dissipated_j": f"{status.passivity_dissipated:.4f}",
                     },
                 )
             )
