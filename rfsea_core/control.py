@@ -38,6 +38,12 @@ torque the drive applied, so saturation winds nothing up.
   a reaction beyond ``reaction_limit_n``), leaving exactly the spring loop,
   and comes back over ``recover_s``.
 
+Both loops carry a passivity observer and controller on the interaction port
+(:mod:`rfsea_core.passivity`, Ryu & Hannaford): while the energy the hand has
+put in goes negative beyond ``passivity_tolerance_j``, it adds a damping
+alpha v_l to F_ref (up to ``passivity_max_damping``; 0 turns it off).  Its
+energy and the energy it dissipated are in :attr:`ZeroForceController.status`.
+
 Why not the Kalman estimate: it uses the motor torque, which reaches the load
 through ~395 kg of reflected inertia; fed back, a 1 % torque-constant error or
 a 30 % error in Ks made the loop unstable (``scripts/benchmark_zero_force.py``
