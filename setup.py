@@ -25,6 +25,8 @@ setup(
         # Machines without a ROS 2 Jazzy install take rclpy and the messages from PyPI;
         # with /opt/ros/jazzy sourced, leave this extra out.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
+        # rfsea batch --scheduler tcp://HOST:PORT: an existing Dask cluster (workers need no ROS)
+        "dask": ["dask", "distributed"],
         "test": [
             # the gates, pinned: a new release must not fail CI on code that did not change
             "ruff==0.17.7",
@@ -39,6 +41,8 @@ setup(
             "colcon-bash",
             "colcon-package-information",
             "colcon-output",  # the compact build output (summary), as colcon-common-extensions
+            "dask",  # rfsea batch on a local Dask cluster (test/tools/test_batch.py)
+            "distributed",
         ],
     },
     zip_safe=True,

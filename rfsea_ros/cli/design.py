@@ -82,7 +82,7 @@ def design_report(
         (f"{name} x{factor:g}", ia.perturbed(params, name, factor))
         for name, factor in ia.PLANT_ERRORS
     ]
-    lines.append(f"{'plant':<24}" + "".join(f"{label:>20}" for label in CASES))
+    lines.append(f"{'plant':<24}" + "".join(f"{label:>14}      " for label in CASES).rstrip())
     band = np.linspace(*ia.HAND_BAND_HZ, 30)
     for plant_label, plant in plants:
         row = f"{plant_label:<24}"
@@ -90,8 +90,8 @@ def design_report(
             mass, damping = ia.fit_impedance(
                 band, ia.driving_point_impedance(controller(label, params), plant, band, delay)
             )
-            row += f"{f'{mass:.1f} / {damping:.0f}':>20}"
-        lines.append(row)
+            row += f"{mass:>11.1f} / {damping:<6.0f}"  # the slashes one above the other
+        lines.append(row.rstrip())
     return "\n".join(lines)
 
 

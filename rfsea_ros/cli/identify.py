@@ -16,7 +16,7 @@ import tempfile
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -153,28 +153,75 @@ def identify_axis(
         Clipped torque, a travel hit, too short a record or too little
         excitation, with what to change in the run.
     """
-    ident.check_calibration_record(
-        record.motor_torque,
-        record.motor_angle,
-        record.spring_deformation,
-        nominal.transmission_ratio,
-        travel_m=travel_m,
-    )
     settle = fade_in_s + period_s
-    response = ident.estimate_frequency_response(
-        record.motor_torque,
-        record.motor_angle,
-        record.spring_deformation,
-        record.dt,
-        segment_s=period_s,
-        settle_s=settle,
-    )
-    ident.check_coherence(response)
+    try:
+        ident.check_calibration_record(
+            record.motor_torque,
+            record.motor_angle,
+            record.spring_deformation,
+            nominal.transmission_ratio,
+            travel_m=travel_m,
+        )
+        response = ident.estimate_frequency_response(
+            record.motor_torque,
+            record.motor_angle,
+            record.spring_deformation,
+            record.dt,
+            segment_s=period_s,
+            settle_s=settle,
+        )
+        ident.check_coherence(response)
+    except InputError as err:
+        # advice on the excitation is for calibration runs; another run is told what it is
+        not_calibration = not_a_calibration_run(record)
+        raise InputError(not_calibration or str(err)) from None
     result = ident.fit_parameters(response, nominal, fixed)
     arguments = (record.motor_torque, record.motor_angle, record.spring_deformation, record.dt)
     check = ident.time_domain_check(result.params, *arguments, settle_s=settle)
     nominal_check = ident.time_domain_check(nominal, *arguments, settle_s=settle)
     return AxisIdentification(record.axis, record, response, result, nominal, check, nominal_check)
+
+
+#: Peak load-cell force, N, above which the load was not free (a hand, a spring, a stop held it).
+FREE_LOAD_MAX_N = 5.0
+#: Share of the torque's power in its :data:`TONE_BINS` strongest spectral lines that makes it
+#: one tone (a drive such as the thesis's 2 A at 8 Hz), not a broadband excitation.
+SINGLE_TONE_SHARE = 0.9
+TONE_BINS = 8
+
+
+def not_a_calibration_run(record: UniformRecord) -> str | None:
+    """Why ``record`` is no calibration run (a held load, a one-tone or no torque), or None.
+
+    A calibration run (motor-torque excitation over a band, load free) is what
+    identification needs; a multisine, a chirp or a PRBS spreads its power
+    over many lines, a drive such as the thesis's 2 A at 8 Hz puts it in one.
+    """
+    reasons = []
+    if record.load_cell is not None and record.load_cell.size:
+        peak = float(np.max(np.abs(record.load_cell)))
+        if peak > FREE_LOAD_MAX_N:
+            reasons.append(f"its load cell reads up to {peak:.0f} N, so the load was not free")
+    torque = record.motor_torque - np.mean(record.motor_torque)
+    if not np.any(torque):
+        reasons.append("its motor torque is constant")
+    else:
+        power = np.abs(np.fft.rfft(torque * np.hanning(torque.size))) ** 2
+        strongest = np.sort(power)[::-1][:TONE_BINS]
+        if float(np.sum(strongest)) >= SINGLE_TONE_SHARE * float(np.sum(power)):
+            frequency = float(np.argmax(power)) / (torque.size * record.dt)
+            reasons.append(
+                f"its motor torque is one tone ({frequency:.3g} Hz, a drive), no broadband "
+                "excitation"
+            )
+    if not reasons:
+        return None
+    return (
+        "this is not a calibration run: "
+        + " and ".join(reasons)
+        + "; identification needs the motor torque excited over a band with the load free "
+        "(rfsea simulate calibration, or torque_profile -p excitation:=calibration on the stage)"
+    )
 
 
 def identification_table(found: AxisIdentification) -> str:
@@ -320,10 +367,15 @@ def tuning_table(curve: ident.TuningCurve, axis: str, default_hz: float = 20.0) 
         lines.append(f"{bandwidth:>20.3g}{error:>14.4f}{mark}")
     lines.append(
         f"best: force_bandwidth_hz {curve.best_hz:.3g} Hz (RMS {curve.best_rms:.4f} N; the "
-        f"default is {default_hz:g} Hz): rfsea replay --force-bandwidth-hz {curve.best_hz:.3g}, "
-        f"or -p force_bandwidth_hz:={curve.best_hz:.3g} for the nodes"
+        f"default is {default_hz:g} Hz); to use it:"
     )
-    return "\n".join(textwrap.fill(line, 100, subsequent_indent="  ") for line in lines)
+    text = "\n".join(textwrap.fill(line, 100, subsequent_indent="  ") for line in lines)
+    # the commands on lines of their own, never broken: they are to be copied
+    return (
+        f"{text}\n  rfsea replay BAG -o OUTPUT --force-bandwidth-hz {curve.best_hz:.3g}"
+        f"\n  --ros-args -p force_bandwidth_hz:={curve.best_hz:.3g}  (force_estimator, "
+        "actuator_driver)"
+    )
 
 
 def tune_record(record: UniformRecord, params: ActuatorParams) -> ident.TuningCurve:
@@ -444,3 +496,95 @@ def frf_figure(found: AxisIdentification, path: Path) -> Path:
         f"(sampled at {1 / dt:g} Hz)"
     )
     return _save(fig, path)
+
+
+def identify_bag(
+    bag_path: Path,
+    output: Path,
+    *,
+    params_file: Path | None = None,
+    axes: Sequence[str] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    travel_m: float | None = None,
+    period_s: float = 2.0,
+    fade_in_s: float = 1.0,
+    topics: Topics | None = None,
+    overwrite: bool = False,
+    plot: bool = True,
+    echo: Callable[[str], None] = print,
+) -> dict[str, AxisIdentification]:
+    """``rfsea identify``: fit the axes of a calibration bag and write the parameter file.
+
+    The output is checked before the bag is read; each axis's table and
+    tuning note, and the files written, go to ``echo``.  Axes not identified
+    are copied from ``params_file`` (Table 1 without one).  Returns what was
+    found per axis (``rfsea batch identify`` sums it up).
+    """
+    inputs = [bag_path] + ([params_file] if params_file is not None else [])
+    output = check_output(output, overwrite=overwrite, inputs=inputs)
+    bag, axes = read_axes(bag_path, axes, topics or Topics())
+    base = str(params_file) if params_file is not None else "Table 1"
+    nominal = {axis: rfsea_core.load_params(params_file, axis) for axis in ("x", "y")}
+    found = {}
+    for axis in axes:
+        record = uniform_record(bag, axis)
+        travel = travel_m if travel_m is not None else default_travel(params_file, axis)
+        try:
+            found[axis] = identify_axis(
+                record,
+                nominal[axis],
+                fixed=fixed or {},
+                travel_m=travel,
+                period_s=period_s,
+                fade_in_s=fade_in_s,
+            )
+        except InputError as err:
+            raise InputError(f"axis {axis}: {err}") from None
+    for axis, result in found.items():
+        echo(identification_table(result))
+        echo(tuning_note(result.record, result.result.params, output))
+    params = {axis: found[axis].result.params if axis in found else nominal[axis] for axis in "xy"}
+    notes = {
+        axis: (
+            f"identified from {bag_path.name}"
+            + (f", fixed {', '.join(found[axis].result.fixed)}" if found[axis].result.fixed else "")
+            if axis in found
+            else f"not identified: copied from {base}"
+        )
+        for axis in "xy"
+    }
+    header = [
+        f"rfsea identify {bag_path.name}: Jm, Bm, Ml, Bl, Ms, Bs, Ks fitted to the bag's "
+        "frequency responses;",
+        f"transmission ratio, torque constant and encoder quanta as given ({base}).",
+        "ROS 2 parameter-file layout: --ros-args --params-file, rfsea replay --params.",
+    ]
+    text = parameter_file_text(
+        params, notes, header, {axis: found[axis].result.std for axis in found}
+    )
+    written = write_parameter_file(output, text, overwrite=overwrite, axes="xy", inputs=inputs)
+    echo(f"wrote {written}")
+    if plot:
+        for axis, result in found.items():
+            figure = output.with_name(f"{output.stem}_{axis}_frf.png")
+            echo(f"wrote {frf_figure(result, figure)}")
+    return found
+
+
+def tuning_note(record: UniformRecord, params: ActuatorParams, output: Path) -> str:
+    """The tuning curve if the bag's load cell reads a force, else what tuning would need."""
+    if record.load_cell is None:
+        return textwrap.fill(
+            f"observer tuning: the bag has no load cell for axis {record.axis}; with a run that "
+            "has one and an external force, 'rfsea tune BAG --params PARAMS.yaml' picks "
+            "force_bandwidth_hz",
+            100,
+        )
+    try:
+        return tuning_table(tune_record(record, params), record.axis)
+    except InputError as err:
+        return textwrap.fill(
+            f"observer tuning: {err}; run 'rfsea tune BAG --params {output}' on such a "
+            "run (the default force_bandwidth_hz is 20 Hz until then)",
+            100,
+        )

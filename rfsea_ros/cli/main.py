@@ -6,6 +6,7 @@
     rfsea identify BAG -o PARAMS.yaml          fit Table 1 to a calibration bag
     rfsea tune BAG [--params FILE]             the observer's force bandwidth from a load cell
     rfsea report BAG -o DIR                    figures and summary.md of a (replayed) bag
+    rfsea batch replay|report|identify BAG... -o DIR   many bags in parallel, one summary
     rfsea demo -o DIR                          simulate, replay, print the comparison, plot
 
 Errors a user can cause end with a one-line reason and exit status 1 (2 for
@@ -29,6 +30,8 @@ from rfsea_core.evaluation import COMPARED, LABELS, SETTLE_S, compare, rms_table
 from rfsea_core.scenarios import SCENARIOS, scenario
 
 from ..contract import Topics
+from ..ros.executable import HELP_WIDTH
+from .batch import add_batch_parser, check_bag_argument
 from .progress import STOP, progress_bar
 
 REPLAY_OBSERVERS = tuple(rfsea_core.OBSERVER_KINDS)
@@ -334,7 +337,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params(p)
     p.add_argument("--overwrite", action="store_true", default=True, help=argparse.SUPPRESS)
     p.set_defaults(run=_demo)
+    add_batch_parser(sub, HelpFormatter)
+    for command in (parser, *sub.choices.values()):  # every --help as wide as the nodes'
+        raw = command.formatter_class is argparse.RawDescriptionHelpFormatter
+        command.formatter_class = ParagraphHelpFormatter if raw else HelpFormatter
     return parser
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """``--help`` within the nodes' 100 columns whatever the terminal, option texts at column 32."""
+
+    def __init__(self, prog: str) -> None:
+        super().__init__(prog, max_help_position=32, width=HELP_WIDTH)
+
+
+class ParagraphHelpFormatter(argparse.RawDescriptionHelpFormatter, HelpFormatter):
+    """:class:`HelpFormatter` keeping a description's own paragraphs (filled by _wrapped)."""
 
 
 def _wrapped(*paragraphs: str) -> str:
@@ -479,6 +497,7 @@ def _topics(args: argparse.Namespace) -> Topics:
 def _replay(args: argparse.Namespace) -> int:
     from ..bag.replayer import replay
 
+    check_bag_argument(args.input, "replay")
     report = replay(
         args.input,
         args.output,
@@ -600,6 +619,7 @@ def _measured_response(args: argparse.Namespace) -> Any:
 def _report(args: argparse.Namespace) -> int:
     from .report import report
 
+    check_bag_argument(args.input, "report")
     result = report(
         args.input,
         args.output_dir,
@@ -631,79 +651,28 @@ def _identify(args: argparse.Namespace) -> int:
     _check_excitation_timing(args)
     if args.travel is not None and not (0.0 < args.travel < 100.0):
         raise InputError(f"--travel must be a positive length in m, got {args.travel!r}")
-    inputs = [args.bag] + ([args.params] if args.params is not None else [])
-    output = cli.check_output(args.output, overwrite=args.overwrite, inputs=inputs)
-    bag, axes = cli.read_axes(args.bag, args.axis, _topics(args))
-    base = args.params if args.params is not None else "Table 1"
-    nominal = {axis: rfsea_core.load_params(args.params, axis) for axis in ("x", "y")}
-    found = {}
-    for axis in axes:
-        record = cli.uniform_record(bag, axis)
-        travel = args.travel if args.travel is not None else cli.default_travel(args.params, axis)
-        try:
-            found[axis] = cli.identify_axis(
-                record,
-                nominal[axis],
-                fixed=fixed,
-                travel_m=travel,
-                period_s=args.period,
-                fade_in_s=args.fade_in,
-            )
-        except InputError as err:
-            raise InputError(f"axis {axis}: {err}") from None
-    for axis, result in found.items():
-        print(cli.identification_table(result))
-        print(textwrap.fill(_tuning_note(cli, result.record, result.result.params, args), 100))
-    params = {axis: found[axis].result.params if axis in found else nominal[axis] for axis in "xy"}
-    notes = {
-        axis: (
-            f"identified from {args.bag.name}"
-            + (f", fixed {', '.join(found[axis].result.fixed)}" if found[axis].result.fixed else "")
-            if axis in found
-            else f"not identified: copied from {base}"
-        )
-        for axis in "xy"
-    }
-    header = [
-        f"rfsea identify {args.bag.name}: Jm, Bm, Ml, Bl, Ms, Bs, Ks fitted to the bag's frequency "
-        "responses;",
-        f"transmission ratio, torque constant and encoder quanta as given ({base}).",
-        "ROS 2 parameter-file layout: --ros-args --params-file, rfsea replay --params.",
-    ]
-    text = cli.parameter_file_text(
-        params, notes, header, {axis: found[axis].result.std for axis in found}
+    check_bag_argument(args.bag, "identify")
+    cli.identify_bag(
+        args.bag,
+        args.output,
+        params_file=args.params,
+        axes=args.axis,
+        fixed=fixed,
+        travel_m=args.travel,
+        period_s=args.period,
+        fade_in_s=args.fade_in,
+        topics=_topics(args),
+        overwrite=args.overwrite,
+        plot=not args.no_plot,
+        echo=print,
     )
-    written = cli.write_parameter_file(
-        output, text, overwrite=args.overwrite, axes="xy", inputs=inputs
-    )
-    print(f"wrote {written}")
-    if not args.no_plot:
-        for axis, result in found.items():
-            figure = output.with_name(f"{output.stem}_{axis}_frf.png")
-            print(f"wrote {cli.frf_figure(result, figure)}")
     return 0
-
-
-def _tuning_note(cli: Any, record: Any, params: rfsea_core.ActuatorParams, args: Any) -> str:
-    """The tuning curve if the bag's load cell reads a force, else what tuning would need."""
-    if record.load_cell is None:
-        return (
-            f"observer tuning: the bag has no load cell for axis {record.axis}; with a run that "
-            "has one and an external force, 'rfsea tune BAG --params PARAMS.yaml' picks "
-            "force_bandwidth_hz"
-        )
-    try:
-        return cli.tuning_table(cli.tune_record(record, params), record.axis)
-    except InputError as err:
-        return (
-            f"observer tuning: {err}; run 'rfsea tune BAG --params {args.output}' on such a "
-            "run (the default force_bandwidth_hz is 20 Hz until then)"
-        )
 
 
 def _tune(args: argparse.Namespace) -> int:
     from . import identify as cli
 
+    check_bag_argument(args.bag, "tune")
     bag, axes = cli.read_axes(args.bag, args.axis, _topics(args))
     for axis in axes:
         record = cli.uniform_record(bag, axis)

@@ -62,6 +62,115 @@ def reject_other_arguments(argv: Sequence[str]) -> None:
         )
 
 
+#: A YAML flow list of bare axis names: ``[x, y]``, ``[y,x]``, ``[y]``.
+_AXIS_LIST = re.compile(r"\[\s*[xyXY]\s*(?:,\s*[xyXY]\s*)*\]")
+
+
+def quote_axis_lists(argv: Sequence[str]) -> list[str]:
+    """``argv`` with every ``-p NAME:=[x, y]`` of ``--ros-args`` written ``-p NAME:=['x', 'y']``.
+
+    rcl types ``-p`` values as YAML 1.1, where a bare ``y`` is the boolean
+    true: ``axes:=[x, y]`` would be ``[x, true]``, a list rcl refuses ("Sequence
+    should be of same type").  A list of bare axis names is meant as strings,
+    so it is quoted before rcl sees it; every other value is left as it is.
+    """
+    arguments = list(argv)
+    in_ros_args = False
+    for index, argument in enumerate(arguments):
+        if argument == "--ros-args":
+            in_ros_args = True
+        elif argument == "--":
+            in_ros_args = False
+        elif in_ros_args and index > 0 and arguments[index - 1] in ("-p", "--param"):
+            name, assign, value = argument.partition(":=")
+            if assign and _AXIS_LIST.fullmatch(value.strip()):
+                axes = re.findall(r"[xyXY]", value)
+                arguments[index] = f"{name}:=[{', '.join(repr(a.lower()) for a in axes)}]"
+    return arguments
+
+
+def wildcard_sections_first(text: str) -> str | None:
+    """A parameter file's text with its wildcard sections (``/**:``) moved first; None if in order.
+
+    ROS's rule is that a node's own section overrides the wildcard whatever
+    their order in the file; rclpy merges the sections that match a node in
+    file order, so a ``/**`` after the node's section would win.  Moving the
+    top-level wildcard sections first, as whole blocks of text (comments and
+    values untouched, so rcl types every value as before), gives ROS's rule.
+    A file not in block layout (flow style at the top) is left as it is.
+    """
+    head: list[str] = []
+    blocks: list[tuple[bool, list[str]]] = []
+    for line in text.splitlines(keepends=True):
+        if line[:1].strip() and line[0] != "#" and not line.startswith(("---", "...", "%")):
+            if line[0] in "{[":
+                return None
+            key = line.split(":", 1)[0].strip().strip("'\"")
+            blocks.append(("*" in key, [line]))
+        elif blocks:
+            blocks[-1][1].append(line)
+        else:
+            head.append(line)
+    wildcards = [lines for wildcard, lines in blocks if wildcard]
+    others = [lines for wildcard, lines in blocks if not wildcard]
+    if (
+        not wildcards
+        or not others
+        or [w for w, _ in blocks][: len(wildcards)] == [True] * len(wildcards)
+    ):
+        return None
+    ordered = [line for lines in wildcards + others for line in lines]
+    ordered = [line if line.endswith("\n") else line + "\n" for line in ordered]
+    return "".join(head) + "".join(ordered)
+
+
+#: A parameter file's line ``name: [x, y]`` (a flow list of bare axis names, maybe a comment).
+_AXIS_LIST_LINE = re.compile(
+    r"^(?P<key>\s*[\w.\"']+\s*:\s*)(?P<list>\[\s*[xyXY]\s*(?:,\s*[xyXY]\s*)*\])"
+    r"(?P<rest>\s*(?:#.*)?)$"
+)
+
+
+def quote_axis_lists_in_file(text: str) -> str | None:
+    """A parameter file's ``axes: [x, y]`` lines as ``axes: ['x', 'y']``; None if there are none.
+
+    The same YAML 1.1 trap as on the command line (:func:`quote_axis_lists`).
+    """
+    changed = False
+    lines = text.splitlines(keepends=True)
+    for number, line in enumerate(lines):
+        body = line.rstrip("\r\n")
+        match = _AXIS_LIST_LINE.match(body)
+        if match:
+            axes = ", ".join(repr(a.lower()) for a in re.findall(r"[xyXY]", match["list"]))
+            lines[number] = f"{match['key']}[{axes}]{match['rest']}{line[len(body) :]}"
+            changed = True
+    return "".join(lines) if changed else None
+
+
+def _wildcards_first_file(path: Path) -> str | None:
+    """A temporary copy of ``path`` as ROS reads it, or None if the file is that already.
+
+    Its wildcard sections first (:func:`wildcard_sections_first`) and its
+    lists of bare axes quoted (:func:`quote_axis_lists_in_file`).
+    """
+    import tempfile
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None  # rcl reads it and says what is wrong
+    reordered = wildcard_sections_first(text)
+    quoted = quote_axis_lists_in_file(reordered if reordered is not None else text)
+    reordered = quoted if quoted is not None else reordered
+    if reordered is None:
+        return None
+    handle, name = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".yaml")
+    with open(handle, "w", encoding="utf-8") as stream:
+        stream.write(reordered)
+    return name
+
+
 def init_rclpy(argv: Sequence[str]) -> None:
     """``rclpy.init`` with our signal handling; a bad command line is one ParameterError.
 
@@ -71,22 +180,36 @@ def init_rclpy(argv: Sequence[str]) -> None:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    arguments = list(argv)
-    ros_args = arguments[arguments.index("--ros-args") + 1 :] if "--ros-args" in arguments else []
-    for option, value in zip(ros_args, ros_args[1:]):
-        if option == "--params-file" and not Path(value).is_file():
-            raise ParameterError(f"parameter file not found: {value} (--params-file)")
+    arguments = quote_axis_lists(argv)
+    start = arguments.index("--ros-args") + 1 if "--ros-args" in arguments else len(arguments)
+    reordered: dict[str, str] = {}  # temporary file -> the user's file
     try:
-        rclpy.init(args=arguments, signal_handler_options=SignalHandlerOptions.NO)
-    except rclpy._rclpy_pybind11.RCLError as err:  # the one type rcl's init raises
-        text = str(err).replace("failed to initialize rcl: ", "")
-        text = re.sub(r",? at /\S+:\d+", "", text).strip().rstrip(",")
-        raise ParameterError(f"bad command line: {text}") from None
-    try:
-        reject_other_arguments(arguments)
-    except ParameterError:
-        rclpy.try_shutdown()
-        raise
+        for index in range(start, len(arguments) - 1):
+            if arguments[index] != "--params-file":
+                continue
+            given = arguments[index + 1]
+            if not Path(given).is_file():
+                raise ParameterError(f"parameter file not found: {given} (--params-file)")
+            temporary = _wildcards_first_file(Path(given))
+            if temporary is not None:
+                reordered[temporary] = given
+                arguments[index + 1] = temporary
+        try:
+            rclpy.init(args=arguments, signal_handler_options=SignalHandlerOptions.NO)
+        except rclpy._rclpy_pybind11.RCLError as err:  # the one type rcl's init raises
+            text = str(err).replace("failed to initialize rcl: ", "")
+            text = re.sub(r",? at /\S+:\d+", "", text).strip().rstrip(",")
+            for temporary, given in reordered.items():
+                text = text.replace(temporary, given)
+            raise ParameterError(f"bad command line: {text}") from None
+        try:
+            reject_other_arguments(arguments)  # (parses the arguments again, the files too)
+        except ParameterError:
+            rclpy.try_shutdown()
+            raise
+    finally:
+        for temporary in reordered:  # rcl has read them (parameter files are parsed at init)
+            Path(temporary).unlink(missing_ok=True)
 
 
 def user_errors() -> tuple[type, ...]:
