@@ -18,6 +18,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        (f"share/{PACKAGE}/layouts", glob("layouts/*")),  # Foxglove, PlotJuggler
     ],
     python_requires=">=3.11",
     install_requires=["numpy", "scipy", "pyyaml", "rosbags>=0.11", "matplotlib"],

@@ -42,6 +42,8 @@ def test_colcon_installs_the_ament_index_marker_and_share_files(workspace):
     assert (prefix / "share" / PACKAGE / "package.xml").is_file()
     assert (prefix / "share" / PACKAGE / "config" / "rfsea.yaml").is_file()
     assert (prefix / "share" / PACKAGE / "launch" / "stage.launch.py").is_file()
+    for layout in ("rfsea_foxglove.json", "rfsea_plotjuggler.xml"):
+        assert (prefix / "share" / PACKAGE / "layouts" / layout).is_file()
 
 
 @pytest.mark.parametrize("executable", console_scripts())
