@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import ast
 import os
-import random
 import re
 import signal
 import subprocess
@@ -31,6 +30,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
+
+from test.ros.conftest import process_domain_id
 
 REPO = Path(__file__).resolve().parents[1]
 DIRECTIVE = re.compile(r"<!-- readme-test: (.*?) -->")
@@ -109,7 +110,7 @@ def clone(tmp_path_factory):
     env.update(
         HOME=str(home),
         PATH=f"{tools}{os.pathsep}{env.get('PATH', '')}",
-        ROS_DOMAIN_ID=str(random.SystemRandom().randint(0, 101)),
+        ROS_DOMAIN_ID=str(process_domain_id()),  # this process's: no other run of the suite's
         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
         PYTHONUNBUFFERED="1",
     )
@@ -140,10 +141,39 @@ def run_bash(script: str, repo: Path, env: dict[str, str], timeout: float = 600)
     return output
 
 
-def run_together(block: Block, repo: Path, env: dict[str, str], seconds: float = 10.0) -> None:
-    """The block's lines as separate terminals in the workspace: all up, then Ctrl-C each."""
+def expected_node(line: str) -> str:
+    """The node a ``ros2 run rfsea_ros EXECUTABLE ...`` line starts (a driver: per axis)."""
+    executable = line.split()[3]
+    axis = re.search(r"-p axis:=(\w)", line)
+    return (
+        f"{executable}_{axis.group(1)}" if executable == "actuator_driver" and axis else executable
+    )
+
+
+def run_together(block: Block, repo: Path, env: dict[str, str], timeout: float = 120.0) -> None:
+    """The block's lines as separate terminals in the workspace: all up, then Ctrl-C each.
+
+    Up means: every line's node is in the graph and the graph does its work (the combined
+    estimate arrives), each process still running then; no fixed wait.
+    """
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+
+    from rfsea_ros.ros.transport import sensor_qos
+
     workspace = Path(env["HOME"]) / "rfsea_ws"
     lines = [line for line in block.code.splitlines() if line.strip() and not line.startswith("#")]
+    expected = {expected_node(line) for line in lines}
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+    watcher = rclpy.create_node("readme_together_watch", context=context)
+    estimates: list[object] = []
+    watcher.create_subscription(
+        WrenchStamped, "/stage/external_force", estimates.append, sensor_qos()
+    )
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(watcher)
     processes = [
         subprocess.Popen(
             ["bash", "-c", f"cd {workspace} && source install/setup.bash && exec {line}"],
@@ -155,7 +185,15 @@ def run_together(block: Block, repo: Path, env: dict[str, str], seconds: float =
         for line in lines
     ]
     try:
-        time.sleep(seconds)
+        deadline = time.monotonic() + timeout
+        while not (expected <= set(watcher.get_node_names()) and len(estimates) >= 50):
+            for line, process in zip(lines, processes):
+                assert process.poll() is None, f"{line!r} ended early:\n{process.communicate()[0]}"
+            assert time.monotonic() < deadline, (
+                f"after {timeout} s: nodes {sorted(set(watcher.get_node_names()))}, expected "
+                f"{sorted(expected)}; {len(estimates)} combined estimates"
+            )
+            executor.spin_once(timeout_sec=0.05)
         for line, process in zip(lines, processes):
             assert process.poll() is None, f"{line!r} ended early:\n{process.communicate()[0]}"
         for process in processes:
@@ -168,6 +206,9 @@ def run_together(block: Block, repo: Path, env: dict[str, str], seconds: float =
         for process in processes:
             if process.poll() is None:
                 process.kill()
+        executor.shutdown()
+        watcher.destroy_node()
+        rclpy.try_shutdown(context=context)
 
 
 def check_skipped_commands(block: Block, env: dict[str, str]) -> None:

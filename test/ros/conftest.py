@@ -1,25 +1,47 @@
 """ROS test fixtures: an isolated DDS domain, rclpy in the test process, a background executor.
 
-Every test here runs real rclpy nodes over real Fast DDS.  The session picks a
-random ROS_DOMAIN_ID and keeps discovery on localhost, so parallel runs and
-other machines' graphs do not interfere.
+Every test here runs real rclpy nodes over real Fast DDS.  Each test process
+has a ROS_DOMAIN_ID of its own (:func:`process_domain_id`) and keeps discovery on
+localhost, so parallel runs and other machines' graphs do not interfere.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
-import random
 import threading
 import time
 from typing import Any, Callable
 
 import pytest
 
-os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(0, 101))
+#: The domains ROS 2 recommends for applications (0-101 on every platform).
+DOMAINS = 102
+
+
+def process_domain_id(environ: dict[str, str] | None = None, pid: int | None = None) -> int:
+    """The ROS_DOMAIN_ID of this test process: distinct for every process of one run.
+
+    Under pytest-xdist the workers of one run share PYTEST_XDIST_TESTRUNUID and
+    are numbered (gw0, gw1, ...): the run's offset plus the worker's number,
+    so no two workers of a run meet (up to 102 of them).  A lone process takes
+    its pid's: two runs side by side meet only if their pids agree modulo 102,
+    where a random draw met one run in 102 whatever the pids.
+    """
+    environ = os.environ if environ is None else environ
+    worker = environ.get("PYTEST_XDIST_WORKER", "")
+    run = environ.get("PYTEST_XDIST_TESTRUNUID", "")
+    if worker.startswith("gw") and worker[2:].isdigit() and run:
+        offset = int(hashlib.sha256(run.encode()).hexdigest(), 16) % DOMAINS
+        return (offset + int(worker[2:])) % DOMAINS
+    return (os.getpid() if pid is None else pid) % DOMAINS
+
+
+os.environ["ROS_DOMAIN_ID"] = str(process_domain_id())
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 import rclpy  # noqa: E402  (after the environment is set)
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 
 @pytest.fixture(scope="session")

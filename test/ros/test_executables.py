@@ -7,12 +7,15 @@ over real DDS and shuts down cleanly on Ctrl-C.
 from __future__ import annotations
 
 import re
+import shlex
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
@@ -21,7 +24,7 @@ from std_msgs.msg import Float64
 import rfsea_core
 from rfsea_core.scenarios import scenario
 from rfsea_ros.bag.simulated import write_simulation_bag
-from test.ros.conftest import wait_for
+from test.ros.conftest import call_service, wait_for
 from test.ros.probes import Probe
 from test.workspace import ros2run_resolve, sourced_environment
 
@@ -294,8 +297,12 @@ def test_a_users_mistake_is_one_line_naming_it(run, tmp_path, mistake):
     assert len(output.strip().splitlines()) == 1 and expected in output, output
 
 
-def test_the_shared_parameter_file_suits_every_node(run, workspace):
-    """config/rfsea.yaml (axis blocks for every node) is no unknown parameter to any of them."""
+def test_the_shared_parameter_file_suits_every_node(run, graph, workspace):
+    """config/rfsea.yaml (axis blocks for every node) is no unknown parameter to any of them.
+
+    Each node is up once it answers for its parameters (an unknown one would have ended it
+    with one line), with the file's values; then it stops cleanly.
+    """
     config = workspace / "install" / "rfsea_ros" / "share" / "rfsea_ros" / "config" / "rfsea.yaml"
     for executable in (
         "sim_plant",
@@ -305,8 +312,12 @@ def test_the_shared_parameter_file_suits_every_node(run, workspace):
         "zero_force_controller",
     ):
         process = run(executable, "--ros-args", "--params-file", str(config))
-        time.sleep(2.0)
-        assert process.popen.poll() is None, process.popen.stdout.read()
+        asked = ["use_sim_time"] + (["x.load_mass"] if executable == "force_estimator" else [])
+        try:
+            values = parameter_values(graph, executable, asked, timeout=90)
+        except AssertionError:
+            raise AssertionError(f"{executable} did not come up:\n{stopped_cleanly(process)}")
+        assert values[0] is False and values[1:] in ([], [27.0]), values
         stopped_cleanly(process)
 
 
@@ -360,3 +371,90 @@ def test_help_lists_every_declared_parameter_within_100_columns(graph):
         [sys.executable, "-m", bag_player.__name__, "--help"], capture_output=True, text=True
     )
     assert {s.name for s in bag_player.SETTINGS} <= set(result.stdout.split())
+
+
+# -- the README's forms, parameter files as ROS merges them ----------------------------------
+
+README_TEXT = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+
+
+def readme_arguments(executable: str) -> list[str]:
+    """The arguments of the README's ``ros2 run rfsea_ros EXECUTABLE ... axes:=`` line.
+
+    As bash hands them over: ``-p axes:="[x, y]"`` is ``axes:=[x, y]``.
+    """
+    [line] = [
+        line
+        for line in README_TEXT.splitlines()
+        if line.startswith(f"ros2 run rfsea_ros {executable} ") and "axes:=" in line
+    ]
+    return shlex.split(line)[4:]
+
+
+def parameter_values(graph, node_name: str, names: list[str], timeout: float = 60.0) -> list:
+    """The values of a running node's parameters, asked through its get_parameters service."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    probe = graph.add(rclpy.create_node(f"parameters_of_{node_name}_{len(graph.nodes)}"))
+    client = probe.create_client(GetParameters, f"/{node_name}/get_parameters")
+    response = call_service(probe, client, GetParameters.Request(names=names), timeout)
+    return [parameter_value_to_python(value) for value in response.values]
+
+
+def test_the_readme_zero_force_command_runs_as_written(run, graph):
+    arguments = readme_arguments("zero_force_controller")
+    assert "axes:=[x, y]" in arguments  # YAML 1.1: [x, true], which rcl alone refuses
+    process = run("zero_force_controller", *arguments)
+    assert parameter_values(graph, "zero_force_controller", ["axes", "mode"]) == [
+        ["x", "y"],
+        "spring",
+    ]
+    stopped_cleanly(process)
+
+
+@pytest.mark.parametrize("axes", ["[x,y]", "[x, y]", "[y]"])
+def test_stage_takes_a_list_of_axes_with_a_bare_y(run, axes):
+    stage = run("stage", "--ros-args", "-p", f"axes:={axes}", "-p", "duration_s:=1.0")
+    out, _ = stage.popen.communicate(timeout=120)
+    assert stage.popen.returncode == 0, out
+    rows = re.findall(r"^([xy]) +\d+ of \d+", out, re.MULTILINE)  # the summary: one per axis
+    assert rows == [a.strip() for a in axes.strip("[]").split(",")], out
+
+
+NODE_SECTION = """\
+force_estimator:
+  ros__parameters:
+    x:
+      load_mass: 30.0
+"""
+WILDCARD_SECTION = """\
+/**:
+  ros__parameters:
+    x:
+      load_mass: 27.0
+      load_damping: 150.0
+"""
+
+
+@pytest.mark.parametrize("node_first", [True, False], ids=["node first", "wildcard first"])
+def test_a_nodes_own_section_overrides_the_wildcard_whatever_the_order(
+    run, graph, tmp_path, node_first
+):
+    path = tmp_path / "params.yaml"
+    sections = (NODE_SECTION, WILDCARD_SECTION) if node_first else (WILDCARD_SECTION, NODE_SECTION)
+    path.write_text("".join(sections))
+    process = run("force_estimator", "--ros-args", "--params-file", str(path))
+    names = ["x.load_mass", "x.load_damping", "y.load_mass"]
+    table_1 = rfsea_core.ActuatorParams().load_mass
+    assert parameter_values(graph, "force_estimator", names) == [30.0, 150.0, table_1]
+    stopped_cleanly(process)
+    assert path.read_text() == "".join(sections)  # the user's file as it was
+
+
+def test_a_parameter_file_may_list_axes_with_a_bare_y(run, graph, tmp_path):
+    path = tmp_path / "params.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    axes: [x, y]  # both\n")
+    process = run("zero_force_controller", "--ros-args", "--params-file", str(path))
+    assert parameter_values(graph, "zero_force_controller", ["axes"]) == [["x", "y"]]
+    stopped_cleanly(process)

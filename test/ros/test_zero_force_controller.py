@@ -54,20 +54,27 @@ def feed(publisher, start_index: int, count: int, deformation: float, torque: fl
 
 @pytest.mark.parametrize("mode", rfsea_core.CONTROLLER_MODES)
 def test_nothing_is_published_until_enabled_and_after_disabled(graph, mode):
-    node, probe, publisher, client = start(graph, mode=mode)
+    # "nothing published" is checked on what the node took in, not after a wait: the node counts
+    # the joint states it handled and the commands it published (its data loop's counters, which
+    # its diagnostics reset: none in this test)
+    node, probe, publisher, client = start(graph, mode=mode, diagnostics_period_s=1e6)
     feed(publisher, 0, 300, 0.0, 0.0)
-    time.sleep(0.3)
-    assert probe.count("/stage/x/torque_command") == 0
+    wait_for(lambda: node._received["x"] >= 250, 30, "the joint states handled while disabled")
+    assert node._published["x"] == 0 and probe.count("/stage/x/torque_command") == 0
     response = call_service(probe, client, SetBool.Request(data=True))
     assert response.success and node.enabled
     feed(publisher, 300, 300, 0.0, 0.0)
     wait_for(lambda: probe.count("/stage/x/torque_command") >= 250, 10, "commands once enabled")
     call_service(probe, client, SetBool.Request(data=False))
-    time.sleep(0.2)
-    before = probe.count("/stage/x/torque_command")
-    feed(publisher, 600, 200, 0.0, 0.0)
-    time.sleep(0.3)
-    assert probe.count("/stage/x/torque_command") == before
+    handled = node._received["x"]
+    feed(publisher, 600, 50, 0.0, 0.0)
+    # a sample handled after disabling: whatever was under way before it is done (one thread)
+    wait_for(lambda: node._received["x"] > handled, 30, "a joint state after disabling")
+    published, handled = node._published["x"], node._received["x"]
+    feed(publisher, 650, 200, 0.0, 0.0)
+    wait_for(lambda: node._received["x"] >= handled + 150, 30, "joint states after disabling")
+    assert node._published["x"] == published  # none of them gave a command
+    assert probe.count("/stage/x/torque_command") <= published
 
 
 def test_enabling_starts_from_the_torque_another_source_applies(graph):
@@ -101,24 +108,27 @@ def test_stale_joint_states_give_one_zero_command_then_recover(graph):
     feed(publisher, 0, 300, 1e-4, 0.0)
     wait_for(lambda: probe.count("/stage/x/torque_command") >= 250, 10, "commands while fed")
     assert any(abs(m.data) > 1e-4 for m in probe.get("/stage/x/torque_command"))
-    before = probe.count("/stage/x/torque_command")
-    time.sleep(0.5)  # the joint states stop
-    after = probe.get("/stage/x/torque_command")[before:]
-    assert [m.data for m in after] == [0.0]  # exactly one command, zero
+    # the joint states stop: one zero command (the commands of the fed samples, in flight or
+    # not, all come before it: one publisher, in order), and the diagnostics go ERROR
+    wait_for(lambda: probe.get("/stage/x/torque_command")[-1].data == 0.0, 10, "the zero command")
     wait_for(
         lambda: any(
             s.name == "rfsea zero_force x" and s.level == DiagnosticStatus.ERROR
             for m in probe.get("/diagnostics")
             for s in m.status
         ),
-        5,
+        10,
         "diagnostics ERROR while stale",
     )
+    stale = probe.count("/stage/x/torque_command")
     # data returns: commands again, starting from the torque the driver reports (zero)
     feed(publisher, 800, 300, 1e-4, 0.0)
-    wait_for(
-        lambda: probe.count("/stage/x/torque_command") >= before + 1 + 250, 10, "commands again"
-    )
-    resumed = [m.data for m in probe.get("/stage/x/torque_command")[before + 1 :]]
+    wait_for(lambda: probe.count("/stage/x/torque_command") >= stale + 250, 10, "commands again")
+    commands = [m.data for m in probe.get("/stage/x/torque_command")]
+    fed, resumed = commands[:stale], commands[stale:]
+    assert node._stale_events["x"] == 1
+    trailing_zeros = next(k for k, v in enumerate(reversed(fed)) if v != 0.0)
+    assert trailing_zeros == 1, fed[-5:]  # exactly one zero while stale, not one per period
+    assert resumed[:2] != [0.0, 0.0], resumed[:5]  # nor more of them before the data returned
     assert abs(resumed[0]) < 0.01, resumed[:5]
     assert all(abs(v) <= 0.068 for v in resumed)
