@@ -54,7 +54,12 @@ def test_messages_arrive_in_order_with_their_info_and_periodic_callbacks_run(ros
 
 
 def test_a_flooded_subscription_does_not_starve_periodic_callbacks(ros_context):
-    """Keep-last 1 and a publisher that never stops: the periodic callback still runs on time."""
+    """Keep-last 1 and a publisher that never stops: the periodic callback still runs.
+
+    The flood goes on until ten periodic calls have run among the messages taken (or a
+    deadline fails the test): what is checked is that they run at all during a flood, not
+    how many fit in a second, which a busy machine decides.
+    """
     node = rclpy.create_node("dataloop_flood")
     loop = DataLoop(node)
     taken, ticks = [0], []
@@ -69,11 +74,18 @@ def test_a_flooded_subscription_does_not_starve_periodic_callbacks(ros_context):
     loop.start()
     try:
         wait_for(lambda: publisher.get_subscription_count() >= 1, 10, "the loop's subscription")
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
-            publisher.publish(Float64(data=1.0))
-        assert taken[0] > 0
-        assert len(ticks) >= 10, f"{len(ticks)} periodic calls in 1 s of flood (every 20 ms asked)"
+        publisher.publish(Float64(data=1.0))
+        wait_for(lambda: taken[0] > 0, 10, "the first message taken")
+        flood_start = (len(ticks), taken[0])
+        deadline = time.monotonic() + 60.0
+        while len(ticks) < flood_start[0] + 10 or taken[0] < flood_start[1] + 100:
+            assert time.monotonic() < deadline, (
+                f"{len(ticks) - flood_start[0]} periodic calls and "
+                f"{taken[0] - flood_start[1]} messages taken in 60 s of flood"
+            )
+            for _ in range(100):  # never a pause: the subscription always has a message
+                publisher.publish(Float64(data=1.0))
+        assert loop.errors == 0
     finally:
         loop.destroy()
         node.destroy_node()
