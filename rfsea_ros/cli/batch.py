@@ -251,10 +251,10 @@ def plan(command: str, bags: Sequence[Path], output_dir: Path, *, overwrite: boo
             if isinstance(rows, list):
                 planned.append(BagResult(str(bag), "skipped", "already done", tuple(rows)))
                 continue
-        elif (output_dir / bag.name).exists() and not overwrite and not done.is_file():
-            raise InputError(
-                f"{output_dir / bag.name} exists and is no output of 'rfsea batch {command}'; "
-                "move it away or pass --overwrite"
+        elif (output_dir / bag.name).exists() and not done.is_file():
+            raise InputError(  # --overwrite replaces only a batch's own output
+                f"{output_dir / bag.name} exists and is no output of 'rfsea batch'; "
+                "move it away or choose another DIR"
             )
         planned.append(BagTask(command, str(bag), str(output_dir)))
     return planned

@@ -259,3 +259,14 @@ def test_ctrl_c_leaves_complete_outputs_only(tmp_path):
         assert is_bag_directory(out / name / f"{name}_estimated")
     assert hidden(out) == []
     assert {r["bag"] for r in read_summary(out) if r["status"] == "done"} == set(complete)
+
+
+def test_a_directory_that_is_no_batch_output_is_never_replaced(three_bags, tmp_path, capsys):
+    out = tmp_path / "out"
+    (out / "run_0").mkdir(parents=True)
+    (out / "run_0" / "thesis.tex").write_text("a chapter")
+    for extra in ([], ["--overwrite"]):
+        status = main(["batch", "replay", str(three_bags[0]), "-o", str(out), *extra])
+        err = capsys.readouterr().err.strip()
+        assert status == 1 and "exists and is no output of 'rfsea batch'" in err, err
+        assert (out / "run_0" / "thesis.tex").read_text() == "a chapter"
