@@ -11,7 +11,6 @@ import shlex
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -197,9 +196,12 @@ def test_every_executable_stops_cleanly_on_sigint_and_sigterm(run, graph, execut
         raise AssertionError(f"{executable} did not stop on {signum.name}:\n{out}")
     assert process.popen.returncode == 0, out
     assert "Traceback" not in out and "Exception ignored" not in out, out
-    if executable == "actuator_driver":
-        time.sleep(0.3)
-        assert probe.get("/stage/x/hw/current_command")[-1].data == 0.0
+    if executable == "actuator_driver":  # its last command, zero current, arrives
+        wait_for(
+            lambda: probe.get("/stage/x/hw/current_command")[-1].data == 0.0,
+            10,
+            "the driver's last current command to be zero",
+        )
         stopped_cleanly(plant)
 
 
