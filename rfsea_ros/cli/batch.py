@@ -267,9 +267,12 @@ def check_bag_argument(path: Path, command: str) -> None:
     is what ``rfsea batch`` takes (``rfsea batch COMMAND FOLDER/*``).
     """
     if not path.exists():
-        raise InputError(f"{path}: no such bag")
+        raise InputError(f"input bag not found: {path}")
     if not path.is_dir():
-        raise InputError(f"{path} is not a bag (a rosbag2 bag is a directory with metadata.yaml)")
+        raise InputError(
+            f"cannot read bag {path}: it is not a bag (a rosbag2 bag is a directory with "
+            "metadata.yaml)"
+        )
     if (path / "metadata.yaml").is_file():
         return
     inside = sorted(p.name for p in path.iterdir() if (p / "metadata.yaml").is_file())
@@ -277,10 +280,11 @@ def check_bag_argument(path: Path, command: str) -> None:
         verb = command.split()[-1]
         shown = ", ".join(inside[:3]) + (", ..." if len(inside) > 3 else "")
         raise InputError(
-            f"{path} is a folder of {len(inside)} bag{'s' if len(inside) > 1 else ''} "
-            f"({shown}), not a bag; 'rfsea batch {verb} {path}/* -o DIR' runs {verb} on each"
+            f"cannot read bag {path}: it is a folder of {len(inside)} "
+            f"bag{'s' if len(inside) > 1 else ''} ({shown}), not a bag; "
+            f"'rfsea batch {verb} {path}/* -o DIR' runs {verb} on each"
         )
-    raise InputError(f"{path} is not a bag: it has no metadata.yaml")
+    raise InputError(f"cannot read bag {path}: it is not a bag, it has no metadata.yaml")
 
 
 @dataclass
