@@ -18,6 +18,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        (f"share/{PACKAGE}/layouts", glob("layouts/*")),  # Foxglove, PlotJuggler
     ],
     python_requires=">=3.11",
     install_requires=["numpy", "scipy", "pyyaml", "rosbags>=0.11", "matplotlib"],
@@ -25,6 +26,8 @@ setup(
         # Machines without a ROS 2 Jazzy install take rclpy and the messages from PyPI;
         # with /opt/ros/jazzy sourced, leave this extra out.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
+        # rfsea batch --scheduler tcp://HOST:PORT: an existing Dask cluster (workers need no ROS)
+        "dask": ["dask", "distributed"],
         "test": [
             # the gates, pinned: a new release must not fail CI on code that did not change
             "ruff==0.17.7",
@@ -39,6 +42,8 @@ setup(
             "colcon-bash",
             "colcon-package-information",
             "colcon-output",  # the compact build output (summary), as colcon-common-extensions
+            "dask",  # rfsea batch on a local Dask cluster (test/tools/test_batch.py)
+            "distributed",
         ],
     },
     zip_safe=True,
