@@ -28,6 +28,10 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- backend:=canopen only (pip: canopen, python-can, msgpack) -->
+  <exec_depend version_gte="2.4" version_lt="3">python3-canopen</exec_depend>
+  <exec_depend version_gte="4.4" version_lt="5">python3-can</exec_depend>
+  <exec_depend version_gte="1.0" version_lt="2">python3-msgpack</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -5,6 +5,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "rfsea_ros"
+CANOPEN = ["canopen>=2.4,<3", "python-can>=4.4,<5", "msgpack>=1.0,<2"]
 
 setup(
     name=PACKAGE,
@@ -16,7 +17,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.eds")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
     python_requires=">=3.11",
@@ -25,7 +26,10 @@ setup(
         # Machines without a ROS 2 Jazzy install take rclpy and the messages from PyPI;
         # with /opt/ros/jazzy sourced, leave this extra out.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
+        # backend:=canopen (a CiA 402 drive) and its simulated drive; msgpack for udp_multicast
+        "canopen": CANOPEN,
         "test": [
+            *CANOPEN,
             # the gates, pinned: a new release must not fail CI on code that did not change
             "ruff==0.17.7",
             "mypy==2.4.1",

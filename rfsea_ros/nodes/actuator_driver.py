@@ -35,6 +35,7 @@ from rfsea_core.encoders import EncoderGeometry
 from rfsea_core.errors import RfseaError
 from rfsea_core.params import ActuatorParams
 
+from ..canopen.settings import SETTINGS as CANOPEN_SETTINGS
 from ..contract import (
     FRAME_ID,
     force_bias_topic,
@@ -84,7 +85,7 @@ SETTINGS = (
         "(with the axis only in a parameter file, name it too: -r __node:=actuator_driver_y)",
         dynamic_typing=True,
     ),
-    Setting("backend", "sim", "hardware backend: sim, or package.module:ClassName"),
+    Setting("backend", "sim", "hardware backend: sim, canopen, or package.module:ClassName"),
     Setting("autostart", False, "configure and activate on start (simulation; not for hardware)"),
     Setting("diagnostics_period_s", 1.0, "diagnostics period, s"),
     Setting(
@@ -95,6 +96,7 @@ SETTINGS = (
         note=OFFLINE_ONLY,
     ),
     *estimator_setting_table(read_only=True),
+    *CANOPEN_SETTINGS,
 )
 
 _NO_COMMAND = GuardedCommand(0.0, 0.0, False, False, False)
@@ -171,7 +173,7 @@ class ActuatorDriver(LifecycleNode):
         values = current_values(self)
         try:
             config = self._validated(values)
-            backend = self._backend_object or make_backend(values["backend"])
+            backend = self._backend_object or make_backend(values["backend"], values)
         except RfseaError as err:
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE
@@ -215,7 +217,17 @@ class ActuatorDriver(LifecycleNode):
         self._load_position = 0.0
         self._last_command = _NO_COMMAND
         self._reset_counters()
-        backend.open(loop, self.axis, self._on_reading)
+        self._backend_fault: str | None = None
+        try:
+            backend.open(loop, self.axis, self._on_reading)
+        except RfseaError as err:
+            self.get_logger().error(f"configure failed: {err}")
+            if self._bias_sub is not None:
+                self.destroy_subscription(self._bias_sub)
+            self.destroy_publisher(self._diagnostics.publisher)
+            self.estimation = None
+            loop.destroy()
+            return TransitionCallbackReturn.FAILURE
         self._backend = backend
         loop.every(min(self.guard.limits.watchdog_timeout_s / 2, 0.05), self._enforce)
         self._loop = loop
@@ -228,6 +240,12 @@ class ActuatorDriver(LifecycleNode):
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         """Start applying torque commands (zero torque until the first one arrives)."""
+        try:
+            if self._backend is not None:
+                self._backend.enable()
+        except RfseaError as err:
+            self.get_logger().error(f"activate failed: {err}")
+            return TransitionCallbackReturn.FAILURE
         with self._lock:
             self.guard.reset(now_s=self._steady_s())  # no command within the timeout: zero torque
             self._commands_since_activation = 0
@@ -241,6 +259,8 @@ class ActuatorDriver(LifecycleNode):
             self._active = False
             self.guard.reset()
             self._write(_NO_COMMAND)
+            if self._backend is not None:
+                self._backend.disable()
         self.get_logger().info(f"axis {self.axis} inactive: zero torque")
         return super().on_deactivate(state)
 
@@ -339,7 +359,12 @@ class ActuatorDriver(LifecycleNode):
         with self._lock:
             if self._backend is None:
                 return
-            if not self._active:
+            fault = self._backend.fault()
+            if fault != self._backend_fault:
+                self._backend_fault = fault
+                if fault is not None:
+                    self.get_logger().error(f"axis {self.axis}: {fault}: zero current")
+            if not self._active or fault is not None:
                 command = _NO_COMMAND
             else:
                 command = self.guard.apply(self._steady_s(), self._load_position)
@@ -390,7 +415,9 @@ class ActuatorDriver(LifecycleNode):
         rate = (self._readings - self._diag_readings) / max(now - self._diag_time, 1e-9)
         self._diag_readings, self._diag_time = self._readings, now
         command = self._last_command
-        if self._active and command.watchdog_expired and self._commands_since_activation:
+        if self._backend_fault is not None:
+            level, message = ERROR, f"hardware fault: {self._backend_fault} (zero current)"
+        elif self._active and command.watchdog_expired and self._commands_since_activation:
             level, message = ERROR, "torque commands stopped: watchdog holds zero torque"
         elif self._active and command.watchdog_expired:
             level, message = OK, "active, waiting for torque commands (zero torque)"

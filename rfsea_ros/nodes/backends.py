@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import importlib
 from abc import ABC, abstractmethod
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, Mapping, NamedTuple
 
 from rfsea_core.errors import ParameterError
 
@@ -75,6 +75,24 @@ class ActuatorBackend(ABC):
     @abstractmethod
     def close(self) -> None:
         """Stop readings; leave the motor unpowered."""
+
+    def enable(self) -> None:
+        """Power the motor for torque commands (the driver's activate); RfseaError if it cannot."""
+
+    def disable(self) -> None:
+        """Unpower the motor (the driver's deactivate); readings go on."""
+
+    def fault(self) -> str | None:
+        """None while healthy; otherwise the latched fault, naming its cause.
+
+        The driver polls it on every sample and on its watchdog timer and writes
+        zero current while it is not None.
+        """
+        return None
+
+    def reset_fault(self) -> bool:
+        """Start a non-blocking fault reset; True once the motor is enabled again."""
+        return self.fault() is None
 
 
 class SimulatedBackend(ActuatorBackend):
@@ -164,12 +182,32 @@ class InProcessPlantBackend(ActuatorBackend):
             self._axis = None
 
 
-BACKENDS: dict[str, type[ActuatorBackend]] = {"sim": SimulatedBackend}
+#: Registered backends: a class, or ``"package.module:ClassName"`` imported only when selected
+#: (the CANopen backend needs python-canopen and python-can, which the simulation does not).
+BACKENDS: dict[str, type[ActuatorBackend] | str] = {
+    "sim": SimulatedBackend,
+    "canopen": "rfsea_ros.canopen.backend:CanopenBackend",
+}
 
 
-def make_backend(name: str) -> ActuatorBackend:
-    """A backend by registered name or ``"package.module:ClassName"``."""
-    return backend_class(name)()
+def make_backend(name: str, values: Mapping[str, Any] | None = None) -> ActuatorBackend:
+    """A backend by registered name or ``"package.module:ClassName"``.
+
+    ``values`` are the driver's parameter values: a backend whose constructor
+    takes an argument gets them (the CANopen backend reads its ``canopen.*``
+    settings there); one without (the simulated backend) ignores them.
+    """
+    cls = backend_class(name)
+    if _takes_values(cls):
+        return cls(dict(values or {}))  # type: ignore[call-arg]
+    return cls()
+
+
+def _takes_values(cls: type[ActuatorBackend]) -> bool:
+    import inspect
+
+    parameters = list(inspect.signature(cls.__init__).parameters.values())[1:]
+    return any(p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) for p in parameters)
 
 
 def backend_class(name: str) -> type[ActuatorBackend]:
@@ -177,9 +215,10 @@ def backend_class(name: str) -> type[ActuatorBackend]:
 
     ParameterError (naming the ``backend`` parameter) if there is none such.
     """
-    if name in BACKENDS:
-        return BACKENDS[name]
-    module_name, _, class_name = name.partition(":")
+    registered = BACKENDS.get(name)
+    if isinstance(registered, type):
+        return registered
+    module_name, _, class_name = (registered or name).partition(":")
     if not class_name:
         raise ParameterError(
             f"parameter 'backend': unknown backend {name!r}; use one of "
