@@ -52,6 +52,7 @@ from rfsea_core.interaction import (
 from rfsea_core.plant import AxisPlant, EndStops, SensorModel
 from rfsea_core.scenarios import SCENARIOS
 
+from ..canopen.settings import SETTINGS as CANOPEN_SETTINGS
 from ..contract import (
     APPLIED_FORCE_TOPIC,
     current_command_topic,
@@ -86,6 +87,11 @@ from ..ros.transport import (
 )
 from . import parameter_names
 from .backends import EncoderReading
+
+#: The bus settings the simulated drives share with the drivers (interface:=canopen).
+DRIVE_BUS_SETTINGS = tuple(
+    s for s in CANOPEN_SETTINGS if s.name in ("canopen.interface", "canopen.channel")
+)
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
 
@@ -127,6 +133,25 @@ SETTINGS = (
     Setting(
         "end_stop_m", 0.1, "hard end stops this far either side of the start position, m (0: none)"
     ),
+    Setting(
+        "interface",
+        "topics",
+        "how the drivers reach the plant: topics (/stage/<a>/hw/), or canopen (simulated "
+        "CiA 402 drives on canopen.interface and canopen.channel, stepped by the SYNC)",
+        choices=("topics", "canopen"),
+    ),
+    Setting(
+        "drive_node_ids",
+        [1, 2],
+        "interface canopen: node ids of the simulated drives of the axes x and y",
+        dynamic_typing=True,
+    ),
+    Setting(
+        "drive_rated_torque_mnm",
+        100,
+        "interface canopen: the simulated motors' rated torque (0x6076), mN m",
+    ),
+    *DRIVE_BUS_SETTINGS,
 )
 
 
@@ -216,7 +241,8 @@ class SimPlant(Node):
         self._load_cell_pubs = {
             a: WrenchPublisher(loop.node, resolve(load_cell_topic(a)), qos) for a in axes
         }
-        for a in axes:
+        self.interface = values["interface"]
+        for a in axes if self.interface == "topics" else ():
             loop.subscribe(
                 Float64,
                 current_command_topic(a),
@@ -241,7 +267,18 @@ class SimPlant(Node):
         self._dt_ns = int(round(self.dt * 1e9))
         self._samples = 0
         self._window = (self._wall_start, 0)
-        loop.every(max(self.dt / factor, 1e-3), self._tick)
+        self.drives: dict[str, Any] = {}
+        self._drive_network: Any = None
+        self._axis_samples = {a: 0 for a in axes}
+        if self.interface == "canopen":
+            if factor != 1.0:
+                raise ParameterError(
+                    "parameter 'real_time_factor' must be 1 with interface:=canopen "
+                    "(the drivers' SYNC paces the plant)"
+                )
+            self._open_drives(values)
+        else:
+            loop.every(max(self.dt / factor, 1e-3), self._tick)
         self.create_timer(
             1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
@@ -262,10 +299,87 @@ class SimPlant(Node):
 
     def destroy_node(self) -> None:
         """Destroy the data loop (its thread and companion node), then the node."""
+        self._close_drives()
         self.loop.destroy()
         super().destroy_node()
 
     # -- the drives' side ------------------------------------------------------------
+    def _open_drives(self, values: dict[str, Any]) -> None:
+        """One simulated CiA 402 drive per axis on the CAN bus, each stepping its axis on SYNC."""
+        try:
+            import canopen
+
+            from ..canopen.drive_sim import SimulatedDrive
+            from ..canopen.settings import check_channel
+        except ImportError as err:
+            raise ParameterError(
+                f"parameter 'interface': canopen needs python-canopen and python-can ({err})"
+            ) from None
+        ids = values["drive_node_ids"]
+        if (
+            not isinstance(ids, (list, tuple))
+            or len(ids) != 2
+            or len(set(ids)) != 2
+            or not all(isinstance(i, int) and 1 <= i <= 127 for i in ids)
+        ):
+            raise ParameterError(
+                f"parameter 'drive_node_ids' must be two distinct node ids 1-127, got {ids!r}"
+            )
+        rated = values["drive_rated_torque_mnm"]
+        if isinstance(rated, bool) or not isinstance(rated, int) or rated <= 0:
+            raise ParameterError(
+                f"parameter 'drive_rated_torque_mnm' must be an integer > 0, got {rated!r}"
+            )
+        interface, channel = values["canopen.interface"], values["canopen.channel"]
+        check_channel(interface, channel)
+        network = canopen.Network()
+        try:
+            network.connect(
+                interface=interface,
+                channel=channel,
+                **({"fd": False} if interface == "udp_multicast" else {}),
+            )
+        except Exception as err:
+            raise ParameterError(
+                f"parameter 'canopen.interface': cannot open {interface} {channel!r}: {err}"
+            ) from None
+        self._drive_network = network
+        for axis in self.axes:
+            node_id = ids[0 if axis == "x" else 1]
+            self.drives[axis] = SimulatedDrive(
+                network, node_id, _DriveAxis(self, axis), rated_torque_mnm=rated
+            )
+        self.get_logger().info(
+            "simulated CiA 402 drives on "
+            + f"{interface} {channel}: "
+            + ", ".join(f"axis {a} node {d.node_id}" for a, d in self.drives.items())
+        )
+
+    def _close_drives(self) -> None:
+        for drive in self.drives.values():
+            drive.stop()
+        self.drives = {}
+        if self._drive_network is not None:
+            self._drive_network.disconnect()
+            self._drive_network = None
+
+    def step_on_sync(self, axis: str, torque_nm: float) -> tuple[float, float]:
+        """One sample of ``axis`` when its drive gets a SYNC (interface canopen); counts."""
+        k = self._axis_samples[axis]
+        self._axis_samples[axis] = k + 1
+        if k == 0 and all(n == 0 for a, n in self._axis_samples.items() if a != axis):
+            self._start_ns = time.time_ns()
+            self._wall_start = time.monotonic()
+            self._window = (self._wall_start, 0)
+        t = k * self.dt
+        current = torque_nm / self.params[axis].torque_constant
+        self._current[axis] = current
+        counts = self._step_axis(
+            axis, self._start_ns + k * self._dt_ns, t, self._scripted_force(t), current
+        )
+        self._samples = min(self._axis_samples.values())
+        return counts
+
     def _on_current(self, axis: str, raw: bytes) -> None:
         try:
             value = decode_float64(raw)
@@ -362,27 +476,7 @@ class SimPlant(Node):
                 self._current[axis] = 0.0  # the drive's own watchdog: its master went quiet
                 self._watchdog_zeroed[axis] += 1
             current = self._current[axis]
-            torque = self.params[axis].torque_constant * current
-            force = self._applied[axis] + scripted
-            plant = self.plants[axis]
-            if self.hand is not None:
-                velocity = plant.load_velocity
-                hand_force = self.hand.force(t, plant.load_position, velocity)
-                force += hand_force
-                if t >= self.FELT_SKIP_S:
-                    acceleration = plant.load_acceleration(torque, force)
-                    self._felt[axis].add(hand_force, velocity, acceleration, torque)
-                    self._felt_recent[axis].add(hand_force, velocity, acceleration, torque)
-            sample = plant.step(torque, force)
-            angle, deformation = sample.motor_angle, sample.spring_deformation
-            geometry = self.geometry[axis]
-            if self._quantize:
-                counts = geometry.to_counts(angle, deformation)
-            else:  # fractional counts: the exact positions, for tests of the estimator alone
-                counts = (
-                    angle / geometry.motor_angle_per_count,
-                    deformation / geometry.spring_deformation_per_count,
-                )
+            counts = self._step_axis(axis, stamp, t, scripted, current)
             reader = self._readers.get(axis)
             if reader is None:
                 self._encoder_pubs[axis].publish(
@@ -390,10 +484,37 @@ class SimPlant(Node):
                 )
             else:
                 reader(EncoderReading(stamp, float(counts[0]), float(counts[1]), current))
-            self._load_cell_pubs[axis].publish_axis(stamp, axis, sample.load_cell)
-            for listener in self.listeners:
-                listener(axis, stamp, sample.load_cell)
         self._samples += 1
+
+    def _step_axis(
+        self, axis: str, stamp: int, t: float, scripted: float, current: float
+    ) -> tuple[float, float]:
+        """One sample of one axis under ``current`` (A); its encoders, counts."""
+        torque = self.params[axis].torque_constant * current
+        force = self._applied[axis] + scripted
+        plant = self.plants[axis]
+        if self.hand is not None:
+            velocity = plant.load_velocity
+            hand_force = self.hand.force(t, plant.load_position, velocity)
+            force += hand_force
+            if t >= self.FELT_SKIP_S:
+                acceleration = plant.load_acceleration(torque, force)
+                self._felt[axis].add(hand_force, velocity, acceleration, torque)
+                self._felt_recent[axis].add(hand_force, velocity, acceleration, torque)
+        sample = plant.step(torque, force)
+        angle, deformation = sample.motor_angle, sample.spring_deformation
+        geometry = self.geometry[axis]
+        if self._quantize:
+            counts = geometry.to_counts(angle, deformation)
+        else:  # fractional counts: the exact positions, for tests of the estimator alone
+            counts = (
+                angle / geometry.motor_angle_per_count,
+                deformation / geometry.spring_deformation_per_count,
+            )
+        self._load_cell_pubs[axis].publish_axis(stamp, axis, sample.load_cell)
+        for listener in self.listeners:
+            listener(axis, stamp, sample.load_cell)
+        return float(counts[0]), float(counts[1])
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
@@ -458,6 +579,17 @@ class SimPlant(Node):
                 values[f"{axis}_felt_damping_ns_per_m"] = f"{felt.damping:.1f}"
                 values[f"{axis}_hand_peak_force_n"] = f"{felt.peak_force:.2f}"
         return values
+
+
+class _DriveAxis:
+    """One axis of the plant behind its simulated drive (rfsea_ros.canopen.drive_sim.DrivePlant)."""
+
+    def __init__(self, plant: SimPlant, axis: str) -> None:
+        self._plant, self._axis = plant, axis
+
+    def step(self, torque_nm: float) -> tuple[int, int]:
+        motor, spring = self._plant.step_on_sync(self._axis, torque_nm)
+        return int(round(motor)), int(round(spring))
 
 
 def main(argv: list[str] | None = None) -> int:

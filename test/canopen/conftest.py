@@ -84,3 +84,7 @@ def make_backend(channel):
     yield make
     for backend in backends:
         backend.close()
+
+
+# The ROS fixtures (an isolated domain, a background executor) for the driver's tests here.
+from test.ros.conftest import graph, ros_context  # noqa: E402, F401
