@@ -86,7 +86,8 @@ class CanopenBackend(ActuatorBackend):
         self._pending: dict[int, tuple[int, ...]] = {}
         self._last_tpdo: float | None = None
         self._last_heartbeat: float | None = None
-        self._drive_nmt_state: int | None = None
+        self._drive_nmt_state: int | None = None  # the NMT state it left operational for
+        self._drive_operational = False
         self.readings = 0
         self.rpdos_sent = 0
         self.rated_torque_nm = 0.0
@@ -336,7 +337,11 @@ class CanopenBackend(ActuatorBackend):
 
     def _on_drive_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._last_heartbeat = time.monotonic()
-        self._drive_nmt_state = data[0] & 0x7F if data else None
+        state = data[0] & 0x7F if data else None
+        if state == NMT_OPERATIONAL:
+            self._drive_operational = True
+        elif self._drive_operational:  # it was operational and left (heartbeats sent before
+            self._drive_nmt_state = state  # the NMT start still arrive: not those)
 
     def _latch(self, text: str) -> None:
         """Latch a fault: zero torque, disable, no re-enable until :meth:`reset_fault`."""
@@ -442,13 +447,14 @@ class CanopenBackend(ActuatorBackend):
             time.sleep(0.002)
         with self._lock:
             self._target = cia402.Target.DISABLED
+            if self._fault is not None:
+                raise CanopenError(f"drive {self.settings.node_id} not enabled: {self._fault}")
             state = self._state.label if self._state is not None else "no statusword received"
             word = f"0x{self._statusword:04X}" if self._statusword is not None else "none"
-            cause = f": {self._fault}" if self._fault else ""
         raise CanopenError(
             f"drive {self.settings.node_id} did not reach OPERATION ENABLED within "
             f"{self.settings.enable_timeout_s:g} s: stuck in {state} (statusword {word}, "
-            f"controlword 0x{self._controlword:04X}){cause}"
+            f"controlword 0x{self._controlword:04X})"
         )
 
     def disable(self) -> None:

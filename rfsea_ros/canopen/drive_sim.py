@@ -386,3 +386,68 @@ class SimulatedDrive:
             self.network.send_message(0x80 + self.node_id, payload)
         except Exception:  # the bus is gone (shutting down): nobody is listening anyway
             pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Simulated drives with RFSEA axes behind them, until SIGINT or SIGTERM; the exit status.
+
+    ``python -m rfsea_ros.canopen.drive_sim --interface udp_multicast --channel ff01::7079:1
+    --node-ids 1 2``: the drives of another process's drivers (one axis per node id, the
+    default Table 1 parameters, the plant stepped at each SYNC with ``--period``).
+    """
+    import argparse
+    import signal
+    import sys
+
+    import canopen
+
+    from rfsea_core.errors import RfseaError
+    from rfsea_core.params import ActuatorParams
+
+    from .settings import bus_arguments
+
+    parser = argparse.ArgumentParser(
+        prog="python -m rfsea_ros.canopen.drive_sim",
+        description="Simulated CiA 402 drives with the RFSEA plant behind them.",
+    )
+    parser.add_argument("--interface", default="udp_multicast")
+    parser.add_argument("--channel", default="ff01::7079:1")
+    parser.add_argument("--udp-port", type=int, default=43113)
+    parser.add_argument("--node-ids", type=int, nargs="+", default=[1])
+    parser.add_argument("--period", type=float, default=0.001, help="the SYNC period, s")
+    args = parser.parse_args(argv)
+    try:
+        arguments = bus_arguments(
+            {
+                "canopen.interface": args.interface,
+                "canopen.channel": args.channel,
+                "canopen.udp_port": args.udp_port,
+            }
+        )
+    except RfseaError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    network = canopen.Network()
+    network.connect(**arguments)
+    params = ActuatorParams()
+    drives = [
+        SimulatedDrive(
+            network, node_id, AxisPlantBehind(AxisPlant(params, args.period), EncoderGeometry())
+        )
+        for node_id in args.node_ids
+    ]
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    print(f"drives {' '.join(map(str, args.node_ids))} ready on {args.channel}", flush=True)
+    stop.wait()
+    for drive in drives:
+        drive.stop()
+    network.disconnect()
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

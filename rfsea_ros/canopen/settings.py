@@ -36,6 +36,7 @@ SETTINGS = (
         f"python-can channel: can0; udp_multicast: an interface-local group, {LOCAL_GROUP_EXAMPLE}",
     ),
     Setting("canopen.bitrate", 1000000, "CAN bitrate, bit/s"),
+    Setting("canopen.udp_port", 43113, "udp_multicast only: the UDP port of the shared bus"),
     Setting("canopen.node_id", 1, "CANopen node id of this axis's drive, 1-127"),
     Setting(
         "canopen.heartbeat_node_id",
@@ -63,7 +64,7 @@ SETTINGS = (
         0.3,
         "a heartbeat missing this long is a fault, both ways (the drive disables itself), s",
     ),
-    Setting("canopen.tpdo_timeout_s", 0.05, "no TPDO for this long is a fault, s"),
+    Setting("canopen.tpdo_timeout_s", 0.1, "no TPDO for this long is a fault, s"),
     Setting("canopen.enable_timeout_s", 1.0, "OPERATION ENABLED within this, or activate fails, s"),
     Setting("canopen.vendor_id", 0, "expected identity vendor id, 0x1018:01 (0: any)"),
     Setting("canopen.product_code", 0, "expected identity product code, 0x1018:02 (0: any)"),
@@ -87,6 +88,7 @@ class CanopenSettings:
     interface: str = "socketcan"
     channel: str = "can0"
     bitrate: int = 1000000
+    udp_port: int = 43113
     node_id: int = 1
     heartbeat_node_id: int = 65
     eds_file: str = ""
@@ -94,7 +96,7 @@ class CanopenSettings:
     sync_producer: bool = True
     heartbeat_period_s: float = 0.1
     heartbeat_timeout_s: float = 0.3
-    tpdo_timeout_s: float = 0.05
+    tpdo_timeout_s: float = 0.1
     enable_timeout_s: float = 1.0
     vendor_id: int = 0
     product_code: int = 0
@@ -109,7 +111,7 @@ class CanopenSettings:
         """The keyword arguments of ``can.Bus`` for this bus."""
         arguments: dict[str, Any] = {"interface": self.interface, "channel": self.channel}
         if self.interface == "udp_multicast":
-            arguments["fd"] = False
+            arguments.update(fd=False, port=self.udp_port)
         elif self.interface != "virtual":
             arguments["bitrate"] = self.bitrate
         return arguments
@@ -167,7 +169,7 @@ def canopen_settings(values: Mapping[str, Any]) -> CanopenSettings:
     sync_period = period("canopen.sync_period_s", 0.001)
     heartbeat_period = period("canopen.heartbeat_period_s", 0.1)
     heartbeat_timeout = period("canopen.heartbeat_timeout_s", 0.3)
-    tpdo_timeout = period("canopen.tpdo_timeout_s", 0.05)
+    tpdo_timeout = period("canopen.tpdo_timeout_s", 0.1)
     if heartbeat_timeout <= heartbeat_period:
         raise ParameterError(
             "parameter 'canopen.heartbeat_timeout_s' must exceed canopen.heartbeat_period_s"
@@ -195,6 +197,7 @@ def canopen_settings(values: Mapping[str, Any]) -> CanopenSettings:
         interface=interface,
         channel=channel,
         bitrate=positive_integer(values.get("canopen.bitrate", 1000000), "canopen.bitrate"),
+        udp_port=udp_port(values.get("canopen.udp_port", 43113)),
         node_id=node_id,
         heartbeat_node_id=heartbeat_id,
         eds_file=eds_file,
@@ -207,6 +210,30 @@ def canopen_settings(values: Mapping[str, Any]) -> CanopenSettings:
         **identity,
         **addresses,
     )
+
+
+def udp_port(value: Any) -> int:
+    """A UDP port 1024-65535 (``canopen.udp_port``)."""
+    port = positive_integer(value, "canopen.udp_port", minimum=1024)
+    if port > 65535:
+        raise ParameterError(f"parameter 'canopen.udp_port' must be 1024-65535, got {value!r}")
+    return port
+
+
+def bus_arguments(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``can.Bus`` arguments from ``canopen.interface``, ``.channel``, ``.bitrate``, ``.udp_port``.
+
+    What the simulated drives need (they take no other canopen.* setting).
+    """
+    interface = str(values.get("canopen.interface", "socketcan")).strip()
+    channel = str(values.get("canopen.channel", "can0")).strip()
+    check_channel(interface, channel)
+    return CanopenSettings(
+        interface=interface,
+        channel=channel,
+        bitrate=positive_integer(values.get("canopen.bitrate", 1000000), "canopen.bitrate"),
+        udp_port=udp_port(values.get("canopen.udp_port", 43113)),
+    ).bus_arguments()
 
 
 def default_eds_path() -> Path:

@@ -90,7 +90,9 @@ from .backends import EncoderReading
 
 #: The bus settings the simulated drives share with the drivers (interface:=canopen).
 DRIVE_BUS_SETTINGS = tuple(
-    s for s in CANOPEN_SETTINGS if s.name in ("canopen.interface", "canopen.channel")
+    s
+    for s in CANOPEN_SETTINGS
+    if s.name in ("canopen.interface", "canopen.channel", "canopen.bitrate", "canopen.udp_port")
 )
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
@@ -310,7 +312,7 @@ class SimPlant(Node):
             import canopen
 
             from ..canopen.drive_sim import SimulatedDrive
-            from ..canopen.settings import check_channel
+            from ..canopen.settings import bus_arguments
         except ImportError as err:
             raise ParameterError(
                 f"parameter 'interface': canopen needs python-canopen and python-can ({err})"
@@ -330,18 +332,14 @@ class SimPlant(Node):
             raise ParameterError(
                 f"parameter 'drive_rated_torque_mnm' must be an integer > 0, got {rated!r}"
             )
-        interface, channel = values["canopen.interface"], values["canopen.channel"]
-        check_channel(interface, channel)
+        arguments = bus_arguments(values)
         network = canopen.Network()
         try:
-            network.connect(
-                interface=interface,
-                channel=channel,
-                **({"fd": False} if interface == "udp_multicast" else {}),
-            )
+            network.connect(**arguments)
         except Exception as err:
             raise ParameterError(
-                f"parameter 'canopen.interface': cannot open {interface} {channel!r}: {err}"
+                f"parameter 'canopen.interface': cannot open {arguments['interface']} "
+                f"{arguments['channel']!r}: {err}"
             ) from None
         self._drive_network = network
         for axis in self.axes:
@@ -351,7 +349,7 @@ class SimPlant(Node):
             )
         self.get_logger().info(
             "simulated CiA 402 drives on "
-            + f"{interface} {channel}: "
+            + f"{arguments['interface']} {arguments['channel']}: "
             + ", ".join(f"axis {a} node {d.node_id}" for a, d in self.drives.items())
         )
 

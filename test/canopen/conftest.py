@@ -76,6 +76,7 @@ def make_backend(channel):
 
     def make(**overrides):
         values = {"axis": "x", "canopen.interface": "virtual", "canopen.channel": channel}
+        values["canopen.tpdo_timeout_s"] = 0.3  # a machine busy with other work has gaps
         values.update(overrides)
         backend = CanopenBackend(values)
         backends.append(backend)

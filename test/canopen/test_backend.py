@@ -225,7 +225,7 @@ def test_missing_tpdos_are_a_fault(make_drive, make_backend):
     drive, backend, _ = enabled(make_drive, make_backend)
     backend._network.sync.stop()  # no SYNC, no TPDO
     text = wait_for(backend.fault, what="the fault")
-    assert text == "no TPDO for 0.05 s"
+    assert text == "no TPDO for 0.3 s"
     assert backend.reset_fault() is False  # refused while no TPDO arrives
 
 

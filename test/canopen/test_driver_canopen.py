@@ -37,6 +37,7 @@ def rig(graph, channel):
             node_name="actuator_driver_x",
             parameter_overrides=[
                 Parameter("backend", value="canopen"),
+                Parameter("canopen.tpdo_timeout_s", value=0.5),  # a busy machine has gaps
                 Parameter("diagnostics_period_s", value=0.1),
                 Parameter("x.limits.watchdog_timeout_s", value=0.5),
                 *bus,

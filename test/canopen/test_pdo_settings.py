@@ -87,6 +87,7 @@ def test_udp_multicast_takes_only_an_interface_local_group(channel):
         "interface": "udp_multicast",
         "channel": "ff01::7079:1",
         "fd": False,
+        "port": 43113,
     }
 
 
