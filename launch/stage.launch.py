@@ -3,6 +3,8 @@
     ros2 launch rfsea_ros stage.launch.py [params_file:=...] [rate_hz:=1000.0] [profile:=auto]
                                           [observer:=kalman] [drive:=true] [activate:=true]
                                           [controller:=none] [hand:=auto]
+                                          [backend:=sim] [can_interface:=udp_multicast]
+                                          [can_channel:=ff01::7079:1] [sim_drives:=true]
 
 Every node reads the same parameter file (default: the installed
 config/rfsea.yaml).  Each driver estimates the external force of its axis in
@@ -15,6 +17,11 @@ start, in place of the torque profile, and a simulated hand holding the load
 (hand:=auto is slow_oscillation then, none otherwise; profile:=auto is the
 thesis's force without a controller or a hand, none with either); sim_plant's diagnostics
 report the mass and damping the hand feels.
+
+backend:=canopen runs the drivers on CANopen (CiA 402, node ids 1 and 2, the x driver
+sending the SYNC) and sim_plant's simulated drives on the same bus (interface:=canopen), by
+default on udp_multicast's interface-local group; on a lab's drives:
+backend:=canopen can_interface:=socketcan can_channel:=can0 sim_drives:=false.
 
 The drivers are lifecycle nodes brought up by launch: configured once their
 process is up, then activated when they reach `inactive` (activate:=false
@@ -37,7 +44,7 @@ from launch_ros.parameter_descriptions import ParameterValue
 from lifecycle_msgs.msg import Transition
 
 
-def lifecycle_driver(axis, params_file, observer, interval):
+def lifecycle_driver(axis, params_file, observer, interval, bus):
     """One axis's driver and the launch actions that configure and activate it."""
     driver = LifecycleNode(
         package="rfsea_ros",
@@ -52,6 +59,9 @@ def lifecycle_driver(axis, params_file, observer, interval):
                 "axis": ParameterValue(axis, value_type=str),
                 "observer": observer,
                 "sample_interval_s": interval,
+                **bus,
+                "canopen.node_id": 1 if axis == "x" else 2,
+                "canopen.sync_producer": axis == "x",  # one SYNC for the bus
             },
         ],
     )
@@ -114,6 +124,13 @@ def generate_launch_description() -> LaunchDescription:
             " else 'none')",
         ]
     )
+    backend = LaunchConfiguration("backend")
+    on_canopen = ["'", backend, "' == 'canopen'"]
+    bus = {
+        "backend": ParameterValue(backend, value_type=str),
+        "canopen.interface": ParameterValue(LaunchConfiguration("can_interface"), value_type=str),
+        "canopen.channel": ParameterValue(LaunchConfiguration("can_channel"), value_type=str),
+    }
     rate = ParameterValue(LaunchConfiguration("rate_hz"), value_type=float)
     interval = ParameterValue(
         PythonExpression(["1.0 / ", LaunchConfiguration("rate_hz")]), value_type=float
@@ -152,6 +169,26 @@ def generate_launch_description() -> LaunchDescription:
             description="drive the motors with the thesis's 2 A, 8 Hz current",
         ),
         DeclareLaunchArgument(
+            "backend",
+            default_value="sim",
+            description="the drivers' hardware: sim (sim_plant's topics) or canopen (CiA 402)",
+        ),
+        DeclareLaunchArgument(
+            "can_interface",
+            default_value="udp_multicast",
+            description="backend:=canopen: python-can interface (socketcan for real drives)",
+        ),
+        DeclareLaunchArgument(
+            "can_channel",
+            default_value="ff01::7079:1",
+            description="backend:=canopen: channel (can0; udp_multicast: interface-local group)",
+        ),
+        DeclareLaunchArgument(
+            "sim_drives",
+            default_value="true",
+            description="backend:=canopen: simulate the drives (false: a lab's real drives)",
+        ),
+        DeclareLaunchArgument(
             "activate",
             default_value="true",
             description="activate the drivers once configured (false: leave them inactive)",
@@ -168,13 +205,21 @@ def generate_launch_description() -> LaunchDescription:
                 "rate_hz": rate,
                 "profile": ParameterValue(profile, value_type=str),
                 "hand": ParameterValue(hand, value_type=str),
+                "interface": PythonExpression(["'canopen' if ", *on_canopen, " else 'topics'"]),
+                "canopen.interface": bus["canopen.interface"],
+                "canopen.channel": bus["canopen.channel"],
             },
         ],
+        condition=IfCondition(
+            PythonExpression(
+                ["not (", *on_canopen, " and '", LaunchConfiguration("sim_drives"), "' == 'false')"]
+            )
+        ),
     )
     drivers = [
         action
         for axis in ("x", "y")
-        for action in lifecycle_driver(axis, params_file, observer, interval)
+        for action in lifecycle_driver(axis, params_file, observer, interval, bus)
     ]
     estimator = Node(
         package="rfsea_ros",

@@ -117,7 +117,8 @@ class CanopenBackend(ActuatorBackend):
         self._network = network
         try:
             self._node = node = network.add_node(settings.node_id, settings.eds_file)
-            node.sdo.RESPONSE_TIMEOUT = 0.3
+            # configure only: patient with a drive (or a simulated one) busy with a running bus
+            node.sdo.RESPONSE_TIMEOUT = 1.0
             node.sdo.MAX_RETRIES = 2
             node.nmt.state = "PRE-OPERATIONAL"
             self._check_device(node)

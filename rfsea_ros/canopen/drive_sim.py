@@ -101,6 +101,14 @@ class AxisPlantBehind:
         return self.geometry.to_counts(sample.motor_angle, sample.spring_deformation)
 
 
+class HeldPlant:
+    """Nothing behind the drive: encoders held at zero (the drive's own cost alone)."""
+
+    def step(self, torque_nm: float) -> tuple[int, int]:
+        """The encoders, always (0, 0)."""
+        return 0, 0
+
+
 class SimulatedDrive:
     """A CiA 402 drive (node ``node_id``) on ``network`` (a connected ``canopen.Network``).
 
@@ -415,6 +423,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--udp-port", type=int, default=43113)
     parser.add_argument("--node-ids", type=int, nargs="+", default=[1])
     parser.add_argument("--period", type=float, default=0.001, help="the SYNC period, s")
+    parser.add_argument(
+        "--plant",
+        choices=("rfsea", "none"),
+        default="rfsea",
+        help="behind each drive: an RFSEA axis, or nothing (encoders held at zero)",
+    )
     args = parser.parse_args(argv)
     try:
         arguments = bus_arguments(
@@ -430,12 +444,13 @@ def main(argv: list[str] | None = None) -> int:
     network = canopen.Network()
     network.connect(**arguments)
     params = ActuatorParams()
-    drives = [
-        SimulatedDrive(
-            network, node_id, AxisPlantBehind(AxisPlant(params, args.period), EncoderGeometry())
-        )
-        for node_id in args.node_ids
-    ]
+
+    def plant() -> DrivePlant:
+        if args.plant == "none":
+            return HeldPlant()
+        return AxisPlantBehind(AxisPlant(params, args.period), EncoderGeometry())
+
+    drives = [SimulatedDrive(network, node_id, plant()) for node_id in args.node_ids]
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
