@@ -344,6 +344,15 @@ def main() -> int:
                 f"  bus load at 1 Mbit/s: {load_1m:.1%} ({monitor['frames_per_s']:.0f} frames/s, "
                 f"{monitor['bits_per_s'] / 1000:.0f} kbit/s, stuffing and CRC included)"
             )
+            cycle_bits = sum(
+                value["bits_per_s"] / value["frames"]
+                for kind, value in monitor["kinds_per_s"].items()
+                if kind != "heartbeat" and value["frames"] > 0
+            )
+            print(
+                f"  at the full rate, one of each frame per SYNC ({cycle_bits:.0f} bits a cycle, "
+                f"their mean lengths as seen): {cycle_bits * rate / 1e6:.1%} of 1 Mbit/s"
+            )
             for kind, value in monitor["kinds_per_s"].items():
                 print(
                     f"    {kind:10s} {value['frames']:7.0f} frames/s "

@@ -8,7 +8,8 @@ does (SDO checks, the PDO mapping read back, mode 10, heartbeats), then
 prints ten times a second its state and the two encoders' counts: turn the
 motor and push the load by hand and check the signs (the motor and the
 spring encoder must count up when the load moves +x).  ``--enable`` takes it
-to OPERATION ENABLED at zero torque.  A fault is printed with its error
+to OPERATION ENABLED at zero torque; ``--reset`` resets a fault whose cause
+is gone (controlword bit 7 edge) and enables it.  A fault is printed with its error
 code.  Every mistake or bus problem is one line and exit status 1.
 """
 
@@ -39,6 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tpdo-timeout", type=float, default=0.1, help="TPDO timeout, s")
     parser.add_argument("--seconds", type=float, default=10.0, help="how long to print, s")
     parser.add_argument("--enable", action="store_true", help="enable the drive at zero torque")
+    parser.add_argument(
+        "--reset", action="store_true", help="reset a drive fault (its cause removed), then enable"
+    )
     args = parser.parse_args(argv)
     from .backend import CanopenBackend
 
@@ -72,7 +76,19 @@ def main(argv: list[str] | None = None) -> int:
             f"revision 0x{revision:08X}, rated torque {backend.rated_torque_nm * 1000:g} mN m",
             flush=True,
         )
-        if args.enable:
+        if args.reset:
+            deadline = time.monotonic() + 2.0
+            while backend.state is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            deadline = time.monotonic() + 3.0
+            if backend.fault() is None:
+                backend.enable()  # no fault to reset
+            while not backend.reset_fault():
+                if time.monotonic() > deadline:
+                    raise RfseaError(f"fault reset failed: {backend.fault() or 'no answer'}")
+                time.sleep(0.01)
+            print(f"drive {args.node_id}: fault reset, OPERATION ENABLED", flush=True)
+        elif args.enable:
             backend.enable()
             print(f"drive {args.node_id}: OPERATION ENABLED at zero torque", flush=True)
         end = time.monotonic() + args.seconds
