@@ -18,6 +18,7 @@ zero and the drive is disabled, until :meth:`reset_fault` (non-blocking)
 resets it and brings it back to OPERATION ENABLED.  Nothing here waits on
 the bus inside the sampling path (the TPDO callback runs on python-can's
 receive thread; the SDO transfers run only in configure and cleanup).
+Readings are stamped when their TPDOs arrive.
 """
 
 from __future__ import annotations
@@ -90,6 +91,7 @@ class CanopenBackend(ActuatorBackend):
         self._drive_operational = False
         self.readings = 0
         self.rpdos_sent = 0
+        self._last_stamp_ns: int | None = None
         self.rated_torque_nm = 0.0
         self.identity: tuple[int, int, int] = (0, 0, 0)
 
@@ -279,7 +281,8 @@ class CanopenBackend(ActuatorBackend):
         spring = self._pending[TPDO_COB_BASE[1] + self.settings.node_id][0]
         self._pending = {}
         statusword, motor_counts, torque_per_mille = first
-        stamp = self._clock.now().nanoseconds if self._clock is not None else time.time_ns()
+        arrival = self._clock.now().nanoseconds if self._clock is not None else time.time_ns()
+        stamp = self._stamp(arrival)
         with self._lock:
             self._last_tpdo = time.monotonic()
             self._observe(statusword)
@@ -291,6 +294,18 @@ class CanopenBackend(ActuatorBackend):
         on_reading = self._on_reading
         if on_reading is not None:
             on_reading(reading)
+
+    def _stamp(self, arrival_ns: int) -> int:
+        """A sample's stamp: when its TPDOs arrived, always after the previous one.
+
+        The drive latched the sample at the SYNC just before: the arrival time
+        follows the SYNC's own timing (a SYNC produced in software jitters with
+        its process), which no fixed grid would.
+        """
+        last = self._last_stamp_ns
+        stamp = arrival_ns if last is None or arrival_ns > last else last + 1000
+        self._last_stamp_ns = stamp
+        return stamp
 
     def _observe(self, statusword: int) -> None:
         """The statusword of a sample: latch a fault, step the state machine (under the lock)."""
@@ -482,6 +497,7 @@ class CanopenBackend(ActuatorBackend):
             network.sync.stop()
             network.send_message(self._rpdo_cob_id, self._rpdo.pack([cia402.DISABLE_VOLTAGE, 0]))
             node.nmt.state = "PRE-OPERATIONAL"
+            node.sdo.RESPONSE_TIMEOUT, node.sdo.MAX_RETRIES = 0.3, 0  # a gone drive: 0.3 s
             node.sdo[0x1016][1].raw = 0  # stop consuming our heartbeat before it stops
         except Exception as err:  # the drive is gone: it disables itself on the lost heartbeat
             if self._logger is not None:

@@ -52,8 +52,9 @@ def test_bring_up_configures_the_drive_and_streams_one_reading_per_sync(make_dri
     # one reading per SYNC, in order, stamps increasing
     counts = [r.motor_counts for r in recorder.readings]
     assert counts == [counts[0] + 3 * i for i in range(len(counts))]
+    # stamped on arrival: increasing
     stamps = [r.stamp_ns for r in recorder.readings]
-    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
     assert backend.fault() is None
 
 
