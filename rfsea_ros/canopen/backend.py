@@ -149,11 +149,11 @@ class CanopenBackend(ActuatorBackend):
             network.subscribe(HEARTBEAT_COB_BASE + settings.node_id, self._on_drive_heartbeat)
             for number in (1, 2):
                 network.subscribe(TPDO_COB_BASE[number - 1] + settings.node_id, self._on_tpdo)
-            now = time.monotonic()
-            self._last_tpdo = self._last_heartbeat = now
             node.nmt.state = "OPERATIONAL"
             if settings.sync_producer:
                 network.sync.start(settings.sync_period_s)
+            # the timeouts count from now: the first TPDO and heartbeat have their full time
+            self._last_tpdo = self._last_heartbeat = time.monotonic()
         except canopen.SdoCommunicationError as err:
             self._abandon()
             raise CanopenError(

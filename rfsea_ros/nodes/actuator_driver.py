@@ -293,9 +293,11 @@ class ActuatorDriver(LifecycleNode):
         self._loop.stop()  # no reading or command is handled after this
         with self._lock:
             self._active = False
-            self._backend.write_current(0.0)
-            self._backend.close()
-            self._backend = None
+            backend, self._backend = self._backend, None
+            backend.write_current(0.0)
+        # outside the lock: a reading in progress on the bus library's thread can finish (it
+        # sees no backend), so that closing, which waits on that thread, cannot deadlock
+        backend.close()
         self.destroy_timer(self._diag_timer)
         if self._bias_sub is not None:
             self.destroy_subscription(self._bias_sub)
