@@ -87,5 +87,27 @@ def make_backend(channel):
         backend.close()
 
 
-# The ROS fixtures (an isolated domain, a background executor) for the driver's tests here.
-from test.ros.conftest import graph, ros_context  # noqa: E402, F401
+@pytest.fixture(scope="package")
+def ros_context():
+    """Rclpy for this folder's driver tests, in test/ros's isolated domain.
+
+    Package-scoped, and only if rclpy is not up already: test/ros's session fixture
+    initialises it again after this folder.
+    """
+    import rclpy
+
+    from test.ros import conftest as ros  # sets ROS_DOMAIN_ID and localhost discovery
+
+    started = not rclpy.ok()
+    if started:
+        rclpy.init()
+    yield ros
+    if started:
+        rclpy.try_shutdown()
+
+
+@pytest.fixture()
+def graph(ros_context):
+    g = ros_context.Graph()
+    yield g
+    g.close()

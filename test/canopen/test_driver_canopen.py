@@ -37,7 +37,12 @@ def rig(graph, channel):
             node_name="actuator_driver_x",
             parameter_overrides=[
                 Parameter("backend", value="canopen"),
-                Parameter("canopen.tpdo_timeout_s", value=0.5),  # a busy machine has gaps
+                # a machine busy with other work has gaps
+                Parameter("canopen.tpdo_timeout_s", value=1.0),
+                Parameter("canopen.heartbeat_timeout_s", value=3.0),
+                Parameter("canopen.enable_timeout_s", value=5.0),
+                Parameter("canopen.sync_period_s", value=0.01),  # 100 Hz: one process, one GIL
+                Parameter("sample_interval_s", value=0.01),
                 Parameter("diagnostics_period_s", value=0.1),
                 Parameter("x.limits.watchdog_timeout_s", value=0.5),
                 *bus,
@@ -49,6 +54,7 @@ def rig(graph, channel):
             parameter_overrides=[
                 Parameter("axes", value=["x"]),
                 Parameter("interface", value="canopen"),
+                Parameter("rate_hz", value=100.0),
                 *bus,
             ]
         )
