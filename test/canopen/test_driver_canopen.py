@@ -96,7 +96,8 @@ def test_the_driver_brings_up_the_drive_and_applies_torque(rig):
         lambda: any(abs(m.effort[0] - 0.01) < 1e-9 for m in probe.get("/stage/x/joint_states")),
         what="the applied torque in joint_states",
     )
-    assert plant.plants["x"].load_position > 0.0  # pushed the load (positive torque, +x)
+    # the plant steps under it from the next SYNC on: the load moves toward +x
+    wait_for(lambda: plant.plants["x"].load_position > 0.0, what="the load pushed toward +x")
     last = probe.get("/stage/x/joint_states")[-1]
     angle_quantum = PARAMS.motor_angle_quantum
     assert last.position[0] / angle_quantum == pytest.approx(
