@@ -54,6 +54,7 @@ from rfsea_core.errors import ParameterError, RfseaError
 from rfsea_core.params import ActuatorParams
 from rfsea_core.safety import SAFETY_DOCS, SafetyLimits, SafetyMonitor
 
+from ..canopen.settings import SETTINGS as CANOPEN_SETTINGS
 from ..contract import (
     FRAME_ID,
     force_bias_topic,
@@ -105,7 +106,7 @@ SETTINGS = (
         "(with the axis only in a parameter file, name it too: -r __node:=actuator_driver_y)",
         dynamic_typing=True,
     ),
-    Setting("backend", "sim", "hardware backend: sim, or package.module:ClassName"),
+    Setting("backend", "sim", "hardware backend: sim, canopen, or package.module:ClassName"),
     Setting("autostart", False, "configure and activate on start (simulation; not for hardware)"),
     Setting("diagnostics_period_s", 1.0, "diagnostics period, s"),
     Setting(
@@ -128,6 +129,7 @@ SETTINGS = (
         Setting(f"safety.{name}", default, SAFETY_DOCS[name])
         for name, default in SafetyLimits().as_dict().items()
     ),
+    *CANOPEN_SETTINGS,
 )
 
 #: How often the driver checks for stalled samples and writes its command without a sample, s.
@@ -234,7 +236,7 @@ class ActuatorDriver(LifecycleNode):
         values = current_values(self)
         try:
             config = self._validated(values)
-            backend = self._backend_object or make_backend(values["backend"])
+            backend = self._backend_object or make_backend(values["backend"], values)
         except RfseaError as err:
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE
@@ -307,7 +309,19 @@ class ActuatorDriver(LifecycleNode):
             )
         self._samples_are_the_clock = bool(getattr(backend, "samples_are_the_clock", False))
         self._last_stamp_s = 0.0
-        backend.open(loop, self.axis, self._on_reading)
+        try:
+            backend.open(loop, self.axis, self._on_reading)
+        except RfseaError as err:
+            self.get_logger().error(f"configure failed: {err}")
+            if self._bias_sub is not None:
+                self.destroy_subscription(self._bias_sub)
+            for service in self._driver_services:
+                self.destroy_service(service)
+            self.destroy_publisher(self._safety_pub)
+            self.destroy_publisher(self._diagnostics.publisher)
+            self.estimation = None
+            loop.destroy()
+            return TransitionCallbackReturn.FAILURE
         self._backend = backend
         loop.every(TICK_S, self._on_tick)
         self._loop = loop
@@ -324,6 +338,12 @@ class ActuatorDriver(LifecycleNode):
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         """Start applying torque commands (zero torque until the first one arrives)."""
+        try:
+            if self._backend is not None:
+                self._backend.enable()
+        except RfseaError as err:
+            self.get_logger().error(f"activate failed: {err}")
+            return TransitionCallbackReturn.FAILURE
         with self._lock:
             now = self._steady_s()
             self.guard.reset(now_s=now)  # no command within the timeout: zero torque
@@ -347,6 +367,8 @@ class ActuatorDriver(LifecycleNode):
             self._write(_NO_COMMAND)
             if self.controller is not None:
                 self.controller.engage()
+            if self._backend is not None:
+                self._backend.disable()
         self._publish_safety()
         self.get_logger().info(f"axis {self.axis} inactive: zero torque")
         return super().on_deactivate(state)
@@ -380,9 +402,11 @@ class ActuatorDriver(LifecycleNode):
         self._loop.stop()  # no reading or command is handled after this
         with self._lock:
             self._active = False
-            self._backend.write_current(0.0)
-            self._backend.close()
-            self._backend = None
+            backend, self._backend = self._backend, None
+            backend.write_current(0.0)
+        # outside the lock: a reading in progress on the bus library's thread can finish (it
+        # sees no backend), so that closing, which waits on that thread, cannot deadlock
+        backend.close()
         self.destroy_timer(self._diag_timer)
         for service in self._driver_services:
             self.destroy_service(service)
