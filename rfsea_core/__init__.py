@@ -59,6 +59,7 @@ from .plant import (
     EndStops,
     SensorModel,
     SimulationResult,
+    StageImperfections,
     StagePlant,
     simulate,
 )
@@ -101,6 +102,7 @@ __all__ = [
     "SmoothedEstimate",
     "SensorModel",
     "SimulationResult",
+    "StageImperfections",
     "StagePlant",
     "StateSpace",
     "continuous_state_space",

@@ -115,6 +115,16 @@ class StepRecorder(Protocol):
 #: Index of the force d_l in every state vector.
 FORCE = 4
 
+#: Velocity scale of the smooth sign of friction, motor rad/s (5 rad/s: 0.64 mm/s at the
+#: load, a few quanta of the motor encoder per 10 ms, so about the velocity estimate's noise).
+DEFAULT_FRICTION_VELOCITY_SCALE = 5.0
+
+#: Prior (and cap) of the disturbance fit's covariance: (kappa^2, kappa c, c^2), c in N m.
+FIT_PRIOR = (1e2, 0.0, 1.0)
+
+#: Largest |kappa| (torque-constant error) and c (motor Coulomb friction, N m) the fit returns.
+FIT_LIMITS = (0.5, 0.1)
+
 #: Sample intervals within this factor of the nominal one (jitter) keep the steady-state
 #: covariance; longer ones mean lost samples and a covariance that grows.
 JITTER_BAND = (0.5, 1.5)
@@ -189,6 +199,11 @@ class KalmanDesign:
         Per-sample variance of the theta_m [rad^2] and x_s [m^2] readings.
     dt : float
         Nominal sample interval, s.
+    motor_disturbance_density : float
+        Continuous-time intensity of a motor-side disturbance torque modelled
+        as a random walk, (N m)^2/s; > 0 adds it as the last state (it drives
+        the motor as the torque does: friction, a torque constant off, Jm or
+        Bm off), 0 (the default) leaves it out.
     """
 
     params: ActuatorParams
@@ -196,6 +211,7 @@ class KalmanDesign:
     process_noise_density: tuple[float, ...]
     measurement_variance: tuple[float, float]
     dt: float
+    motor_disturbance_density: float = 0.0
     scales: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -205,8 +221,9 @@ class KalmanDesign:
                 f"got {self.force_model!r}"
             )
         check_interval(self.dt)
+        non_negative_number(self.motor_disturbance_density, "motor_disturbance_density")
         n = self.n_states
-        non_negative_values(self.process_noise_density, "process_noise", n)
+        non_negative_values(self.process_noise_density, "process_noise", self.force_end)
         non_negative_values(self.measurement_variance, "measurement_noise", 2)
         if not any(v > 0 for v in self.process_noise_density[FORCE:]):
             raise ParameterError(
@@ -215,14 +232,28 @@ class KalmanDesign:
             )
         p = self.params
         position = np.array([p.spring_stiffness / p.transmission_ratio, p.spring_stiffness])
-        force = _VELOCITY_SCALE_FREQUENCY ** -np.arange(n - 4)
-        scales = np.concatenate([position, position / _VELOCITY_SCALE_FREQUENCY, force])
+        force = _VELOCITY_SCALE_FREQUENCY ** -np.arange(self.force_end - FORCE)
+        # a motor torque is scaled as the force it makes at the load through the transmission
+        disturbance = [p.transmission_ratio] * (n - self.force_end)
+        scales = np.concatenate(
+            [position, position / _VELOCITY_SCALE_FREQUENCY, force, disturbance]
+        )
         object.__setattr__(self, "scales", scales)
 
     @property
     def n_states(self) -> int:
-        """Number of states: the four mechanical ones and the force model's."""
-        return 4 + FORCE_MODEL_ORDER[self.force_model]
+        """Number of states: the four mechanical ones, the force model's, the disturbance's."""
+        return self.force_end + (self.motor_disturbance_density > 0.0)
+
+    @property
+    def force_end(self) -> int:
+        """One past the last force state (d_l and its derivatives)."""
+        return FORCE + FORCE_MODEL_ORDER[self.force_model]
+
+    @property
+    def disturbance_index(self) -> int | None:
+        """Index of the motor-side disturbance torque state (None: not modelled)."""
+        return self.force_end if self.motor_disturbance_density > 0.0 else None
 
     # -- scaled continuous model -----------------------------------------
     def continuous_scaled(self) -> ScaledModel:
@@ -236,8 +267,10 @@ class KalmanDesign:
         a = np.zeros((n, n))
         a[:4, :4] = mech.A
         a[:4, FORCE] = mech.B[:, 1]  # d_l drives the mechanics
-        for i in range(FORCE, n - 1):
+        for i in range(FORCE, self.force_end - 1):
             a[i, i + 1] = 1.0  # each force derivative integrates into the one before
+        if self.disturbance_index is not None:
+            a[:4, self.disturbance_index] = mech.B[:, 0]  # acts on the motor as tau_m does
         b = np.zeros((n, 1))
         b[:4, 0] = mech.B[:, 0]
         s = self.scales
@@ -245,7 +278,10 @@ class KalmanDesign:
         b_scaled = s[:, None] * b
         c = np.zeros((2, n))
         c[0, 0] = c[1, 1] = 1.0
-        q = np.diag(np.asarray(self.process_noise_density) * s**2)
+        densities = list(self.process_noise_density) + [self.motor_disturbance_density] * (
+            n - self.force_end
+        )
+        q = np.diag(np.asarray(densities) * s**2)
         r = np.diag(np.asarray(self.measurement_variance) * s[:2] ** 2)
         floor = _MEASUREMENT_FLOOR_N**2
         r = np.maximum(r, np.diag([floor, floor]))
@@ -344,7 +380,7 @@ class KalmanDesign:
         """
         n = self.n_states
         spread = np.full(n, float(initial_std_n))
-        spread[FORCE + 1 :] *= 0.1
+        spread[FORCE + 1 : self.force_end] *= 0.1
         covariance = np.diag(spread**2)
         covariance[:2, :2] = self._continuous.R
         return covariance
@@ -408,6 +444,38 @@ def bandwidth_process_noise(
     return (0.0,) * (3 + order) + (intensity,)
 
 
+def disturbance_process_noise(
+    params: ActuatorParams,
+    dt: float,
+    bandwidth_hz: float,
+    measurement_variance: tuple[float, float],
+) -> float:
+    """Intensity of the motor-side disturbance torque's random walk from its bandwidth, (N m)^2/s.
+
+    As :func:`bandwidth_process_noise` for a first-order model (a random walk
+    observed with noise of intensity r is tracked with a first-order low-pass
+    of (q / r)^(1/2) rad/s), the disturbance expressed as the force it makes at
+    the load (tau Nm): q = (2 pi f)^2 r / Nm^2 with r the spring-force
+    measurement noise.  0 Hz: no disturbance state.
+    """
+    if not (
+        is_real(bandwidth_hz) and math.isfinite(bandwidth_hz) and 0.0 <= bandwidth_hz < 0.5 / dt
+    ):
+        raise ParameterError(
+            "parameter 'motor_disturbance_bandwidth_hz' must be between 0 (none) and the "
+            f"Nyquist frequency {0.5 / dt:g} Hz, got {bandwidth_hz!r}"
+        )
+    spring_force_variance = max(
+        params.spring_stiffness**2 * measurement_variance[1], _MEASUREMENT_FLOOR_N**2
+    )
+    return (
+        (2.0 * math.pi * bandwidth_hz) ** 2
+        * spring_force_variance
+        * dt
+        / params.transmission_ratio**2
+    )
+
+
 class IntervalModel(NamedTuple):
     """Everything a full step over one grid interval needs (scaled), cached per grid point.
 
@@ -443,9 +511,17 @@ class FastRows(NamedTuple):
     gain_angle: tuple[float, ...]  # K[:, 0]
     gain_spring: tuple[float, ...]  # K[:, 1]
 
-    def predict(self, x: list[float], previous_torque: float) -> list[float]:
-        """The predicted state from the posterior ``x`` and the torque held over the interval."""
+    def predict(
+        self, x: list[float], previous_torque: float, load_force: float = 0.0
+    ) -> list[float]:
+        """The predicted state from the posterior ``x`` and the inputs held over the interval.
+
+        ``previous_torque`` acts on the motor, ``load_force`` (a known force at
+        the load besides d_l: its friction) on the mechanics as d_l does.
+        """
         augmented = x + [previous_torque]
+        if load_force:
+            augmented[FORCE] += load_force
         forces = x[FORCE:]
         return [sum(map(mul, row, augmented)) for row in self.mechanics] + [
             sum(map(mul, row, forces)) for row in self.force
@@ -499,6 +575,23 @@ class KalmanObserver(BatchOfStream):
         value (0: never; the filter then always carries its full covariance).
     interval_resolution_s : float
         Resolution of the interval grid, s.
+    friction_adaptation_s : float
+        With a motor-side disturbance state in the design: the memory, s, of
+        a recursive least-squares fit of the estimated disturbance torque to
+        ``kappa tau_m - c sgn(theta_m')`` (a torque-constant error kappa and
+        an unknown Coulomb friction c at the motor), whose result is then
+        applied as a known input so that the disturbance state only carries
+        what the fit does not explain.  0: no fit.
+    friction_velocity_scale : float
+        Velocity scale v0 of the smooth sign tanh(v / v0) used for friction
+        (known or fitted), in the motor's rad/s; the load's is v0 / Nm (m/s).
+        It keeps the friction input from chattering while the estimated
+        velocity is within its noise of zero.
+
+    Known friction comes from the parameters (``motor_coulomb_friction`` N m
+    at the motor, ``load_coulomb_friction`` N at the load): over each
+    interval it is applied as an input opposite to the posterior velocity
+    at the interval's start (smooth sign as above).
 
     ``force_std`` is the steady-state posterior standard deviation of the
     estimate (N, the design's figure); ``estimate_std`` the current one.
@@ -521,8 +614,12 @@ class KalmanObserver(BatchOfStream):
         initial_std_n: float = 100.0,
         settled_tolerance: float = 1e-2,
         interval_resolution_s: float = 1e-5,
+        friction_adaptation_s: float = 0.0,
+        friction_velocity_scale: float = DEFAULT_FRICTION_VELOCITY_SCALE,
     ) -> None:
         check_observer_timing(design.dt, reset_after_s, interval_resolution_s)
+        non_negative_number(friction_adaptation_s, "friction_adaptation_s")
+        positive_number(friction_velocity_scale, "friction_velocity_scale")
         if not (is_real(settled_tolerance) and 0.0 <= settled_tolerance < 1.0):
             raise ParameterError(
                 f"parameter 'settled_tolerance' must be in [0, 1), got {settled_tolerance!r}"
@@ -561,6 +658,25 @@ class KalmanObserver(BatchOfStream):
         self._s_inverse = (float(s_inverse[0, 0]), float(s_inverse[0, 1]), float(s_inverse[1, 1]))
         self.outliers = self.restarts = self.bridged_gaps = 0
         self.recorder: StepRecorder | None = None
+        p = design.params
+        # known friction, and the smooth sign's scales for the scaled velocities
+        self._motor_friction = p.motor_coulomb_friction
+        self._load_friction = p.load_coulomb_friction
+        self._motor_velocity_scale = float(friction_velocity_scale) * float(design.scales[2])
+        self._load_velocity_rows = (
+            1.0 / (float(design.scales[2]) * p.transmission_ratio),
+            1.0 / float(design.scales[3]),
+        )
+        self._load_velocity_scale = float(friction_velocity_scale) / p.transmission_ratio
+        self._disturbance = design.disturbance_index
+        self._disturbance_at = -1 if self._disturbance is None else self._disturbance
+        self._disturbance_scale = (
+            0.0 if self._disturbance is None else float(design.scales[self._disturbance])
+        )
+        self.friction_adaptation_s = float(friction_adaptation_s)
+        self._adapt = self._disturbance is not None and friction_adaptation_s > 0.0
+        self._forgetting = math.exp(-self.dt / friction_adaptation_s) if self._adapt else 1.0
+        self._inputs_known = bool(self._motor_friction or self._load_friction or self._adapt)
         self.reset()
 
     # -- state -----------------------------------------------------------------
@@ -576,6 +692,11 @@ class KalmanObserver(BatchOfStream):
         self._innovation_mean = 1.0
         self._outlier_run = 0
         self.estimate = math.nan
+        # the fit of the motor-side disturbance: [torque-constant error, Coulomb friction N m]
+        self.torque_constant_error = 0.0
+        self.motor_friction_fit = 0.0
+        self._fit_covariance = FIT_PRIOR
+        self._regressor = (0.0, 0.0)
 
     @property
     def estimate_std(self) -> float:
@@ -641,7 +762,10 @@ class KalmanObserver(BatchOfStream):
             # the common case, inlined: settled, one nominal interval after two regular ones
             # (the same arithmetic as _fast_step and _track_torque)
             rows = self._nominal_fast
-            predicted = rows.predict(x, self._previous_torque)
+            if self._inputs_known:
+                predicted = rows.predict(x, *self._interval_inputs(x, self._previous_torque))
+            else:
+                predicted = rows.predict(x, self._previous_torque)
             nu_angle = motor_angle * self._scale_angle - predicted[0]
             nu_spring = spring_deformation * self._scale_spring - predicted[1]
             s00, s01, s11 = self._s_inverse
@@ -667,6 +791,8 @@ class KalmanObserver(BatchOfStream):
                 self._torques = (previous, motor_torque)
                 self._regular_run += 1
                 self._previous_torque = motor_torque
+                if self._adapt:
+                    self._fit_disturbance(x)
                 self.estimate = x[FORCE]
                 return self.estimate
         if interval == RESTART:
@@ -693,8 +819,56 @@ class KalmanObserver(BatchOfStream):
         self.clock.accept(stamp_ns, interval)
         self._track_torque(motor_torque, interval)
         self._previous_torque = motor_torque
+        if self._adapt:
+            self._fit_disturbance(x)
         self.estimate = x[FORCE]
         return self.estimate
+
+    def _interval_inputs(self, x: list[float], torque: float) -> tuple[float, float]:
+        """(motor torque N m, known load force N) over the interval starting at posterior ``x``.
+
+        The recorded torque corrected by the fitted torque-constant error, the
+        known and fitted motor friction and the known load friction, each
+        opposite to its velocity (smooth sign).  Keeps the fit's regressor of
+        this interval.
+        """
+        motor_sign = math.tanh(x[2] / self._motor_velocity_scale)
+        friction = self._motor_friction + self.motor_friction_fit
+        applied = torque * (1.0 + self.torque_constant_error) - friction * motor_sign
+        self._regressor = (torque, -motor_sign)
+        if not self._load_friction:
+            return applied, 0.0
+        rows = self._load_velocity_rows
+        load_velocity = x[2] * rows[0] + x[3] * rows[1]
+        return applied, -self._load_friction * math.tanh(load_velocity / self._load_velocity_scale)
+
+    def _fit_disturbance(self, x: list[float]) -> None:
+        """One recursive least-squares step of the motor-side disturbance fit (see the class).
+
+        The disturbance over the last interval is the state's estimate plus
+        what the fit already applied; its regression on [tau_m, -sgn(theta_m')]
+        with exponential forgetting gives [kappa, c], kept within
+        :data:`FIT_LIMITS`.  The covariance is capped at its prior, so a
+        still stage (no excitation) does not wind it up.
+        """
+        phi0, phi1 = self._regressor
+        kappa, friction = self.torque_constant_error, self.motor_friction_fit
+        total = x[self._disturbance_at] / self._disturbance_scale + kappa * phi0 + friction * phi1
+        p00, p01, p11 = self._fit_covariance
+        lam = self._forgetting
+        g0, g1 = p00 * phi0 + p01 * phi1, p01 * phi0 + p11 * phi1
+        denominator = lam + phi0 * g0 + phi1 * g1
+        g0, g1 = g0 / denominator, g1 / denominator
+        residual = total - kappa * phi0 - friction * phi1
+        limit_kappa, limit_friction = FIT_LIMITS
+        self.torque_constant_error = min(max(kappa + g0 * residual, -limit_kappa), limit_kappa)
+        self.motor_friction_fit = min(max(friction + g1 * residual, 0.0), limit_friction)
+        prior = FIT_PRIOR
+        self._fit_covariance = (
+            min((p00 - g0 * (phi0 * p00 + phi1 * p01)) / lam, prior[0]),
+            (p01 - g0 * (phi0 * p01 + phi1 * p11)) / lam,
+            min((p11 - g1 * (phi0 * p01 + phi1 * p11)) / lam, prior[2]),
+        )
 
     def _fast_step(
         self, x: list[float], interval_ns: int, y_angle: float, y_spring: float
@@ -704,7 +878,10 @@ class KalmanObserver(BatchOfStream):
             rows = self._nominal_fast
         else:
             rows = self._fast_between(interval_ns)
-        predicted = rows.predict(x, self._previous_torque)
+        if self._inputs_known:
+            predicted = rows.predict(x, *self._interval_inputs(x, self._previous_torque))
+        else:
+            predicted = rows.predict(x, self._previous_torque)
         nu_angle, nu_spring = y_angle - predicted[0], y_spring - predicted[1]
         s00, s01, s11 = self._s_inverse
         nis = (
@@ -727,8 +904,17 @@ class KalmanObserver(BatchOfStream):
         """A Kalman step with the full covariance (after gaps, restarts, outliers)."""
         model, fused = self.interval_model_between(interval_ns)
         covariance = self.steady.posterior if self._covariance is None else self._covariance
-        predicted = fused.dot(np.array(x + [self._previous_torque, motor_torque]))
         a = model.transition.A
+        if self._inputs_known:
+            previous, load_force = self._interval_inputs(x, self._previous_torque)
+            current = previous + (motor_torque - self._previous_torque) * (
+                1.0 + self.torque_constant_error
+            )
+            predicted = fused.dot(np.array(x + [previous, current]))
+            if load_force:
+                predicted[:FORCE] += a[:FORCE, FORCE] * load_force
+        else:
+            predicted = fused.dot(np.array(x + [self._previous_torque, motor_torque]))
         prior = a.dot(covariance).dot(a.T)
         prior += model.process_noise
         if model.lost_ticks:
@@ -939,6 +1125,7 @@ def kalman_observer(
     force_model: ForceModel = "double_integrated_random_walk",
     motor_angle_noise_std: float = 0.0,
     spring_deformation_noise_std: float = 0.0,
+    motor_disturbance_bandwidth_hz: float = 0.0,
     **options: Any,
 ) -> KalmanObserver:
     """The default observer: a double-integrated random walk for the force, physically tuned.
@@ -963,7 +1150,8 @@ def kalman_observer(
     q = bandwidth_process_noise(
         params, dt, force_bandwidth_hz, variance, FORCE_MODEL_ORDER[force_model]
     )
-    design = KalmanDesign(params, force_model, q, variance, dt)
+    disturbance = disturbance_process_noise(params, dt, motor_disturbance_bandwidth_hz, variance)
+    design = KalmanDesign(params, force_model, q, variance, dt, disturbance)
     return KalmanObserver(design, name="kalman", **options)
 
 

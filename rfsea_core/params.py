@@ -70,6 +70,14 @@ class ActuatorParams:
         Motor encoder resolution, rad per count.
     spring_deformation_quantum : float
         Spring encoder resolution, m per count.
+    motor_coulomb_friction : float
+        Coulomb friction torque at the motor (bearings, belt, ball screw), N m;
+        0 when unknown.  The observers apply it as a known input opposite to
+        the estimated motor velocity.
+    load_coulomb_friction : float
+        Coulomb friction force at the load (its guides), N; 0 when unknown.
+        Without it the load's friction is indistinguishable from an external
+        force.
     """
 
     motor_inertia: float = 0.64e-5
@@ -83,6 +91,8 @@ class ActuatorParams:
     torque_constant: float = DEFAULT_TORQUE_CONSTANT
     motor_angle_quantum: float = 3.141592654e-4
     spring_deformation_quantum: float = 9.970875121e-6
+    motor_coulomb_friction: float = 0.0
+    load_coulomb_friction: float = 0.0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -125,6 +135,8 @@ PARAMETER_DOCS: dict[str, str] = {
     "torque_constant": "Kt, motor torque constant, N m/A",
     "motor_angle_quantum": "motor encoder resolution, rad/count",
     "spring_deformation_quantum": "spring encoder resolution, m/count",
+    "motor_coulomb_friction": "Coulomb friction at the motor, N m (0: unknown)",
+    "load_coulomb_friction": "Coulomb friction at the load, N (0: unknown)",
 }
 
 _STRICTLY_POSITIVE = (
@@ -141,6 +153,8 @@ _NON_NEGATIVE = (
     "spring_damping",
     "motor_angle_quantum",
     "spring_deformation_quantum",
+    "motor_coulomb_friction",
+    "load_coulomb_friction",
 )
 
 

@@ -23,7 +23,7 @@ from .interaction import (
     simulate_interaction,
 )
 from .params import ActuatorParams
-from .plant import SensorModel, SimulationResult, simulate
+from .plant import PERFECT_STAGE, SensorModel, SimulationResult, StageImperfections, simulate
 
 Profile = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
@@ -71,7 +71,10 @@ class Scenario:
     ``external_force`` and ``motor_current`` are then unused.
 
     ``motor_torque`` (N m), when given, drives the motor instead of
-    ``motor_current`` (A, times the torque constant).
+    ``motor_current`` (A, times the torque constant).  ``stage`` is what the
+    simulated stage has beyond the parameters it is run with (friction, a
+    torque constant off; the recorded torque stays the commanded one); a
+    hand scenario runs on the model's plant.
     """
 
     name: str
@@ -83,6 +86,11 @@ class Scenario:
     controller: str | None = None
     delay_samples: int = 1
     motor_torque: Profile | None = None
+    stage: StageImperfections = PERFECT_STAGE
+
+    def on_stage(self, stage: StageImperfections) -> "Scenario":
+        """The same scenario on a stage with these imperfections."""
+        return dataclasses.replace(self, stage=stage)
 
     def with_duration(self, duration_s: float) -> "Scenario":
         """The same scenario run for ``duration_s`` seconds."""
@@ -133,6 +141,7 @@ class Scenario:
             external_force=self.external_force,
             sensors=sensors,
             seed=seed,
+            imperfections=self.stage,
         )
 
 
@@ -163,6 +172,19 @@ CALIBRATION_TORQUE = calibration_excitation(
 )
 
 
+#: A stage with friction: 3 mN m of Coulomb friction at the motor (about 10 % of the 2 A
+#: drive's 27 mN m), 2 N at the load.
+FRICTION_STAGE = StageImperfections(motor_coulomb_friction=3e-3, load_coulomb_friction=2.0)
+
+#: The same with a breakaway 30 % above the Coulomb level at rest (Stribeck).
+STRIBECK_STAGE = dataclasses.replace(
+    FRICTION_STAGE, motor_stribeck_friction=0.9e-3, load_stribeck_friction=0.6
+)
+
+#: Torque constants 10 % off the parameter file's, either way.
+KT_HIGH_STAGE = StageImperfections(torque_constant_error=0.1)
+KT_LOW_STAGE = StageImperfections(torque_constant_error=-0.1)
+
 SCENARIOS: dict[str, Scenario] = {
     "thesis_no_drive": Scenario(
         "thesis_no_drive", "Fig. 11/13: 50 N at 1 Hz, motor not driven", THESIS_FORCE, None, 3.0
@@ -173,6 +195,30 @@ SCENARIOS: dict[str, Scenario] = {
         THESIS_FORCE,
         THESIS_DRIVE,
         3.0,
+    ),
+    "thesis_drive_friction": Scenario(
+        "thesis_drive_friction",
+        "case B on a stage with Coulomb friction: 3 mN m at the motor, 2 N at the load",
+        THESIS_FORCE,
+        THESIS_DRIVE,
+        3.0,
+        stage=FRICTION_STAGE,
+    ),
+    "thesis_drive_kt_high": Scenario(
+        "thesis_drive_kt_high",
+        "case B, the drive's torque constant 10 % above the parameter file's",
+        THESIS_FORCE,
+        THESIS_DRIVE,
+        3.0,
+        stage=KT_HIGH_STAGE,
+    ),
+    "thesis_drive_kt_low": Scenario(
+        "thesis_drive_kt_low",
+        "case B, the drive's torque constant 10 % below the parameter file's",
+        THESIS_FORCE,
+        THESIS_DRIVE,
+        3.0,
+        stage=KT_LOW_STAGE,
     ),
     "slow_push": Scenario(
         "slow_push",
