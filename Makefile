@@ -15,12 +15,17 @@ $(INSTALLED): setup.py setup.cfg package.xml
 	$(PY) -m pip install -qq -e ".[ros,test]"
 	@touch $@
 
-# The live simulated stage (10 s at 1 kHz, both axes, motor driven, 50 N at 1 Hz); a simulated hand
+# The live simulated stage (10 s at 1 kHz, both axes, motor driven, 50 N at 1 Hz); the same for 5 s
+# on a stage that is not the model (Coulomb friction 3 mN m at the motor and 2 N at the load, the
+# torque constant 10 % off; the parameter file knows none of it); a simulated hand
 # moving the load with the motor off and under each zero-force controller (what it felt, at the
 # end of each run); then the offline comparison of every estimator on the thesis's cases with plots
 # in out/demo/plots.
 demo: $(INSTALLED)
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/stage --ros-args -p duration_s:=10.0 --log-level warn
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/stage --ros-args -p duration_s:=5.0 \
+	  -p plant_motor_coulomb_friction:=0.003 -p plant_load_coulomb_friction:=2.0 \
+	  -p plant_torque_constant_error:=0.1 --log-level warn
 	@for mode in none spring estimate; do \
 	  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/stage --ros-args -p controller:=$$mode \
 	    -p hand:=slow_oscillation -p drive:=false -p axes:=[x] -p duration_s:=5.0 \
@@ -39,6 +44,7 @@ test: $(INSTALLED)
 benchmark: $(INSTALLED)
 	@status=0; \
 	$(PY) scripts/benchmark_observers.py || status=1; \
+	$(PY) scripts/benchmark_robustness.py || status=1; \
 	$(PY) scripts/benchmark_smoother.py || status=1; \
 	$(PY) scripts/measure_report_memory.py || status=1; \
 	$(PY) scripts/benchmark_replay.py || status=1; \

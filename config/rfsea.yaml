@@ -16,6 +16,8 @@
       torque_constant: 0.0136           # Kt, N m/A: placeholder, set from the motor data sheet
       motor_angle_quantum: 3.141592654e-4      # rad/count (thesis Sec. 4.3)
       spring_deformation_quantum: 9.970875121e-6  # m/count (thesis Sec. 4.3)
+      motor_coulomb_friction: 0.0       # N m at the motor, 0 = unknown (the observers then fit it)
+      load_coulomb_friction: 0.0        # N at the load, 0 = unknown (indistinguishable from a force)
     y:
       motor_inertia: 0.64e-5
       motor_damping: 0.6e-4
@@ -28,3 +30,5 @@
       torque_constant: 0.0136
       motor_angle_quantum: 3.141592654e-4
       spring_deformation_quantum: 9.970875121e-6
+      motor_coulomb_friction: 0.0
+      load_coulomb_friction: 0.0

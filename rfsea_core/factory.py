@@ -17,8 +17,8 @@ DEFAULT_LAG_S = 0.1
 
 #: Observer names and what they are.
 OBSERVER_KINDS = {
-    "kalman": "Kalman observer, double-integrated random-walk force, one knob: force_bandwidth_hz "
-    "(default)",
+    "kalman": "Kalman observer, integrated random-walk force and a motor-side disturbance torque "
+    "(friction, torque constant), knob: force_bandwidth_hz (default)",
     "kalman_thesis": "the thesis's Kalman observer: constant force, hand-set Q (5) and R (2)",
     "lfo": "load force observer with the Q-filter (cutoff_hz), full spring dynamics",
     "lfo_thesis": "load force observer neglecting the spring part's motion, as the thesis suggests",

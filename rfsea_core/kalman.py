@@ -7,8 +7,12 @@ external force (eq. 27)::
         x = [theta_m, x_s, theta_m', x_s', d_l]
     force_model="integrated_random_walk":
         x = [theta_m, x_s, theta_m', x_s', d_l, d_l']
-    force_model="double_integrated_random_walk" (the default of kalman_observer):
+    force_model="double_integrated_random_walk":
         x = [theta_m, x_s, theta_m', x_s', d_l, d_l', d_l'']
+
+and, with a motor-side disturbance (the default of kalman_observer: the
+integrated random walk and the disturbance), one state more at the end: the
+disturbance torque tau_d [N m], a random walk acting on the motor as tau_m does.
 
 measured y = [theta_m, x_s], input u = tau_m.  The matrices come from
 :func:`rfsea_core.model.continuous_state_space` (not from the thesis's printed
@@ -115,9 +119,16 @@ class StepRecorder(Protocol):
 #: Index of the force d_l in every state vector.
 FORCE = 4
 
-#: Velocity scale of the smooth sign of friction, motor rad/s (5 rad/s: 0.64 mm/s at the
-#: load, a few quanta of the motor encoder per 10 ms, so about the velocity estimate's noise).
-DEFAULT_FRICTION_VELOCITY_SCALE = 5.0
+#: Velocity scale of the smooth sign of friction, motor rad/s (2 rad/s: 0.25 mm/s at the
+#: load, about the noise of the estimated motor velocity with Table 1's encoder quantum;
+#: larger scales blur the sign changes, benchmark_robustness).
+DEFAULT_FRICTION_VELOCITY_SCALE = 2.0
+
+#: Defaults of :func:`kalman_observer`, from ``scripts/benchmark_robustness.py``: the force
+#: bandwidth, Hz; the motor-side disturbance's bandwidth, Hz; the disturbance fit's memory, s.
+DEFAULT_FORCE_BANDWIDTH_HZ = 22.0
+DEFAULT_MOTOR_DISTURBANCE_BANDWIDTH_HZ = 60.0
+DEFAULT_FRICTION_ADAPTATION_S = 0.5
 
 #: Prior (and cap) of the disturbance fit's covariance: (kappa^2, kappa c, c^2), c in N m.
 FIT_PRIOR = (1e2, 0.0, 1.0)
@@ -692,7 +703,11 @@ class KalmanObserver(BatchOfStream):
         self._innovation_mean = 1.0
         self._outlier_run = 0
         self.estimate = math.nan
-        # the fit of the motor-side disturbance: [torque-constant error, Coulomb friction N m]
+        self._reset_fit()
+
+    def _reset_fit(self) -> None:
+        """Forget the fit of the motor-side disturbance (see the class)."""
+        #: The fitted torque-constant error (fraction) and motor Coulomb friction, N m.
         self.torque_constant_error = 0.0
         self.motor_friction_fit = 0.0
         self._fit_covariance = FIT_PRIOR
@@ -1038,6 +1053,7 @@ class KalmanObserver(BatchOfStream):
         self._regular_run = 0
         self._innovation_mean = 1.0
         self._outlier_run = 0
+        self._reset_fit()  # a restart forgets the past, the stage's fit included
         self.estimate = x[FORCE]
         if self.recorder is not None:
             self.recorder.append((None, None, None, list(x), self._covariance))
@@ -1121,20 +1137,37 @@ def kalman_observer(
     params: ActuatorParams,
     dt: float = 1e-3,
     *,
-    force_bandwidth_hz: float = 20.0,
-    force_model: ForceModel = "double_integrated_random_walk",
+    force_bandwidth_hz: float = DEFAULT_FORCE_BANDWIDTH_HZ,
+    force_model: ForceModel = "integrated_random_walk",
     motor_angle_noise_std: float = 0.0,
     spring_deformation_noise_std: float = 0.0,
-    motor_disturbance_bandwidth_hz: float = 0.0,
+    motor_disturbance_bandwidth_hz: float = DEFAULT_MOTOR_DISTURBANCE_BANDWIDTH_HZ,
+    friction_adaptation_s: float = DEFAULT_FRICTION_ADAPTATION_S,
+    friction_velocity_scale: float = DEFAULT_FRICTION_VELOCITY_SCALE,
     **options: Any,
 ) -> KalmanObserver:
-    """The default observer: a double-integrated random walk for the force, physically tuned.
+    """The default observer: robust to what the model lacks at the motor, physically tuned.
+
+    The state is the mechanics, an integrated random walk for the external
+    force and a random-walk disturbance torque at the motor (friction, a
+    torque constant off, Jm or Bm off: through ~395 kg of reflected motor
+    inertia a few mN m of torque error would otherwise be tens of newtons at
+    the load).  A slow fit of that disturbance to a torque-constant error and
+    a Coulomb friction at the motor (``friction_adaptation_s``, see
+    :class:`KalmanObserver`) turns what it learns into a known input, so the
+    disturbance state can stay slow (``motor_disturbance_bandwidth_hz``) and
+    the perfect model loses little.  Friction given in the parameters is a
+    known input.
 
     R comes from the encoder quanta (quantum^2/12) plus any known white noise,
-    Q from one knob, the force bandwidth (see :func:`bandwidth_process_noise`).
-    ``force_model`` may also be ``"integrated_random_walk"`` (one state fewer:
-    less overshoot on force steps, more lag on fast forces).  ``options`` go
-    to :class:`KalmanObserver` (``reset_after_s``, ``gate_sigma``, ...).
+    Q from two knobs, the force bandwidth (see :func:`bandwidth_process_noise`)
+    and the disturbance's (:func:`disturbance_process_noise`; 0 leaves the
+    disturbance state out, with ``friction_adaptation_s`` 0 this is the
+    force-only observer of earlier versions).  ``force_model`` may also be
+    ``"double_integrated_random_walk"`` (one state more: less lag on fast
+    forces, more overshoot on force steps).  ``scripts/benchmark_robustness.py``
+    measures the defaults against the alternatives.  ``options`` go to
+    :class:`KalmanObserver` (``reset_after_s``, ``gate_sigma``, ...).
     """
     check_interval(dt)
     non_negative_number(motor_angle_noise_std, "motor_angle_noise_std")
@@ -1152,7 +1185,13 @@ def kalman_observer(
     )
     disturbance = disturbance_process_noise(params, dt, motor_disturbance_bandwidth_hz, variance)
     design = KalmanDesign(params, force_model, q, variance, dt, disturbance)
-    return KalmanObserver(design, name="kalman", **options)
+    return KalmanObserver(
+        design,
+        name="kalman",
+        friction_adaptation_s=friction_adaptation_s,
+        friction_velocity_scale=friction_velocity_scale,
+        **options,
+    )
 
 
 def thesis_kalman_observer(

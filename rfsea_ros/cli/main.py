@@ -26,6 +26,7 @@ import numpy as np
 import rfsea_core
 from rfsea_core.errors import InputError, RfseaError
 from rfsea_core.evaluation import COMPARED, LABELS, SETTLE_S, compare, rms_table
+from rfsea_core.kalman import DEFAULT_FORCE_BANDWIDTH_HZ
 from rfsea_core.scenarios import SCENARIOS, scenario
 
 from ..contract import Topics
@@ -697,7 +698,7 @@ def _tuning_note(cli: Any, record: Any, params: rfsea_core.ActuatorParams, args:
     except InputError as err:
         return (
             f"observer tuning: {err}; run 'rfsea tune BAG --params {args.output}' on such a "
-            "run (the default force_bandwidth_hz is 20 Hz until then)"
+            f"run (the default force_bandwidth_hz is {DEFAULT_FORCE_BANDWIDTH_HZ:g} Hz until then)"
         )
 
 

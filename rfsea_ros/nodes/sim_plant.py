@@ -20,6 +20,13 @@ older than ``current_watchdog_s`` (steady clock) is replaced by zero, and
 hard end stops ``end_stop_m`` either side of the start position hold the
 load (a stiff, damped contact the load cell does not see).
 
+The ``plant_*`` parameters are what a real stage has and the model lacks
+(:class:`rfsea_core.plant.StageImperfections`: Coulomb and Stribeck friction
+at the motor and the load, extra viscous friction, a torque constant off by
+``plant_torque_constant_error``: the drive applies (1 + e) times the torque
+the parameter file's Kt makes of the current).  They are the simulated
+stage's truth; no observer or controller reads them.
+
 ``real_time_factor`` > 1 runs faster than real time; then ``publish_clock``
 must be true and the other nodes run with ``use_sim_time``.
 
@@ -49,7 +56,14 @@ from rfsea_core.interaction import (
     ImpedanceFit,
     hand_motion,
 )
-from rfsea_core.plant import AxisPlant, EndStops, SensorModel
+from rfsea_core.plant import (
+    IMPERFECTION_DOCS,
+    PERFECT_STAGE,
+    AxisPlant,
+    EndStops,
+    SensorModel,
+    StageImperfections,
+)
 from rfsea_core.scenarios import SCENARIOS
 
 from ..contract import (
@@ -98,6 +112,26 @@ PROFILES = {
     "chirp": SCENARIOS["chirp"].external_force,
 }
 
+#: The simulated stage's truth beyond the parameter file, for both axes: ``plant_<field>`` of
+#: :class:`rfsea_core.plant.StageImperfections`.
+PLANT_SETTINGS = tuple(
+    Setting(f"plant_{name}", float(getattr(PERFECT_STAGE, name)), text)
+    for name, text in IMPERFECTION_DOCS.items()
+)
+
+
+def stage_imperfections(values: dict[str, Any]) -> StageImperfections:
+    """The ``plant_*`` parameters as :class:`StageImperfections` (errors name the parameter)."""
+    fields = {}
+    for name in IMPERFECTION_DOCS:
+        key = f"plant_{name}"
+        fields[name] = number(values[key], key)
+    try:
+        return StageImperfections(**fields)
+    except ParameterError as err:
+        raise ParameterError(str(err).replace("parameter '", "parameter 'plant_", 1)) from None
+
+
 #: The plant's parameters (the per-axis Table 1 and encoder blocks come on top).
 SETTINGS = (
     Setting("axes", ["x", "y"], "axes to simulate", dynamic_typing=True),
@@ -127,6 +161,7 @@ SETTINGS = (
     Setting(
         "end_stop_m", 0.1, "hard end stops this far either side of the start position, m (0: none)"
     ),
+    *PLANT_SETTINGS,
 )
 
 
@@ -183,6 +218,7 @@ class SimPlant(Node):
         )
         end_stop = number(values["end_stop_m"], "end_stop_m", minimum=0.0)
         stops = EndStops(travel_m=end_stop) if end_stop > 0 else None
+        self.imperfections = stage_imperfections(values)
         self.plants = {
             a: AxisPlant(
                 self.params[a],
@@ -191,6 +227,7 @@ class SimPlant(Node):
                 sensors=sensors,
                 seed=np.random.default_rng(s),
                 end_stops=stops,
+                imperfections=self.imperfections,
             )
             for a, s in zip(axes, seeds)
         }

@@ -46,7 +46,7 @@ from . import parameter_names
 from .actuator_driver import ActuatorDriver
 from .backends import InProcessPlantBackend
 from .force_estimator import ForceEstimator
-from .sim_plant import PROFILES, SimPlant
+from .sim_plant import PLANT_SETTINGS, PROFILES, SimPlant
 from .torque_profile import TorqueProfile
 from .zero_force_controller import ZeroForceControllerNode
 
@@ -225,6 +225,10 @@ def build_stage(values: dict[str, Any]) -> Stage:
             Parameter("hand", value=values["hand"]),
             Parameter("hand_stiffness", value=float(values["hand_stiffness"])),
             Parameter("hand_damping", value=float(values["hand_damping"])),
+            *(
+                Parameter(setting.name, value=float(values[setting.name]))
+                for setting in PLANT_SETTINGS
+            ),
         ],
     )
     drivers = [
@@ -335,6 +339,7 @@ SETTINGS = (
     Setting("hand_damping", 50.0, "the hand's grip damping, N s/m"),
     Setting("drive", True, "drive the motors (the thesis's 2 A at 8 Hz; off with a controller)"),
     Setting("print_period_s", 0.75, "live view period, s"),
+    *PLANT_SETTINGS,
 )
 
 

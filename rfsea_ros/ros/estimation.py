@@ -34,6 +34,7 @@ from typing import Any, Callable, Mapping
 from rfsea_core.errors import ParameterError, SampleRejected
 from rfsea_core.factory import make_observer
 from rfsea_core.fixed_lag import FixedLagSmoother, SmoothedEstimate, lag_samples
+from rfsea_core.kalman import DEFAULT_FORCE_BANDWIDTH_HZ
 from rfsea_core.observers import RecentSamples
 from rfsea_core.params import ActuatorParams
 from rfsea_core.tare import TareWindow
@@ -66,7 +67,7 @@ ESTIMATOR_SETTINGS = (
         1e-3,
         "nominal sample interval, s (other intervals are handled exactly, per sample)",
     ),
-    Setting("force_bandwidth_hz", 20.0, "kalman: force bandwidth, Hz"),
+    Setting("force_bandwidth_hz", DEFAULT_FORCE_BANDWIDTH_HZ, "kalman: force bandwidth, Hz"),
     Setting("cutoff_hz", 50.0, "lfo: Q-filter cut-off, Hz"),
     Setting(
         "smoother_lag_s",

@@ -46,11 +46,28 @@ def rough_stream(table1):
     return columns, stamps[keep], sim.external_force[keep]
 
 
-def test_a_lag_as_long_as_the_record_is_the_rts_smoother(table1, rough_stream):
-    """The existing RTS path (its own backward recursion) over the same forward pass."""
+#: The observers' full covariance at every step (never the settled fast path).
+EXACT = {"settled_tolerance": 0.0}
+
+
+def test_the_fast_path_smoothers_agree_within_millinewtons(table1, rough_stream):
+    """With the default fast path the two smoothers approximate alike to a few mN."""
     columns, stamps, _ = rough_stream
-    rts = make_observer("smoother", table1, DT).run_detailed(*columns, stamps_ns=stamps)
+    rts = make_observer("smoother", table1, DT).run(*columns, stamps_ns=stamps)
     whole = make_observer("fixed_lag", table1, DT, lag_s=len(stamps) * DT)
+    assert np.abs(whole.run(*columns, stamps_ns=stamps) - rts).max() < 0.02
+
+
+def test_a_lag_as_long_as_the_record_is_the_rts_smoother(table1, rough_stream):
+    """The existing RTS path (its own backward recursion) over the same forward pass.
+
+    Both with the full covariance at every step (``EXACT``): the two recursions are then the
+    same algebra; the fast path's 1 % settled tolerance approximates each differently (by
+    a few mN with the default's disturbance state, which settles slowly after gaps).
+    """
+    columns, stamps, _ = rough_stream
+    rts = make_observer("smoother", table1, DT, **EXACT).run_detailed(*columns, stamps_ns=stamps)
+    whole = make_observer("fixed_lag", table1, DT, lag_s=len(stamps) * DT, **EXACT)
     fixed = whole.run_detailed(*columns, stamps_ns=stamps)
     np.testing.assert_array_equal(fixed.accepted, rts.accepted)
     assert not fixed.accepted.all()  # the outlier was refused, by both
@@ -71,7 +88,7 @@ def test_the_estimate_lag_samples_back_is_the_rts_smoother_of_the_record_so_far(
     """The definition: the estimate of sample k - L uses the readings up to sample k."""
     columns, stamps, _ = rough_stream
     lag = 50
-    smoother = make_observer("fixed_lag", table1, DT, lag_s=lag * DT)
+    smoother = make_observer("fixed_lag", table1, DT, lag_s=lag * DT, **EXACT)
     out: dict[int, float] = {}
     for k in range(end + 1):
         try:
@@ -81,7 +98,9 @@ def test_the_estimate_lag_samples_back_is_the_rts_smoother_of_the_record_so_far(
         except SampleRejected:
             pass
     head = tuple(c[: end + 1] for c in columns)
-    rts = make_observer("smoother", table1, DT).run_detailed(*head, stamps_ns=stamps[: end + 1])
+    rts = make_observer("smoother", table1, DT, **EXACT).run_detailed(
+        *head, stamps_ns=stamps[: end + 1]
+    )
     accepted = np.flatnonzero(rts.accepted)
     # the accepted sample L accepted samples back (unless a restart flushed it with less)
     sample = int(accepted[-1 - lag])

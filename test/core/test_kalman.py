@@ -138,15 +138,19 @@ def test_scaled_model_is_the_physical_model_in_force_units(table1, observers, na
     """
     design = observers[name].design
     n = design.n_states
+    end = design.force_end  # past it, the motor-side disturbance torque (scaled by Nm)
     mech_a, mech_b = first_order_form(table1)
     a = np.zeros((n, n))
     a[:4, :4] = mech_a
     a[:4, 4] = mech_b[:, 1]
-    for i in range(4, n - 1):
+    for i in range(4, end - 1):
         a[i, i + 1] = 1.0
+    a[:4, end:] = mech_b[:, :1]  # the disturbance acts on the motor as the torque does
     w = 2 * np.pi * 10.0
     ks, nm = table1.spring_stiffness, table1.transmission_ratio
-    scales = np.array([ks / nm, ks, ks / nm / w, ks / w] + [w**-i for i in range(n - 4)])
+    scales = np.array(
+        [ks / nm, ks, ks / nm / w, ks / w] + [w**-i for i in range(end - 4)] + [nm] * (n - end)
+    )
     np.testing.assert_allclose(design.scales, scales, rtol=1e-15)
     a_scaled, b_scaled, c, q, r = design.continuous_scaled()
     expected = np.diag(scales) @ a @ np.diag(1 / scales)
@@ -158,9 +162,9 @@ def test_scaled_model_is_the_physical_model_in_force_units(table1, observers, na
         atol=1e-12,
     )
     np.testing.assert_array_equal(c, np.eye(2, n))
-    np.testing.assert_allclose(
-        np.diag(q), np.array(design.process_noise_density) * scales**2, rtol=1e-15
-    )
+    densities = list(design.process_noise_density)
+    densities += [design.motor_disturbance_density] * (n - end)
+    np.testing.assert_allclose(np.diag(q), np.array(densities) * scales**2, rtol=1e-15)
     np.testing.assert_allclose(
         np.diag(r),
         np.maximum(np.array(design.measurement_variance) * scales[:2] ** 2, 1e-6),
@@ -246,8 +250,10 @@ def test_observer_with_its_full_covariance_is_filterpys_kalman_filter(
     Filterpy's, on the same scaled model, from the same prior, agrees to rounding on the
     quantized case-B record, and its gain converges to the steady one.
     """
+    # the default without its disturbance fit (a nonlinear known input): the linear filter
+    extra = {"friction_adaptation_s": 0.0} if name == "kalman" else {}
     build = kalman_observer if name == "kalman" else thesis_kalman_observer
-    obs = build(table1, DT, settled_tolerance=0.0)
+    obs = build(table1, DT, settled_tolerance=0.0, **extra)
     sim = drive_quantized
     reference, kf = filterpy_estimates(obs, sim)
     np.testing.assert_allclose(kf.K, obs.steady.gain, rtol=1e-6, atol=1e-8 * np.abs(kf.K).max())
@@ -535,7 +541,14 @@ def test_bad_force_bandwidth_is_refused(table1, bandwidth):
 
 def test_design_lengths_follow_the_force_model(table1):
     for model, order in FORCE_MODEL_ORDER.items():
-        assert kalman_observer(table1, DT, force_model=model).design.n_states == 4 + order
+        # the default has the motor-side disturbance as one state more
+        assert kalman_observer(table1, DT, force_model=model).design.n_states == 5 + order
+        assert (
+            kalman_observer(
+                table1, DT, force_model=model, motor_disturbance_bandwidth_hz=0.0
+            ).design.n_states
+            == 4 + order
+        )
         with pytest.raises(ParameterError, match=f"needs {4 + order} values"):
             KalmanDesign(table1, model, (1.0,) * (5 + order), (1.0, 1.0), DT)
 
@@ -562,7 +575,9 @@ def test_smoother_is_the_rts_recursion(table1, drive_quantized):
     the smoother run with its full covariance (settled_tolerance 0) must agree to rounding.
     """
     sim = drive_quantized
-    smoother = make_observer("smoother", table1, DT, settled_tolerance=0.0)
+    smoother = make_observer(
+        "smoother", table1, DT, settled_tolerance=0.0, friction_adaptation_s=0.0
+    )
     design = smoother.forward.design
     ad, bd, qd = design.discrete_scaled(DT)
     model = design.continuous_scaled()

@@ -273,7 +273,15 @@ def test_a_run_of_outliers_restarts_the_observer_and_inflates_the_std(table1, dr
         drive6.motor_torque,
     )
     deformation[SPIKE_INDEX:] += 1e-3
-    obs = kalman_observer(table1, DT, outlier_run_limit=10)
+    # the force-only design: the default's motor-side disturbance absorbs part of such a jump
+    # (its covariance admits the tenth reading), so it does not restart on it
+    obs = kalman_observer(
+        table1,
+        DT,
+        outlier_run_limit=10,
+        motor_disturbance_bandwidth_hz=0.0,
+        friction_adaptation_s=0.0,
+    )
     _, reasons = stream(obs, angle, deformation, torque, drive6.stamps_ns)
     # nine outliers, then the tenth restarts the observer from that reading
     assert list(reasons)[:9] == list(range(SPIKE_INDEX, SPIKE_INDEX + 9))
