@@ -47,8 +47,14 @@ from rfsea_core.scenarios import (
     STRIBECK_STAGE,
 )
 
-#: The Kalman observer without the motor-side disturbance: the previous default.
-FORCE_ONLY = {"motor_disturbance_bandwidth_hz": 0.0, "friction_adaptation_s": 0.0}
+#: The Kalman observer without the motor-side disturbance: the package's previous default
+#: (a double-integrated random-walk force at 20 Hz, trusting the motor torque).
+FORCE_ONLY = {
+    "force_model": "double_integrated_random_walk",
+    "force_bandwidth_hz": 20.0,
+    "motor_disturbance_bandwidth_hz": 0.0,
+    "friction_adaptation_s": 0.0,
+}
 
 #: The mechanical parameters drawn off Table 1 in the "parameters off" cases.
 MECHANICAL = (

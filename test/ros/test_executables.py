@@ -274,6 +274,11 @@ MISTAKES = {
         ("--ros-args", "-p", "mode:=admittance"),
         "error: parameter 'mode' must be one of spring, estimate",
     ),
+    "a simulated stage with negative friction": (
+        "sim_plant",
+        ("--ros-args", "-p", "plant_load_coulomb_friction:=-2.0"),
+        "error: parameter 'plant_load_coulomb_friction' must be >= 0",
+    ),
     "parameters without --ros-args": (
         "stage",
         ("-p", "duration_s:=1.0"),
