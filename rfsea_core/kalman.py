@@ -133,6 +133,10 @@ DEFAULT_FRICTION_ADAPTATION_S = 0.5
 #: Prior (and cap) of the disturbance fit's covariance: (kappa^2, kappa c, c^2), c in N m.
 FIT_PRIOR = (1e2, 0.0, 1.0)
 
+#: The disturbance fit takes one step every this many accepted samples (it is slow, a
+#: memory of hundreds of samples: a step per sample would cost a quarter of the steady step).
+FIT_EVERY = 4
+
 #: Largest |kappa| (torque-constant error) and c (motor Coulomb friction, N m) the fit returns.
 FIT_LIMITS = (0.5, 0.1)
 
@@ -686,7 +690,9 @@ class KalmanObserver(BatchOfStream):
         )
         self.friction_adaptation_s = float(friction_adaptation_s)
         self._adapt = self._disturbance is not None and friction_adaptation_s > 0.0
-        self._forgetting = math.exp(-self.dt / friction_adaptation_s) if self._adapt else 1.0
+        self._forgetting = (
+            math.exp(-FIT_EVERY * self.dt / friction_adaptation_s) if self._adapt else 1.0
+        )
         self._inputs_known = bool(self._motor_friction or self._load_friction or self._adapt)
         self.reset()
 
@@ -712,6 +718,7 @@ class KalmanObserver(BatchOfStream):
         self.motor_friction_fit = 0.0
         self._fit_covariance = FIT_PRIOR
         self._regressor = (0.0, 0.0)
+        self._fit_countdown = FIT_EVERY
 
     @property
     def estimate_std(self) -> float:
@@ -807,7 +814,9 @@ class KalmanObserver(BatchOfStream):
                 self._regular_run += 1
                 self._previous_torque = motor_torque
                 if self._adapt:
-                    self._fit_disturbance(x)
+                    self._fit_countdown -= 1
+                    if not self._fit_countdown:
+                        self._fit_disturbance(x)
                 self.estimate = x[FORCE]
                 return self.estimate
         if interval == RESTART:
@@ -835,7 +844,9 @@ class KalmanObserver(BatchOfStream):
         self._track_torque(motor_torque, interval)
         self._previous_torque = motor_torque
         if self._adapt:
-            self._fit_disturbance(x)
+            self._fit_countdown -= 1
+            if not self._fit_countdown:
+                self._fit_disturbance(x)
         self.estimate = x[FORCE]
         return self.estimate
 
@@ -860,12 +871,16 @@ class KalmanObserver(BatchOfStream):
     def _fit_disturbance(self, x: list[float]) -> None:
         """One recursive least-squares step of the motor-side disturbance fit (see the class).
 
+        Taken every :data:`FIT_EVERY` accepted samples (the fit is slow; the
+        forgetting is per step), on the last interval's disturbance.
+
         The disturbance over the last interval is the state's estimate plus
         what the fit already applied; its regression on [tau_m, -sgn(theta_m')]
         with exponential forgetting gives [kappa, c], kept within
         :data:`FIT_LIMITS`.  The covariance is capped at its prior, so a
         still stage (no excitation) does not wind it up.
         """
+        self._fit_countdown = FIT_EVERY
         phi0, phi1 = self._regressor
         kappa, friction = self.torque_constant_error, self.motor_friction_fit
         total = x[self._disturbance_at] / self._disturbance_scale + kappa * phi0 + friction * phi1
