@@ -427,7 +427,8 @@ def test_lost_runs_raise_the_published_std_and_the_diagnostics_say_so(graph):
     std = {stamp_ns(m): m.wrench.force.x for m in probe.get("/stage/x/external_force_std")}
     after_gap = int(stamps[640])
     steady = estimator.estimations["x"].observer.force_std
-    assert std.get(after_gap, 0.0) > 5 * steady  # published right after the gap
+    # published right after the gap (the default's 40 ms of unknown torques: ~3.5 x its steady)
+    assert std.get(after_gap, 0.0) > 3 * steady
     status = wait_for(
         lambda: (
             (s := latest_status(probe, "rfsea force_estimator x")) is not None
