@@ -25,6 +25,7 @@ import rfsea_core
 from rfsea_core import identification as ident
 from rfsea_core.command_guard import DriveLimits
 from rfsea_core.errors import InputError, ParameterError, RfseaError
+from rfsea_core.kalman import DEFAULT_FORCE_BANDWIDTH_HZ
 from rfsea_core.params import PARAMETER_DOCS, ActuatorParams, read_parameter_file
 
 from ..bag.reader import AxisRecord, StageBag, read_stage_bag
@@ -585,6 +586,6 @@ def tuning_note(record: UniformRecord, params: ActuatorParams, output: Path) -> 
     except InputError as err:
         return textwrap.fill(
             f"observer tuning: {err}; run 'rfsea tune BAG --params {output}' on such a "
-            "run (the default force_bandwidth_hz is 20 Hz until then)",
+            f"run (the default force_bandwidth_hz is {DEFAULT_FORCE_BANDWIDTH_HZ:g} Hz until then)",
             100,
         )
