@@ -2,7 +2,8 @@
 
 - :mod:`~rfsea_ros.bag.errors`: the bag tools' one-line error, :class:`BagError`.
 - :mod:`~rfsea_ros.bag.progress`: how the bag tools report progress.
-- :mod:`~rfsea_ros.bag.reader`: reading the stage's bags (sqlite3 and mcap).
+- :mod:`~rfsea_ros.bag.reader`: the one reader of the stage's bags (sqlite3 and mcap,
+  rclpy's bytes and rosbags').
 - :mod:`~rfsea_ros.bag.writer`: writing bags, never half a bag.
 - :mod:`~rfsea_ros.bag.spool`: columns of a long replay on disk, read back in chunks.
 - :mod:`~rfsea_ros.bag.simulated`: simulated stage runs written as bags.
@@ -12,12 +13,17 @@
 from .errors import BagError
 from .reader import (
     AxisRecord,
+    BagReader,
+    ForceRecord,
+    JointRecord,
     ScannedBag,
     StageBag,
     open_reader,
     read_stage_bag,
     scan_stage_bag,
     stage_axes,
+    stage_layout,
+    stage_messages,
 )
 from .replayer import ReplayReport, replay
 from .simulated import write_simulation_bag
@@ -26,8 +32,11 @@ from .writer import BagOutput, BagWriter
 __all__ = [
     "AxisRecord",
     "BagError",
+    "BagReader",
     "BagOutput",
     "BagWriter",
+    "ForceRecord",
+    "JointRecord",
     "ReplayReport",
     "ScannedBag",
     "StageBag",
@@ -36,5 +45,7 @@ __all__ = [
     "replay",
     "scan_stage_bag",
     "stage_axes",
+    "stage_layout",
+    "stage_messages",
     "write_simulation_bag",
 ]

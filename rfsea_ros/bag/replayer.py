@@ -53,7 +53,7 @@ from ..contract import Topics
 from ..messages import force_vector
 from . import spool as _spool
 from .progress import Reporter, silent
-from .reader import AxisScan, ScannedBag, open_reader, scan_stage_bag, stage_axes
+from .reader import AxisScan, BagReader, ScannedBag, scan_stage_bag, stage_axes
 from .spool import RecordFile, StepStore
 from .writer import BagOutput, BagWriter, storage_plugin
 
@@ -578,9 +578,8 @@ def _write_output(
     for axis in estimates:
         produced |= {topics.external_force(axis), topics.spring_force(axis)}
     encoder = WrenchStampedEncoder()
-    reader = open_reader(bag.path)
-    try:
-        connections = list(reader.connections)
+    with BagReader(bag.path) as reader:
+        connections = reader.connections
         replaced = sorted({c.topic for c in connections if c.topic in produced})
         joint_topics = {topics.joint_states(axis): axis for axis in estimates}
         outputs = {axis: _Cursor(est.outputs) for axis, est in estimates.items() if est.outputs}
@@ -590,7 +589,6 @@ def _write_output(
         spring_topics = {axis: topics.spring_force(axis) for axis in estimates}
         combined_topic = topics.external_force(None)
         last_combined = -1
-        report = (progress or silent)("writing", bag.message_count)
         with BagWriter(path, storage) as writer:
             for connection in connections:
                 if connection.topic not in produced and not writer.has_topic(connection.topic):
@@ -601,11 +599,9 @@ def _write_output(
             for topic in sorted(produced):
                 writer.add_topic(topic, WRENCH)
             write = writer.write_raw
-            count = 0
-            for connection, timestamp, rawdata in reader.messages():
-                count += 1
-                if count % 4096 == 0:
-                    report.update(count)
+            for connection, timestamp, rawdata in reader.messages(
+                progress=progress, label="writing"
+            ):
                 topic = connection.topic
                 if topic in replaced:
                     continue
@@ -636,10 +632,6 @@ def _write_output(
                     if stamp > last_combined and math.isfinite(x) and math.isfinite(y):
                         last_combined = stamp
                         write(combined_topic, timestamp, encoder.encode(stamp, x, y))
-            report.update(max(count, bag.message_count))
-            report.close()
-    finally:
-        reader.close()
     return replaced
 
 

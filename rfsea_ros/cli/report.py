@@ -33,24 +33,22 @@ import shutil
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
 import rfsea_core
-from rfsea_core.errors import SampleRejected
 from rfsea_core.evaluation import SETTLE_S
 
 from ..bag.errors import BagError
 from ..bag.progress import Reporter, silent
-from ..bag.reader import open_reader
+from ..bag.reader import BagReader, JointRecord, stage_layout, stage_messages
 from ..bag.writer import (
     check_parent_writable,
     checked_output_path,
     move_into_place,
     start_partial,
 )
-from ..cdr import JointStateDecoder, decode_wrench_stamped
 from ..contract import AXES, Topics
 from .report_stats import (
     CrossCorrelation,
@@ -363,19 +361,6 @@ class Report:
 # -- the pass over the bag ---------------------------------------------------------------------
 
 
-def _messages(reader: Any, connections: list[Any], bag: Path) -> Iterator[tuple[Any, int, bytes]]:
-    """The reader's messages on ``connections``; its errors (corrupt data) as one BagError."""
-    messages = reader.messages(connections=connections)
-    while True:
-        try:
-            item = next(messages)
-        except StopIteration:
-            return
-        except Exception as err:  # the library raises many unrelated types on corrupt data
-            raise BagError(f"cannot read bag {bag}: {type(err).__name__}: {err}") from err
-        yield item
-
-
 def report(
     bag: str | Path,
     output: str | Path,
@@ -395,17 +380,10 @@ def report(
     bag = Path(bag).expanduser()
     topics = topics or Topics()
     target = ReportOutput(output, overwrite=overwrite, inputs=(bag,))
-    reader = open_reader(bag)
-    try:
-        connections = list(reader.connections)
-        by_topic = {c.topic: c for c in connections}
-        axes = [a for a in AXES if topics.joint_states(a) in by_topic]
-        if not axes:
-            listed = ", ".join(sorted(by_topic)) or "none"
-            raise BagError(
-                f"{bag}: no joint states ({', '.join(topics.joint_states(a) for a in AXES)}); "
-                f"its topics: {listed}"
-            )
+    with BagReader(bag) as reader:
+        layout = stage_layout(reader, topics)
+        by_topic = {c.topic: c for c in reader.connections}
+        axes = layout.axes
         if params is None:
             params = {a: rfsea_core.load_params(params_file, a) for a in axes}
         routes: dict[str, tuple[str, str, int]] = {}  # topic -> (kind, axis, column)
@@ -450,52 +428,34 @@ def report(
                 )
             elif "load cell" not in reference:
                 notes.append(f"axis {axis}: no load cell; the reference is the {reference}")
-        decoders = {a: JointStateDecoder(a).decode for a in axes}
-        joint_topics = {topics.joint_states(a): a for a in axes}
-        selected = [
-            c
-            for c in connections
-            if c.topic in joint_topics
-            or c.topic in routes
-            or (applied and c.topic == topics.applied_force)
-        ]
-        total = sum(c.msgcount for c in selected)
+        forces = set(routes) | ({topics.applied_force} if applied else set())
         joins = {a: RowJoin(int(HOLD_S * 1e9)) for a in axes}
-        bar = progress("reading", total)
-        done = 0
-        try:
-            for connection, _, raw in _messages(reader, selected, bag):
-                done += 1
-                if done % 5000 == 0:
-                    bar.update(done)
-                topic = connection.topic
-                axis_of_joint = joint_topics.get(topic)
-                try:
-                    if axis_of_joint is not None:
-                        sample = decoders[axis_of_joint](raw)
-                        join = joins[axis_of_joint]
-                        join.joint(sample.stamp_ns, sample.motor_angle, sample.spring_deformation)
-                        if join.since_release >= CHUNK:
-                            reports[axis_of_joint].add(*join.release())
-                        continue
-                    stamp, force = decode_wrench_stamped(raw)
-                except SampleRejected as err:
-                    axis = axis_of_joint or routes.get(topic, ("", "?", 0))[1]
-                    if axis in reports:
-                        counts = reports[axis].rejected
-                        counts[err.reason] = counts.get(err.reason, 0) + 1
+        for record in stage_messages(reader, layout.joint_states, forces, progress=progress):
+            if isinstance(record, JointRecord):
+                axis = record.axis
+                if record.rejected is not None:
+                    counts = reports[axis].rejected
+                    counts[record.rejected] = counts.get(record.rejected, 0) + 1
                     continue
-                if topic == topics.applied_force:
-                    for axis in axes:
-                        if "load cell" not in (reports[axis].reference_name or ""):
-                            joins[axis].value(stamp, REFERENCE, force[AXES.index(axis)])
-                    continue
-                kind, axis, column = routes[topic]
-                joins[axis].value(stamp, column, force[AXES.index(axis)])
-        finally:
-            bar.close()
-    finally:
-        reader.close()
+                join = joins[axis]
+                join.joint(record.stamp, record.motor_angle, record.spring_deformation)
+                if join.since_release >= CHUNK:
+                    reports[axis].add(*join.release())
+                continue
+            topic = record.topic
+            if record.rejected is not None:
+                axis = routes.get(topic, ("", "?", 0))[1]
+                if axis in reports:
+                    counts = reports[axis].rejected
+                    counts[record.rejected] = counts.get(record.rejected, 0) + 1
+                continue
+            if topic == topics.applied_force:
+                for axis in axes:
+                    if "load cell" not in (reports[axis].reference_name or ""):
+                        joins[axis].value(record.stamp, REFERENCE, record.force[AXES.index(axis)])
+                continue
+            kind, axis, column = routes[topic]
+            joins[axis].value(record.stamp, column, record.force[AXES.index(axis)])
     for axis in axes:
         stamps, rows = joins[axis].release(final=True)
         reports[axis].add(stamps, rows)

@@ -190,7 +190,7 @@ def test_bag_without_joint_states_names_the_topics_present(tmp_path, sim_bag):
         writer.write("/chatter", 1, writer.typestore.types["std_msgs/msg/String"](data="hi"))
     with pytest.raises(
         BagError,
-        match=r"no joint-state topic /stage/x/joint_states \(x\) or "
+        match=r"no joint states: no topic /stage/x/joint_states \(x\) or "
         r"/stage/y/joint_states \(y\).*/chatter",
     ):
         replay(path, tmp_path / "out")
