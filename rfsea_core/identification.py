@@ -426,6 +426,17 @@ def _sampled_response(
     discretization, not eq. (14) at s = j 2 pi f: at 10 Hz and 1 kHz the two
     differ by 5 degrees of phase, as much as the damping shows.
     """
+    ad, bd = _sampled_system(values, nm, dt)
+    z = np.exp(2j * math.pi * np.asarray(frequencies_hz) * dt)
+    resolvent = z[:, None, None] * np.eye(4) - ad
+    states = np.linalg.solve(resolvent, np.broadcast_to(bd, (z.size, 4, 1)))
+    return states[:, 0, 0], states[:, 1, 0]
+
+
+def _sampled_system(
+    values: NDArray[np.float64], nm: float, dt: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(Ad, Bd) of the axis (states theta_m, x_s and their rates; dl = 0), torque held over dt."""
     jm, bm, ml, bl, ms, bs, ks = values
     mass = np.array([[jm + ml / nm**2, ml / nm], [ml / nm, ms + ml]])
     damping = np.array([[bm + bl / nm**2, bl / nm], [bl / nm, bs + bl]])
@@ -436,11 +447,7 @@ def _sampled_response(
     a[2:4, 2:4] = -inverse_mass @ damping
     b = np.zeros((4, 1))
     b[2:4, 0] = inverse_mass[:, 0]
-    ad, bd = zoh(a, b, dt)
-    z = np.exp(2j * math.pi * np.asarray(frequencies_hz) * dt)
-    resolvent = z[:, None, None] * np.eye(4) - ad
-    states = np.linalg.solve(resolvent, np.broadcast_to(bd, (z.size, 4, 1)))
-    return states[:, 0, 0], states[:, 1, 0]
+    return zoh(a, b, dt)
 
 
 def linear_start(response: FrequencyResponse, transmission_ratio: float) -> NDArray[np.float64]:
@@ -527,6 +534,9 @@ class Identification(NamedTuple):
         RMS of the weighted log-residuals (about 1 if the coherence tells the noise).
     lines : int
         Frequency lines used.
+    method : str
+        How the values were found: fitted to the frequency responses, or refined
+        by the time-domain fit (:func:`fit_time_domain`).
     """
 
     params: ActuatorParams
@@ -535,6 +545,7 @@ class Identification(NamedTuple):
     correlation: NDArray[np.float64]
     residual_rms: float
     lines: int
+    method: str = "frequency responses"
 
 
 def fit_parameters(
@@ -701,8 +712,9 @@ def check_calibration_record(
     Raises
     ------
     InputError
-        With what to change in the run: the torque sat at its largest value
-        for more than 0.2 % of the samples (clipped by the drive), or reached
+        With what to change in the run: the torque sat at its largest value,
+        three samples or more in a row, for more than 0.2 % of the samples
+        (clipped by the drive), or reached
         ``torque_limit``; or the load went within 2 % of ``travel_m`` of the
         start position (an end stop).
     """
@@ -711,7 +723,14 @@ def check_calibration_record(
     xs = np.asarray(spring_deformation, dtype=np.float64)
     peak = float(np.max(np.abs(u))) if u.size else 0.0
     if peak > 0.0:
-        at_peak = int(np.count_nonzero(np.abs(u) >= peak * (1.0 - 1e-9)))
+        # clipped: flat tops, runs of 3 or more samples at the peak (a periodic signal whose
+        # period is a whole number of samples reaches the same peak once a period: not clipped)
+        top = np.abs(u) >= peak * (1.0 - 1e-9)
+        runs = top[2:] & top[1:-1] & top[:-2]
+        flat = np.zeros_like(top)
+        for shift in range(3):
+            flat[shift : shift + runs.size] |= runs
+        at_peak = int(np.count_nonzero(flat))
         if at_peak > max(3, 0.002 * u.size):
             raise InputError(
                 f"the motor torque is clipped: {at_peak} samples sit at its largest magnitude "
@@ -811,3 +830,510 @@ def tune_force_bandwidth(
         errors[k] = rms_error(estimate, reference, dt, settle_s)
     best = int(np.argmin(errors))
     return TuningCurve(candidates, errors, float(candidates[best]), float(errors[best]))
+
+
+# -- records that are not the calibration's periodic multisine ---------------------------------
+#
+# A chirp, PRBS, a multisine of another period, an experiment with the drive moving: the
+# frequency responses are windowed (Welch/H1) estimates, which the Hann window biases at the
+# lightly damped spring mode (it smears a 1 Hz wide peak over 0.25 Hz bins), so the fit to
+# them is only the start of a time-domain fit: the model, simulated with the recorded torque,
+# least squares on both encoders.
+
+#: Welch segment length of a non-periodic record, s (0.25 Hz bins); halves overlap.
+WINDOW_SEGMENT_S = 4.0
+#: Coherence a line of a windowed estimate must reach to count as excited.
+MIN_BAND_COHERENCE = 0.8
+#: Coherent lines each response needs in each band (:func:`excitation_bands`).
+MIN_BAND_LINES = 3
+#: Left out at the start of the time-domain fit: the simulation starts at rest, the stage may not.
+TIME_FIT_SETTLE_S = 1.0
+#: Residual RMS (in units of the encoders' noise) above which the time-domain fit restarts
+#: from the nominal model.
+RESTART_RESIDUAL_RMS = 3.0
+
+
+def is_periodic(
+    motor_torque: ArrayLike, dt: float, period_s: float, settle_s: float, tolerance: float = 1e-3
+) -> bool:
+    """Whether the torque after ``settle_s`` repeats every ``period_s`` (a whole number of samples).
+
+    True if it holds at least one period and a half after ``settle_s`` and the
+    RMS of u(t + period) - u(t) is within ``tolerance`` of the torque's RMS.
+    """
+    u = np.asarray(motor_torque, dtype=np.float64)
+    per = int(round(period_s / dt))
+    if per < 2 or abs(per * dt - period_s) > 1e-6 * period_s:
+        return False
+    start = int(round(settle_s / dt))
+    tail = u[start:]
+    if tail.size < per + per // 2:
+        return False
+    spread = float(np.sqrt(np.mean((tail - tail.mean()) ** 2)))
+    if spread == 0.0:
+        return False
+    change = float(np.sqrt(np.mean((tail[per:] - tail[:-per]) ** 2)))
+    return change <= tolerance * spread
+
+
+def detect_period(motor_torque: ArrayLike, dt: float, settle_s: float = 1.0) -> float | None:
+    """The period of a periodic torque (a multisine of any period), s; None if it has none.
+
+    The first lag of at least 0.2 s at which the torque's autocorrelation (after
+    ``settle_s``) reaches 0.999 of its value at 0, confirmed by
+    :func:`is_periodic`, if the record holds at least :data:`MIN_SEGMENTS` such periods.
+    """
+    u = np.asarray(motor_torque, dtype=np.float64)[int(round(settle_s / dt)) :]
+    if u.size < 16 or not np.any(u != u[0]):
+        return None
+    v = u - u.mean()
+    spectrum = np.fft.rfft(v, 2 * v.size)
+    correlation = np.fft.irfft(np.abs(spectrum) ** 2)[: v.size]
+    overlap = v.size - np.arange(v.size)
+    normalized = correlation / np.maximum(overlap, 1) / (correlation[0] / v.size)
+    first = max(int(round(0.2 / dt)), 2)
+    last = v.size // MIN_SEGMENTS
+    candidates = np.flatnonzero(normalized[first : last + 1] >= 0.999)
+    if candidates.size == 0:
+        return None
+    period = (first + int(candidates[0])) * dt
+    return period if is_periodic(u, dt, period, 0.0) else None
+
+
+def windowed_frequency_response(
+    motor_torque: ArrayLike,
+    motor_angle: ArrayLike,
+    spring_deformation: ArrayLike,
+    dt: float,
+    *,
+    segment_s: float = WINDOW_SEGMENT_S,
+    min_frequency_hz: float = 0.0,
+    max_frequency_hz: float = math.inf,
+) -> FrequencyResponse:
+    """Welch (H1) estimates of both FRFs of any record: Hann segments, half overlapping.
+
+    Each segment's linear trend is removed (the motor angle drifts with any
+    torque offset).  Lines are the bins within the band whose torque power is
+    at least 1e-4 of the band's strongest; the coherence is the usual
+    magnitude-squared coherence (quantization of a non-periodic record does
+    not repeat, so it shows there).
+
+    Raises
+    ------
+    InputError
+        Signals of different lengths, a record shorter than
+        :data:`MIN_SEGMENTS` half-overlapping segments, or no torque.
+    """
+    from scipy import signal
+
+    dt = check_interval(dt)
+    u, theta, xs = (
+        np.asarray(v, dtype=np.float64) for v in (motor_torque, motor_angle, spring_deformation)
+    )
+    if not (u.shape == theta.shape == xs.shape) or u.ndim != 1:
+        raise InputError(
+            "motor_torque, motor_angle and spring_deformation must be 1-D arrays of one length, "
+            f"got shapes {u.shape}, {theta.shape}, {xs.shape}"
+        )
+    per_segment = int(round(segment_s / dt))
+    segments = (u.size - per_segment) // (per_segment // 2) + 1 if u.size >= per_segment else 0
+    if segments < MIN_SEGMENTS:
+        needed = (MIN_SEGMENTS + 1) * segment_s / 2
+        raise InputError(
+            f"record too short: {u.size * dt:.1f} s; record at least {needed:g} s of a broadband "
+            f"excitation ({MIN_SEGMENTS} half-overlapping windows of {segment_s:g} s)"
+        )
+    if not np.any(u != u[0]):
+        raise InputError("the motor torque is constant: the bag holds no excitation")
+    half = per_segment // 2
+
+    def linear(segment: NDArray[Any]) -> NDArray[Any]:
+        return np.asarray(signal.detrend(segment, type="linear"))
+
+    def spectrum(
+        first: NDArray[np.float64], second: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.complex128]]:
+        f, p = signal.csd(
+            first,
+            second,
+            fs=1.0 / dt,
+            window="hann",
+            nperseg=per_segment,
+            noverlap=half,
+            detrend=linear,
+        )
+        return np.asarray(f, dtype=np.float64), np.asarray(p, dtype=np.complex128)
+
+    f, puu_c = spectrum(u, u)
+    _, put = spectrum(u, theta)
+    _, pux = spectrum(u, xs)
+    _, ptt_c = spectrum(theta, theta)
+    _, pxx_c = spectrum(xs, xs)
+    f = np.asarray(f, dtype=np.float64)
+    puu, ptt, pxx = (np.asarray(v).real for v in (puu_c, ptt_c, pxx_c))
+    band = (f > 0.0) & (f >= min_frequency_hz) & (f <= max_frequency_hz)
+    strongest = float(np.max(puu[band])) if np.any(band) else 0.0
+    lines = band & (puu >= 1e-4 * strongest) & (strongest > 0.0)
+    if not np.any(lines):
+        raise InputError("no excited frequency lines in the band: the torque carries no excitation")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        motor_coherence = np.abs(put[lines]) ** 2 / (puu[lines] * ptt[lines])
+        spring_coherence = np.abs(pux[lines]) ** 2 / (puu[lines] * pxx[lines])
+    return FrequencyResponse(
+        frequencies_hz=f[lines],
+        motor_angle_per_torque=np.asarray(put[lines] / puu[lines], dtype=np.complex128),
+        spring_deformation_per_torque=np.asarray(pux[lines] / puu[lines], dtype=np.complex128),
+        motor_angle_coherence=np.nan_to_num(motor_coherence, nan=0.0),
+        spring_deformation_coherence=np.nan_to_num(spring_coherence, nan=0.0),
+        segments=int(segments),
+        dt=dt,
+    )
+
+
+def spring_mode_hz(params: ActuatorParams) -> float:
+    """Natural frequency of the spring mode (the lightly damped pole pair of x_l / tau_m), Hz."""
+    from .model import load_position_per_torque
+
+    poles = load_position_per_torque(params).poles
+    pair = [p for p in poles if p.imag > 0.0]
+    if not pair:  # overdamped: the fastest real pole
+        return float(np.max(np.abs(poles)) / (2.0 * math.pi))
+    return float(abs(pair[0]) / (2.0 * math.pi))
+
+
+def excitation_bands(
+    params: ActuatorParams, dt: float, min_frequency_hz: float = 0.5
+) -> list[tuple[str, float, float]]:
+    """The bands a record must excite to identify the axis: below, at and above the spring mode.
+
+    (name, low Hz, high Hz) with the spring mode of ``params`` (its
+    frequency times 0.6 and 1.6 as the edges), up to 4 times the mode or
+    40 Hz, whichever is higher, within 0.4 / dt.  Below the mode the total mass
+    and damping show, at it the stiffness and the spring's damping, above it
+    how the mass divides between motor and load.
+    """
+    mode = spring_mode_hz(params)
+    top = min(max(4.0 * mode, 40.0), 0.4 / dt)
+    return [
+        ("below the spring mode", min_frequency_hz, 0.6 * mode),
+        ("at the spring mode", 0.6 * mode, 1.6 * mode),
+        ("above the spring mode", 1.6 * mode, top),
+    ]
+
+
+def check_excitation(response: FrequencyResponse, params: ActuatorParams) -> None:
+    """Refuse a windowed estimate that lacks excitation, naming each band and response missing.
+
+    Each response (motor angle, spring deformation) needs :data:`MIN_BAND_LINES`
+    lines with coherence of at least :data:`MIN_BAND_COHERENCE` in each band of
+    :func:`excitation_bands` (with ``params``, the starting model).
+
+    Raises
+    ------
+    InputError
+        "too little excitation: ..." with, per band, whether the torque excites
+        it at all and which response is not coherent there (its best coherence).
+    """
+    f = response.frequencies_hz
+    missing = []
+    for name, low, high in excitation_bands(params, response.dt):
+        inside = (f >= low) & (f < high)
+        where = f"{low:.3g}-{high:.3g} Hz ({name})"
+        count = int(np.count_nonzero(inside))
+        if count < MIN_BAND_LINES:
+            excited = (
+                "nothing" if count == 0 else "only " + ", ".join(f"{v:g} Hz" for v in f[inside])
+            )
+            missing.append(f"the torque excites {excited} in {where}")
+            continue
+        weak = [
+            f"the {label} (best coherence {float(np.max(coherence[inside])):.2f})"
+            for label, coherence in (
+                ("motor angle", response.motor_angle_coherence),
+                ("spring deformation", response.spring_deformation_coherence),
+            )
+            if np.count_nonzero(coherence[inside] >= MIN_BAND_COHERENCE) < MIN_BAND_LINES
+        ]
+        if weak:
+            verb = "does" if len(weak) == 1 else "do"
+            missing.append(f"in {where} {' and '.join(weak)} {verb} not follow the torque")
+    if missing:
+        raise InputError(
+            "too little excitation: "
+            + "; ".join(missing)
+            + ". Identification needs a torque that moves the drive across the band (the "
+            "calibration excitation, a chirp, PRBS or multisine) at an amplitude well above "
+            "the encoders' resolution"
+        )
+
+
+def simulate_encoders(
+    params: ActuatorParams, motor_torque: ArrayLike, dt: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Motor angle and spring deformation of the axis at rest at sample 0 driven by the torque.
+
+    The sampled model of :func:`sampled_response` (torque held over each
+    sample, encoders at the stamps, no quantization), as the plant simulates
+    it, run as two linear filters (fast: a 30 s record at 1 kHz in
+    milliseconds).
+    """
+    values = np.array([getattr(params, name) for name in IDENTIFIED])
+    u = np.asarray(motor_torque, dtype=np.float64)
+    return _simulate_encoders(values, params.transmission_ratio, u, check_interval(dt))
+
+
+def _simulate_encoders(
+    values: NDArray[np.float64], nm: float, u: NDArray[np.float64], dt: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    from scipy import signal
+
+    ad, bd = _sampled_system(values, nm, dt)
+    # modal form: one first-order recursion per eigenvalue, accurate to ~1e-12 of the signal
+    # (a 4th-order transfer function in direct form loses ~1e-8 of it to its pole at z = 1,
+    # as much as a finite-difference Jacobian's step changes the simulation)
+    eigenvalues, vectors = np.linalg.eig(ad)
+    if np.linalg.cond(vectors) < 1e8:
+        inputs = np.linalg.solve(vectors, bd[:, 0])
+        theta = np.zeros(u.size)
+        xs = np.zeros(u.size)
+        for k, pole in enumerate(eigenvalues):
+            mode = signal.lfilter([0.0, inputs[k]], [1.0, -pole], u.astype(np.complex128))
+            theta += (vectors[0, k] * mode).real
+            xs += (vectors[1, k] * mode).real
+        return theta, xs
+    c = np.zeros((2, 4))  # (repeated poles: no modal form)
+    c[0, 0] = c[1, 1] = 1.0
+    numerators, denominator = signal.ss2tf(ad, bd, c, np.zeros((2, 1)))
+    return (
+        np.asarray(signal.lfilter(numerators[0], denominator, u), dtype=np.float64),
+        np.asarray(signal.lfilter(numerators[1], denominator, u), dtype=np.float64),
+    )
+
+
+def _correlation_time(residual: NDArray[np.float64]) -> float:
+    """Integrated autocorrelation time of a residual, in samples (1 for white noise).
+
+    1 + 2 sum of its autocorrelation up to the first lag where it turns negative:
+    the factor by which colored residuals hold fewer independent samples than samples.
+    """
+    r = residual - residual.mean()
+    n = r.size
+    spectrum = np.fft.rfft(r, 2 * n)
+    correlation = np.fft.irfft(np.abs(spectrum) ** 2)[: min(n, 20_000)]
+    if correlation[0] <= 0.0:
+        return 1.0
+    rho = correlation / correlation[0]
+    negative = np.flatnonzero(rho <= 0.0)
+    end = int(negative[0]) if negative.size else rho.size
+    return float(max(1.0, 1.0 + 2.0 * np.sum(rho[1:end])))
+
+
+def fit_time_domain(
+    motor_torque: ArrayLike,
+    motor_angle: ArrayLike,
+    spring_deformation: ArrayLike,
+    dt: float,
+    start: ActuatorParams,
+    fixed: Mapping[str, float] | None = None,
+    *,
+    settle_s: float = TIME_FIT_SETTLE_S,
+    lines: int = 0,
+) -> Identification:
+    """Refine :data:`IDENTIFIED` by least squares on the encoders of the simulated record.
+
+    The model (``start``'s values as the first guess) is driven by the
+    recorded torque from rest (:func:`simulate_encoders`); the residuals are
+    the differences from the recorded motor angle (an offset and a constant
+    drift removed: the record's zero and an unknown constant torque or start
+    velocity) and spring deformation (its offset removed), after
+    ``settle_s``, each divided by its signal's RMS.  Levenberg-Marquardt over
+    the logarithms of the free parameters.  The uncertainty is the
+    Jacobian's, scaled by the residual variance and by the residuals'
+    correlation time (colored residuals hold fewer independent samples).
+
+    Raises
+    ------
+    InputError
+        Signals of different lengths, or a record no longer than ``settle_s``.
+    """
+    from scipy import optimize
+
+    dt = check_interval(dt)
+    u, theta, xs = (
+        np.asarray(v, dtype=np.float64) for v in (motor_torque, motor_angle, spring_deformation)
+    )
+    if not (u.shape == theta.shape == xs.shape) or u.ndim != 1:
+        raise InputError(
+            "motor_torque, motor_angle and spring_deformation must be 1-D arrays of one length"
+        )
+    first = int(round(settle_s / dt))
+    if u.size - first < 100:
+        raise InputError(f"record too short for the time-domain fit: {u.size * dt:.1f} s")
+    fixed = dict(fixed or {})
+    free = [k for k, name in enumerate(IDENTIFIED) if name not in fixed]
+    if not free:
+        raise ParameterError("every identified parameter is fixed: nothing left to fit")
+    nm = start.transmission_ratio
+    guess = _nominal_vector(start)
+    for name, value in fixed.items():
+        guess[IDENTIFIED.index(name)] = positive_number(value, name)
+    t = np.arange(u.size - first, dtype=np.float64)
+    trend = np.stack([np.ones_like(t), t / t[-1]], axis=1)
+    trend_q, _ = np.linalg.qr(trend)
+
+    def detrend(values: NDArray[np.float64]) -> NDArray[np.float64]:
+        return values - trend_q @ (trend_q.T @ values)
+
+    measured_theta = detrend(theta[first:])
+    measured_xs = xs[first:] - xs[first:].mean()
+    # each encoder's residual in units of its noise, the quantization's (q / sqrt 12), or for
+    # an encoder of unknown resolution 1e-4 of its signal; a first pass in units of the
+    # signals' sizes brings the start close enough (the weighted cost is a narrow valley)
+    noise = [
+        quantum / math.sqrt(12.0) if quantum > 0.0 else 1e-4 * float(np.std(signal)) or 1.0
+        for quantum, signal in (
+            (start.motor_angle_quantum, measured_theta),
+            (start.spring_deformation_quantum, measured_xs),
+        )
+    ]
+    scales = [float(np.std(measured_theta)) or 1.0, float(np.std(measured_xs)) or 1.0]
+    root_n = math.sqrt(measured_theta.size)
+
+    def parts(log_free: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        values = guess.copy()
+        values[free] = np.exp(log_free)
+        sim_theta, sim_xs = _simulate_encoders(values, nm, u, dt)
+        e_theta = (measured_theta - detrend(sim_theta[first:])) / scales[0]
+        sim = sim_xs[first:]
+        e_xs = (measured_xs - (sim - sim.mean())) / scales[1]
+        return e_theta, e_xs
+
+    def residuals(log_free: NDArray[np.float64]) -> NDArray[np.float64]:
+        e_theta, e_xs = parts(log_free)
+        return np.concatenate([e_theta, e_xs]) / root_n
+
+    solution = optimize.least_squares(
+        residuals, np.log(guess[free]), method="lm", x_scale=1.0, max_nfev=200
+    )
+    scales = noise
+    solution = optimize.least_squares(residuals, solution.x, method="lm", max_nfev=400)
+    values = guess.copy()
+    values[free] = np.exp(solution.x)
+    e_theta, e_xs = parts(solution.x)
+    dof = max(2 * e_theta.size - len(free), 1)
+    residual_variance = float(np.sum(e_theta**2) + np.sum(e_xs**2)) / dof
+    inflation = max(_correlation_time(e_theta), _correlation_time(e_xs))
+    jac = np.asarray(solution.jac, dtype=np.float64) * root_n
+    try:
+        covariance = np.linalg.inv(jac.T @ jac) * residual_variance * inflation
+    except np.linalg.LinAlgError:
+        covariance = np.full((len(free), len(free)), np.inf)
+    log_std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    std = {name: 0.0 for name in IDENTIFIED}
+    for k, index in enumerate(free):
+        std[IDENTIFIED[index]] = float(values[index] * log_std[k])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        correlation = covariance / np.outer(log_std, log_std)
+    identified = start.replace(**{name: float(v) for name, v in zip(IDENTIFIED, values)})
+    return Identification(
+        identified,
+        std,
+        tuple(name for name in IDENTIFIED if name in fixed),
+        correlation,
+        math.sqrt(residual_variance),
+        int(lines),
+        "time-domain fit",
+    )
+
+
+class RecordIdentification(NamedTuple):
+    """What :func:`identify_record` found, and how.
+
+    Attributes
+    ----------
+    response : FrequencyResponse
+        The measured frequency responses (periodic or windowed estimates).
+    result : Identification
+        The identified parameters.
+    period_s : float or None
+        The excitation's period if the record was periodic, else None (windowed).
+    settle_s : float
+        Time from the start left out of the estimates and of the time-domain check, s.
+    """
+
+    response: FrequencyResponse
+    result: Identification
+    period_s: float | None
+    settle_s: float
+
+
+def identify_record(
+    motor_torque: ArrayLike,
+    motor_angle: ArrayLike,
+    spring_deformation: ArrayLike,
+    dt: float,
+    nominal: ActuatorParams,
+    fixed: Mapping[str, float] | None = None,
+    *,
+    period_s: float = 2.0,
+    fade_in_s: float = 1.0,
+) -> RecordIdentification:
+    """Identify :data:`IDENTIFIED` from any record with enough excitation.
+
+    - A torque periodic with ``period_s`` after ``fade_in_s`` and one period
+      (the calibration excitation), or with a period found in it
+      (:func:`detect_period`): the periodic estimates
+      (:func:`estimate_frequency_response`, no leakage) and the fit to them.
+    - Any other record (a chirp, PRBS, an experiment with the drive moving):
+      windowed estimates (:func:`windowed_frequency_response`), checked for
+      excitation in every band (:func:`check_excitation`), the fit to them as
+      the start, then :func:`fit_time_domain` on the whole record.
+
+    Raises
+    ------
+    InputError
+        Too short a record, or too little excitation, saying what is missing.
+    """
+    u = np.asarray(motor_torque, dtype=np.float64)
+    theta = np.asarray(motor_angle, dtype=np.float64)
+    xs = np.asarray(spring_deformation, dtype=np.float64)
+    period: float | None = None
+    if is_periodic(u, dt, period_s, fade_in_s + period_s):
+        period = period_s
+    else:
+        found = detect_period(u, dt, settle_s=fade_in_s)
+        if found is not None:
+            period = found
+    if period is not None:
+        settle = fade_in_s + period
+        response = estimate_frequency_response(u, theta, xs, dt, segment_s=period, settle_s=settle)
+        check_coherence(response)
+        check_excitation(response, nominal)
+        return RecordIdentification(
+            response, fit_parameters(response, nominal, fixed), period, settle
+        )
+    response = windowed_frequency_response(u, theta, xs, dt)
+    check_excitation(response, nominal)
+    coherent = (response.motor_angle_coherence >= MIN_BAND_COHERENCE) & (
+        response.spring_deformation_coherence >= MIN_BAND_COHERENCE
+    )
+    trusted = response._replace(
+        **{
+            field: getattr(response, field)[coherent]
+            for field in (
+                "frequencies_hz",
+                "motor_angle_per_torque",
+                "spring_deformation_per_torque",
+                "motor_angle_coherence",
+                "spring_deformation_coherence",
+            )
+        }
+    )
+    start = fit_parameters(trusted, nominal, fixed).params
+    lines = int(coherent.sum())
+    best = fit_time_domain(u, theta, xs, dt, start, fixed, lines=lines)
+    if best.residual_rms > RESTART_RESIDUAL_RMS:  # a poor start: try the nominal model's
+        restart = fit_time_domain(u, theta, xs, dt, nominal, fixed, lines=lines)
+        if restart.residual_rms < best.residual_rms:
+            best = restart
+    return RecordIdentification(response, best, None, TIME_FIT_SETTLE_S)

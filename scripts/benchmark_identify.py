@@ -17,9 +17,22 @@ Table 1 by a uniform random factor in [0.6, 1.4] (seeded):
 Targets (issue 10): Ks and Ml within 2 %, every other identified parameter
 within 5 %, from a run of at most 30 s; the observer's RMS error with the
 identified file within 10 % of that with the true parameters; every error
-within 3 reported sigmas.  The exit status is 1 if any target is not met.
+within 3 reported sigmas.
+
+Then records that are not the calibration (issue 16): on ``--stages`` stages
+each of Jm..Ks off Table 1 by U(0.7, 1.3) (seed + 1), 30 s of a log chirp
+(0.5-40 Hz), of a PRBS (10 ms bits) -- both non-periodic, peaking at half the
+drive's torque -- and of a multisine of period 3 s (not the calibration's 2 s),
+quantized encoders, identified with no options from Table 1
+(:func:`rfsea_core.identification.identify_record`: windowed estimates and
+the time-domain fit, or the periodic fit for a period it finds).  Target: the
+default observer with the identified parameters at most 0.6 N RMS on the
+thesis's case B (``thesis_drive``) simulated on the true stage.
+
+The exit status is 1 if any target is not met.
 
 Run:  .venv/bin/python scripts/benchmark_identify.py [--stages 8] [--duration 30] [--seed 10]
+      [--part calibration|records|both]
 """
 
 from __future__ import annotations
@@ -29,9 +42,11 @@ import sys
 import time
 
 import numpy as np
+from scipy import signal
 
 import rfsea_core
 from rfsea_core import identification as ident
+from rfsea_core.command_guard import DriveLimits
 from rfsea_core.evaluation import rms_error
 from rfsea_core.scenarios import CALIBRATION_TORQUE, SCENARIOS
 
@@ -45,6 +60,12 @@ MAX_SIGMAS = 3.0
 MAX_RMS_RATIO = 1.10
 #: The benchmark cases for the observer (motor driven, an external force).
 CASES = ("thesis_drive", "slow_push", "fast_push", "chirp")
+
+#: Largest RMS error of the default observer on case B with parameters identified from a
+#: record that is not the calibration, N.
+MAX_CASE_B_RMS = 0.6
+#: Length of those records, s.
+RECORD_S = 30.0
 
 UNMET: list[str] = []
 
@@ -119,6 +140,74 @@ def observer_ratios(
     return out
 
 
+def record_excitations(peak: float) -> dict[str, np.ndarray]:
+    """The torques of the records that are not the calibration, at 1 kHz, peak ``peak`` N m."""
+    dt = 1e-3
+    t = np.arange(int(round(RECORD_S / dt))) * dt
+    bits = np.random.default_rng(1).choice([-1.0, 1.0], t.size // 10 + 1)
+    multisine = ident.CalibrationExcitation(peak_torque=peak, period_s=3.0, fade_in_s=1.0)
+    return {
+        "log chirp": peak * signal.chirp(t, 0.5, RECORD_S, 40.0, method="logarithmic"),
+        "PRBS": peak * np.repeat(bits, 10)[: t.size],
+        "multisine 3 s": multisine(t),
+    }
+
+
+def case_b_rms(true: rfsea_core.ActuatorParams, params: rfsea_core.ActuatorParams) -> float:
+    """RMS error [N] of the default observer with ``params`` on case B simulated on ``true``."""
+    dt = 1e-3
+    run = SCENARIOS["thesis_drive"].run(true, dt, seed=3)
+    estimate = rfsea_core.make_observer("kalman", params, dt).run(
+        run.motor_angle, run.spring_deformation, run.motor_torque
+    )
+    return rms_error(estimate, run.external_force, dt)
+
+
+def records_part(stages: int, seed: int) -> None:
+    """Identification from records that are not the calibration; the case B target."""
+    table1 = rfsea_core.ActuatorParams()
+    peak = 0.5 * DriveLimits().max_torque(table1.torque_constant)
+    torques = record_excitations(peak)
+    print(
+        f"records that are not the calibration: {stages} stages (each of Jm..Ks x U(0.7, 1.3), "
+        f"seed {seed}), {RECORD_S:g} s at 1 kHz, quantized, peak torque {peak * 1e3:.1f} mN m "
+        "(half the drive's), identified from Table 1 with no options\n"
+    )
+    rng = np.random.default_rng(seed)
+    worst = {name: 0.0 for name in torques}
+    started = time.perf_counter()
+    header = "".join(f"{ident.SYMBOLS[n]:>7}" for n in ident.IDENTIFIED)
+    print(f"  {'stage':<6}{'record':<15}{'how':<10}{header}   case B RMS true / identified")
+    for stage in range(stages):
+        factors = rng.uniform(0.7, 1.3, len(ident.IDENTIFIED))
+        true = table1.replace(
+            **{name: getattr(table1, name) * k for name, k in zip(ident.IDENTIFIED, factors)}
+        )
+        with_true = case_b_rms(true, true)
+        for name, torque in torques.items():
+            dt = 1e-3
+            run = rfsea_core.simulate(true, torque.size, dt, motor_torque=torque, seed=stage)
+            found = ident.identify_record(
+                run.motor_torque, run.motor_angle, run.spring_deformation, dt, table1
+            )
+            identified = found.result.params
+            errors = "".join(
+                f"{100 * (getattr(identified, n) / getattr(true, n) - 1):>+7.2f}"
+                for n in ident.IDENTIFIED
+            )
+            how = "windowed" if found.period_s is None else f"T={found.period_s:g} s"
+            rms = case_b_rms(true, identified)
+            worst[name] = max(worst[name], rms)
+            print(f"  {stage:<6}{name:<15}{how:<10}{errors}   {with_true:.3f} / {rms:.3f} N")
+    print(f"  (parameter errors in %; {time.perf_counter() - started:.0f} s)\n\nTargets:")
+    for name, rms in worst.items():
+        print(
+            f"  {name}: worst case B RMS with the identified parameters {rms:.3f} N (target "
+            f"{MAX_CASE_B_RMS:g} N): "
+            + verdict(rms <= MAX_CASE_B_RMS, f"case B within {MAX_CASE_B_RMS:g} N from a {name}")
+        )
+
+
 def main() -> int:
     """Run the benchmark and print the tables; 1 if a target is not met."""
     parser = argparse.ArgumentParser(
@@ -127,7 +216,27 @@ def main() -> int:
     parser.add_argument("--stages", type=int, default=8, help="random stages (default 8)")
     parser.add_argument("--duration", type=float, default=30.0, help="calibration run, s")
     parser.add_argument("--seed", type=int, default=10, help="seed of the stages (default 10)")
+    parser.add_argument(
+        "--part",
+        choices=("calibration", "records", "both"),
+        default="both",
+        help="the calibration run, the records that are not one, or both (default)",
+    )
     args = parser.parse_args()
+    if args.part != "records":
+        calibration_part(args)
+    if args.part != "calibration":
+        print()
+        records_part(args.stages, args.seed + 1)
+    if UNMET:
+        print("\nNOT met: " + "; ".join(UNMET))
+        return 1
+    print("\nall targets met")
+    return 0
+
+
+def calibration_part(args: argparse.Namespace) -> None:
+    """The calibration run on stages off by U(0.6, 1.4): parameters, sigmas, observer ratios."""
     rng = np.random.default_rng(args.seed)
     print(
         f"rfsea identify on {args.stages} random stages (each of Jm..Ks x U(0.6, 1.4), seed "
@@ -185,11 +294,6 @@ def main() -> int:
         f"  calibration run {args.duration:g} s (target at most 30 s): "
         + verdict(args.duration <= 30.0, "run of at most 30 s")
     )
-    if UNMET:
-        print("\nNOT met: " + "; ".join(UNMET))
-        return 1
-    print("\nall targets met")
-    return 0
 
 
 if __name__ == "__main__":

@@ -1,10 +1,12 @@
 """``rfsea identify`` and ``rfsea tune``: a stage's parameters and observer from its own bags.
 
-``identify`` reads a calibration bag (motor-torque excitation, load free,
-the contract's joint states), estimates the frequency responses, fits Jm,
-Bm, Ml, Bl, Ms, Bs, Ks (:mod:`rfsea_core.identification`), checks the fit in
-the time domain, and writes a parameter file in the contract's layout, a
-table and a figure.  ``tune`` picks the default observer's
+``identify`` reads a bag with the motor-torque moving the drive, load free
+(the calibration excitation, a multisine of any period, a chirp, PRBS),
+estimates the frequency responses, fits Jm, Bm, Ml, Bl, Ms, Bs, Ks
+(:mod:`rfsea_core.identification`: periodic estimates for a periodic
+torque; windowed ones refined by a time-domain fit otherwise), checks the
+fit in the time domain, and writes a parameter file in the contract's
+layout, a table and a figure.  ``tune`` picks the default observer's
 ``force_bandwidth_hz`` from a bag with a load cell and an external force.
 """
 
@@ -145,13 +147,18 @@ def identify_axis(
     period_s: float,
     fade_in_s: float,
 ) -> AxisIdentification:
-    """Check a calibration record, estimate its FRFs, fit, and check the fit in the time domain.
+    """Check a record, identify it (:func:`~rfsea_core.identification.identify_record`), check.
+
+    A periodic record (the calibration excitation, or a multisine of any
+    period) is fitted to its periodic frequency responses; any other (a chirp,
+    PRBS, an experiment with the drive moving) to windowed estimates, refined
+    by the time-domain fit.  The fit is then checked in the time domain.
 
     Raises
     ------
     InputError
         Clipped torque, a travel hit, too short a record or too little
-        excitation, with what to change in the run.
+        excitation, with what to change in the run (or what is missing).
     """
     ident.check_calibration_record(
         record.motor_torque,
@@ -160,31 +167,62 @@ def identify_axis(
         nominal.transmission_ratio,
         travel_m=travel_m,
     )
-    settle = fade_in_s + period_s
-    response = ident.estimate_frequency_response(
+    found = ident.identify_record(
         record.motor_torque,
         record.motor_angle,
         record.spring_deformation,
         record.dt,
-        segment_s=period_s,
-        settle_s=settle,
+        nominal,
+        fixed,
+        period_s=period_s,
+        fade_in_s=fade_in_s,
     )
-    ident.check_coherence(response)
-    result = ident.fit_parameters(response, nominal, fixed)
+    response, result, settle = found.response, found.result, found.settle_s
     arguments = (record.motor_torque, record.motor_angle, record.spring_deformation, record.dt)
     check = ident.time_domain_check(result.params, *arguments, settle_s=settle)
     nominal_check = ident.time_domain_check(nominal, *arguments, settle_s=settle)
     return AxisIdentification(record.axis, record, response, result, nominal, check, nominal_check)
 
 
+def measured_response(
+    record: UniformRecord, *, period_s: float, fade_in_s: float
+) -> ident.FrequencyResponse:
+    """The frequency responses of a record as identify measures them (``rfsea analyze --bag``).
+
+    Periodic estimates if the torque repeats every ``period_s`` (or another
+    period found in it), else windowed ones.
+    """
+    u = record.motor_torque
+    period: float | None = period_s
+    if not ident.is_periodic(u, record.dt, period_s, fade_in_s + period_s):
+        period = ident.detect_period(u, record.dt, settle_s=fade_in_s)
+    arguments = (u, record.motor_angle, record.spring_deformation, record.dt)
+    if period is None:
+        return ident.windowed_frequency_response(*arguments)
+    return ident.estimate_frequency_response(
+        *arguments, segment_s=period, settle_s=fade_in_s + period
+    )
+
+
 def identification_table(found: AxisIdentification) -> str:
     """The identified values with their uncertainty and Table 1's, as text."""
     table1 = ActuatorParams()
     result = found.result
+    response = found.response
+    band = f"{response.frequencies_hz[0]:g}-{response.frequencies_hz[-1]:g} Hz"
+    if result.method == "time-domain fit":
+        how = (
+            f"not periodic: windowed estimates ({result.lines} coherent lines {band}, "
+            f"{response.segments} Hann windows) refined by a time-domain fit of both encoders, "
+            f"residual RMS {result.residual_rms:.2f} of their noise"
+        )
+    else:
+        how = (
+            f"periodic: {result.lines} lines {band}, {response.segments} periods averaged, "
+            f"weighted residual RMS {result.residual_rms:.2f}"
+        )
     lines = [
-        f"axis {found.axis}: {result.lines} lines {found.response.frequencies_hz[0]:g}-"
-        f"{found.response.frequencies_hz[-1]:g} Hz, {found.response.segments} periods averaged, "
-        f"weighted residual RMS {result.residual_rms:.2f}",
+        f"axis {found.axis}: {how}",
         f"{'parameter':<18}{'':>4}{'identified':>13}{'+- 1 sigma':>13}{'(%)':>9}"
         f"{'Table 1':>13}  unit",
     ]

@@ -254,15 +254,19 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=paragraphs,
         description=_wrapped(
             "Estimate the frequency responses from the motor torque to the motor angle and the "
-            "spring deformation in a calibration bag (the 'calibration' excitation, load free: "
-            "rfsea simulate calibration, or torque_profile -p excitation:=calibration on the "
-            "stage), fit Jm, Bm, Ml, Bl, Ms, Bs and Ks with an uncertainty each (Nm and the "
-            "torque scale given), check the fit by simulating the bag's torque, and write "
+            "spring deformation in a bag with the drive moving, load free (the 'calibration' "
+            "excitation: rfsea simulate calibration, or torque_profile -p "
+            "excitation:=calibration on the stage; or a multisine of any period, a chirp, "
+            "PRBS: a torque that is not periodic gives windowed estimates, refined by a "
+            "time-domain fit of both encoders), fit Jm, Bm, Ml, Bl, Ms, Bs and Ks with an "
+            "uncertainty each (Nm and the torque scale given), check the fit by simulating the "
+            "bag's torque, and write "
             "PARAMS.yaml in the ROS 2 parameter-file layout that every node, rfsea replay "
             "--params and load_params read.  Prints the table, draws the measured responses "
             "with the model's (PARAMS_<axis>_frf.png beside PARAMS.yaml).",
             "A bag with clipped torque, the load at the end of its travel, too short a record "
-            "or too little excitation is refused with what to change in the run.  Axes not "
+            "or too little excitation is refused with what to change in the run (which band, "
+            "which response lacks it).  Axes not "
             "identified are copied from --params (default Table 1) into PARAMS.yaml.",
         ),
     )
@@ -577,22 +581,13 @@ def _analyze(args: argparse.Namespace) -> int:
 
 def _measured_response(args: argparse.Namespace) -> Any:
     """The frequency responses of ``args.axis`` measured from ``args.bag`` (a calibration run)."""
-    from rfsea_core.identification import estimate_frequency_response
-
     from . import identify as cli
 
     _check_excitation_timing(args)
     bag, _ = cli.read_axes(args.bag, [args.axis], Topics())
     record = cli.uniform_record(bag, args.axis)
     try:
-        return estimate_frequency_response(
-            record.motor_torque,
-            record.motor_angle,
-            record.spring_deformation,
-            record.dt,
-            segment_s=args.period,
-            settle_s=args.fade_in + args.period,
-        )
+        return cli.measured_response(record, period_s=args.period, fade_in_s=args.fade_in)
     except InputError as err:
         raise InputError(f"{args.bag}: {err}") from None
 

@@ -378,3 +378,139 @@ def test_tuning_picks_the_least_error_of_the_curve_and_refuses_a_load_free_run()
             calibration.load_cell,
             DT,
         )
+
+
+# --- records that are not the calibration's multisine -----------------------------------------
+
+#: A stage off Table 1 by up to 30 %, each parameter its own way.
+OFF_STAGE = ActuatorParams().replace(
+    **{
+        name: TABLE_1[name] * k
+        for name, k in zip(ident.IDENTIFIED, (1.25, 0.75, 1.3, 0.8, 0.72, 1.2, 0.78))
+    }
+)
+
+
+def prbs(duration_s: float, amplitude: float = 0.03, hold_s: float = 0.01, seed: int = 4):
+    """A pseudo-random binary torque held over ``hold_s`` (flat spectrum up to ~1 / (2 hold))."""
+    rng = np.random.default_rng(seed)
+    n, hold = int(round(duration_s / DT)), int(round(hold_s / DT))
+    return amplitude * np.repeat(rng.choice([-1.0, 1.0], n // hold + 1), hold)[:n]
+
+
+def driven(params: ActuatorParams, torque, quantize: bool = True):
+    torque = np.asarray(torque)
+    return simulate(
+        params,
+        torque.size,
+        DT,
+        motor_torque=torque,
+        substeps=1,
+        sensors=SensorModel(quantize=quantize),
+        seed=7,
+    )
+
+
+def identify(run, **options):
+    return ident.identify_record(
+        run.motor_torque, run.motor_angle, run.spring_deformation, DT, ActuatorParams(), **options
+    )
+
+
+def test_the_fast_simulation_is_the_plants():
+    """simulate_encoders against the plant simulator (matrix exponential, state by state)."""
+    torque = prbs(5.0)
+    run = driven(OFF_STAGE, torque, quantize=False)
+    theta, xs = ident.simulate_encoders(OFF_STAGE, torque, DT)
+    np.testing.assert_allclose(theta, run.motor_angle, rtol=0, atol=1e-9 * np.ptp(theta))
+    np.testing.assert_allclose(xs, run.spring_deformation, rtol=0, atol=1e-9 * np.ptp(xs))
+
+
+def test_windowed_estimates_of_an_exact_record_are_near_the_sampled_model():
+    """Away from the spring mode (where the window smears it) and the lowest bins, near the model.
+
+    Windowed estimates of a non-periodic record leak (hence the time-domain
+    fit after them): a few per cent per line, unbiased on the median.
+    """
+    run = driven(OFF_STAGE, prbs(30.0), quantize=False)
+    response = ident.windowed_frequency_response(
+        run.motor_torque, run.motor_angle, run.spring_deformation, DT
+    )
+    f = response.frequencies_hz
+    motor, spring = ident.sampled_response(OFF_STAGE, f, DT)
+    away = (np.abs(f - ident.spring_mode_hz(OFF_STAGE)) > 3.0) & (f > 1.0) & (f < 40.0)
+    assert np.count_nonzero(away) > 100
+    for measured, model in (
+        (response.motor_angle_per_torque, motor),
+        (response.spring_deformation_per_torque, spring),
+    ):
+        error = np.abs(measured[away] / model[away] - 1.0)
+        assert np.median(error) < 0.02 and np.max(error) < 0.2
+
+
+def test_a_prbs_record_is_identified_by_the_time_domain_fit_within_its_uncertainty():
+    run = driven(OFF_STAGE, prbs(20.0))
+    found = identify(run)
+    assert found.period_s is None and found.result.method == "time-domain fit"
+    for name in ident.IDENTIFIED:
+        value, true = getattr(found.result.params, name), getattr(OFF_STAGE, name)
+        assert value == pytest.approx(true, rel=0.01), name
+        assert abs(value - true) <= 4.0 * found.result.std[name], name
+    # the residual is the encoders' quantization: about 1 in units of it
+    assert 0.8 < found.result.residual_rms < 1.3
+
+
+def test_a_log_chirp_is_identified():
+    t = np.arange(30_000) * DT
+    run = driven(OFF_STAGE, 0.05 * signal.chirp(t, 0.5, 30.0, 40.0, method="logarithmic"))
+    found = identify(run)
+    assert found.period_s is None
+    for name in ident.IDENTIFIED:
+        assert getattr(found.result.params, name) == pytest.approx(
+            getattr(OFF_STAGE, name), rel=0.01
+        ), name
+
+
+def test_a_multisine_of_another_period_is_found_periodic_and_fitted_as_one():
+    excitation = ident.CalibrationExcitation(peak_torque=0.05, period_s=3.0)
+    run = driven(OFF_STAGE, excitation(np.arange(16_000) * DT))
+    assert ident.detect_period(run.motor_torque, DT) == pytest.approx(3.0)
+    assert not ident.is_periodic(run.motor_torque, DT, 2.0, 3.0)
+    found = identify(run)  # told nothing: the default period is 2 s
+    assert found.period_s == pytest.approx(3.0) and found.result.method == "frequency responses"
+    for name in ident.IDENTIFIED:
+        target = 0.02 if name in ("load_mass", "spring_stiffness") else 0.05
+        assert getattr(found.result.params, name) == pytest.approx(
+            getattr(OFF_STAGE, name), rel=target
+        ), name
+
+
+def test_a_record_of_one_sine_is_refused_naming_the_bands_it_lacks():
+    """The thesis's 8 Hz drive (an ordinary experiment): periodic, but one line."""
+    t = np.arange(20_000) * DT
+    run = driven(OFF_STAGE, 0.02 * np.sin(2 * math.pi * 8.0 * t))
+    with pytest.raises(InputError) as refused:
+        identify(run)
+    text = str(refused.value)
+    assert text.startswith("too little excitation")
+    assert "excites nothing in 0.5-" in text and "(below the spring mode)" in text
+    assert "excites only 8 Hz in" in text and "(above the spring mode)" in text
+
+
+def test_a_broadband_record_buried_in_quantization_is_refused_naming_the_response():
+    """Torque so small that the spring encoder barely moves: its response is what is missing."""
+    run = driven(OFF_STAGE, prbs(20.0, amplitude=3e-5))
+    with pytest.raises(InputError, match="too little excitation") as refused:
+        identify(run)
+    assert "the spring deformation (best coherence" in str(refused.value)
+    assert "excites nothing" not in str(refused.value)
+
+
+def test_a_sine_whose_period_is_whole_samples_is_not_clipped():
+    t = np.arange(10_000) * DT
+    torque = 0.02 * np.sin(2 * math.pi * 8.0 * t)  # the same peak sample every 125 samples
+    ident.check_calibration_record(torque, np.zeros_like(t), np.zeros_like(t), 7854.0, travel_m=0.1)
+    with pytest.raises(InputError, match="clipped"):
+        ident.check_calibration_record(
+            np.clip(torque, -0.015, 0.015), np.zeros_like(t), np.zeros_like(t), 7854.0, travel_m=0.1
+        )

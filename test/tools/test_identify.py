@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import signal
 
 import rfsea_core
 from rfsea_core import identification as ident
@@ -51,6 +52,16 @@ def bags(tmp_path_factory) -> dict[str, Path]:
         "weak": calibration_bag(root / "weak", 12.0, weak),
         "clipped": calibration_bag(
             root / "clipped", 2.0, lambda t: np.clip(CALIBRATION_TORQUE(t), -0.02, 0.02)
+        ),
+        "chirp": calibration_bag(
+            root / "chirp",
+            20.0,
+            lambda t: 0.05 * signal.chirp(t, 0.5, 20.0, 40.0, method="logarithmic"),
+        ),
+        "drive": calibration_bag(
+            root / "drive",
+            12.0,
+            lambda t: STAGE.torque_constant * SCENARIOS["thesis_drive"].motor_current(t),
         ),
     }
 
@@ -148,6 +159,29 @@ def test_bad_calibrations_are_refused_in_one_line(bags, tmp_path, capsys, bag, o
     output = tmp_path / "p.yaml"
     status = main(["identify", str(bags[bag]), "-o", str(output), "--no-plot", *options])
     one_line_error(capsys, status, *fragments)
+    assert not output.exists()
+
+
+def test_identify_takes_a_chirp_that_is_no_calibration(bags, tmp_path, capsys):
+    """A log chirp (not periodic): windowed estimates refined by the time-domain fit."""
+    output = tmp_path / "p.yaml"
+    status = main(["identify", str(bags["chirp"]), "-o", str(output), "--no-plot"])
+    out = capsys.readouterr().out
+    assert status == 0, out
+    assert "not periodic: windowed estimates" in out and "time-domain fit" in out
+    identified = rfsea_core.load_params(output, "x")
+    for name in ident.IDENTIFIED:
+        assert getattr(identified, name) == pytest.approx(getattr(STAGE, name), rel=0.01), name
+
+
+def test_an_ordinary_drive_bag_is_refused_saying_which_bands_it_lacks(bags, tmp_path, capsys):
+    """The thesis's 8 Hz drive is no excitation: not 'clipped', not 'lower the amplitude'."""
+    output = tmp_path / "p.yaml"
+    status = main(["identify", str(bags["drive"]), "-o", str(output), "--no-plot"])
+    line = one_line_error(
+        capsys, status, "axis x: too little excitation", "excites nothing in", "spring mode"
+    )
+    assert "clipped" not in line and "lower the" not in line
     assert not output.exists()
 
 
