@@ -39,6 +39,16 @@ Kt is off by a factor k, every identified value is off by the same factor k
 force reference (a load cell) and is not fitted here; ``fixed`` holds any
 parameter known better from elsewhere (a weighed load, a data sheet).
 
+**Any other record** (:func:`identify_record`).  A multisine of another
+period is found (:func:`detect_period`) and treated as the calibration's.  A
+chirp, PRBS or an experiment with the drive moving gets windowed (Hann,
+Welch/H1) estimates, checked for excitation below, at and above the spring
+mode (:func:`check_excitation`: the refusal names the band and the response
+that lack it); their fit, biased by the window at the spring mode, starts a
+time-domain fit (:func:`fit_time_domain`): the model simulated with the
+recorded torque, least squares on both encoders in units of their
+quantization.
+
 **Fit.**  A linear least-squares start (Levy's method on the ratio, then on
 the motor response), then nonlinear least squares
 (:func:`scipy.optimize.least_squares`) on the complex log of model over

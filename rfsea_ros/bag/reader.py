@@ -114,23 +114,20 @@ class BagReader:
         chosen = self.connections if connections is None else connections
         total = sum(c.msgcount for c in chosen)
         report = (progress or silent)(label, total)
-        messages = self._reader.messages(connections=chosen)
         count = 0
         try:
-            while True:
-                try:
-                    item = next(messages)
-                except StopIteration:
-                    break
-                except Exception as err:  # the library raises many unrelated types
-                    raise BagError(
-                        f"cannot read bag {self.path}: {type(err).__name__}: {_one_line(err)}"
-                    ) from err
+            for item in self._reader.messages(connections=chosen):
                 count += 1
-                if count & 4095 == 0:
+                if not count & 4095:
                     report.update(count)
                 yield item
             report.update(max(count, total))
+        except (BagError, KeyboardInterrupt, InterruptedError):
+            raise
+        except Exception as err:  # the library raises many unrelated types
+            raise BagError(
+                f"cannot read bag {self.path}: {type(err).__name__}: {_one_line(err)}"
+            ) from err
         finally:
             report.close()
 
