@@ -1,3 +1,4 @@
+#!/usr/bin/env python3
 """The CANopen backend on the simulated drives: loop delay, jitter, bus load, CPU per axis.
 
     .venv/bin/python scripts/benchmark_canopen.py [--seconds 5] [--busy]

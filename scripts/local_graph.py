@@ -1,3 +1,4 @@
+#!/usr/bin/env python3
 """What the scripts that run a graph of the package's executables share (a module, not a script).
 
 The executables are the venv's (next to the interpreter); the graph runs on

@@ -694,6 +694,18 @@ class ActuatorDriver(LifecycleNode):
             )
         )
 
+    def _controller_values(self) -> dict[str, str]:
+        """The in-driver controller's passivity observer and controller, for the diagnostics."""
+        if self.controller is None:
+            return {}
+        status = self.controller.status
+        return {
+            "passivity_energy_j": f"{status.passivity_energy:.4f}",
+            "passivity_dissipated_j": f"{status.passivity_dissipated:.4f}",
+            "passivity_damping_nsm": f"{status.passivity_damping:.1f}",
+            "controller_saturated": str(status.saturated),
+        }
+
     def _command_owner(self) -> str:
         if self.controller is not None and self._controller_enabled:
             return f"{self.controller.mode} controller in this driver"
@@ -780,6 +792,7 @@ class ActuatorDriver(LifecycleNode):
                 "encoder_residual_n": f"{self.monitor.encoder_residual:.2f}",
                 "controller": self.controller.mode if self.controller else "none",
                 "controller_enabled": self._controller_enabled,
+                **self._controller_values(),
             },
         )
         statuses = [status]

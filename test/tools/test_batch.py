@@ -146,7 +146,8 @@ def test_identify_many_bags_sums_up_the_identified_parameters(tmp_path, capsys):
     out = tmp_path / "out"
     status = main(["batch", "identify", str(calibration), str(drive), "-o", str(out), "-q"])
     err = capsys.readouterr().err
-    assert status == 1 and "thesis_drive: failed: axis x: this is not a calibration run" in err
+    assert status == 1 and "thesis_drive: failed: axis x: too little excitation" in err
+    assert "this is not a calibration run" in err
     [row, failed] = read_summary(out)
     assert failed["status"] == "failed" and failed["bag"] == "thesis_drive"
     written = rfsea_core.load_params(out / "calibration" / "params.yaml", "x")
