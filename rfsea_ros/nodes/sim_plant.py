@@ -50,6 +50,7 @@ from rfsea_core.interaction import (
     hand_motion,
 )
 from rfsea_core.plant import AxisPlant, EndStops, SensorModel
+from rfsea_core.safety_simulation import FAULTS, STALL_FAULT, STALL_S, Reading
 from rfsea_core.scenarios import SCENARIOS
 
 from ..contract import (
@@ -68,6 +69,7 @@ from ..ros.parameters import (
     Setting,
     axis_help_rows,
     axis_list,
+    axis_name,
     axis_params,
     current_values,
     declare_axis_parameters,
@@ -127,6 +129,14 @@ SETTINGS = (
     Setting(
         "end_stop_m", 0.1, "hard end stops this far either side of the start position, m (0: none)"
     ),
+    Setting(
+        "fault",
+        "none",
+        "from fault_at_s on, the readings of fault_axis lie this way (the physics does not)",
+        choices=("none", *FAULTS, STALL_FAULT),
+    ),
+    Setting("fault_axis", "x", "the axis whose readings the fault corrupts", dynamic_typing=True),
+    Setting("fault_at_s", 2.0, "the fault starts at this simulated time, s"),
 )
 
 
@@ -195,6 +205,7 @@ class SimPlant(Node):
             for a, s in zip(axes, seeds)
         }
         self._quantize = bool(values["quantize"])
+        self._fault = SensorFaultInjection.from_values(values, axes, self.get_logger().warning)
         self._current = {a: 0.0 for a in axes}
         self._current_at = {a: -math.inf for a in axes}  # steady-clock time of the last command
         self._watchdog_zeroed = {a: 0 for a in axes}
@@ -374,26 +385,39 @@ class SimPlant(Node):
                     self._felt[axis].add(hand_force, velocity, acceleration, torque)
                     self._felt_recent[axis].add(hand_force, velocity, acceleration, torque)
             sample = plant.step(torque, force)
-            angle, deformation = sample.motor_angle, sample.spring_deformation
-            geometry = self.geometry[axis]
-            if self._quantize:
-                counts = geometry.to_counts(angle, deformation)
-            else:  # fractional counts: the exact positions, for tests of the estimator alone
-                counts = (
-                    angle / geometry.motor_angle_per_count,
-                    deformation / geometry.spring_deformation_per_count,
-                )
-            reader = self._readers.get(axis)
-            if reader is None:
-                self._encoder_pubs[axis].publish(
-                    stamp, [float(counts[0]), float(counts[1])], [current, 0.0]
-                )
-            else:
-                reader(EncoderReading(stamp, float(counts[0]), float(counts[1]), current))
+            reading = self._counted(axis, stamp, sample.motor_angle, sample.spring_deformation)
+            for seen, seen_current in self._fault.deliver(axis, t, reading, current):
+                self._deliver(axis, seen, seen_current)
             self._load_cell_pubs[axis].publish_axis(stamp, axis, sample.load_cell)
             for listener in self.listeners:
                 listener(axis, stamp, sample.load_cell)
         self._samples += 1
+
+    def _counted(self, axis: str, stamp: int, angle: float, deformation: float) -> Reading:
+        """The reading as the encoders count it (whole counts unless ``quantize`` is off), SI."""
+        if not self._quantize:
+            return stamp, angle, deformation
+        geometry = self.geometry[axis]
+        return (stamp, *geometry.to_si(*geometry.to_counts(angle, deformation)))
+
+    def _deliver(self, axis: str, reading: Reading, current: float) -> None:
+        """Hand one reading to the axis's driver: counts, on hw/encoders or by direct call."""
+        stamp, angle, deformation = reading
+        geometry = self.geometry[axis]
+        if self._quantize:
+            counts = geometry.to_counts(angle, deformation)
+        else:  # fractional counts: the exact positions, for tests of the estimator alone
+            counts = (
+                angle / geometry.motor_angle_per_count,
+                deformation / geometry.spring_deformation_per_count,
+            )
+        reader = self._readers.get(axis)
+        if reader is None:
+            self._encoder_pubs[axis].publish(
+                stamp, [float(counts[0]), float(counts[1])], [current, 0.0]
+            )
+        else:
+            reader(EncoderReading(stamp, float(counts[0]), float(counts[1]), current))
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
@@ -458,6 +482,74 @@ class SimPlant(Node):
                 values[f"{axis}_felt_damping_ns_per_m"] = f"{felt.damping:.1f}"
                 values[f"{axis}_hand_peak_force_n"] = f"{felt.peak_force:.2f}"
         return values
+
+
+Delivery = tuple[Reading, float]  # a reading (stamp ns, motor angle rad, spring m) and its A
+
+
+class SensorFaultInjection:
+    """The ``fault`` parameters: one axis's readings lie from ``fault_at_s`` (simulated) on.
+
+    A fault of :data:`rfsea_core.safety_simulation.FAULTS` maps each reading
+    (stamp ns, motor angle rad, spring deformation m, before the encoders
+    count it) with the one at the fault's start; ``stall_then_burst`` holds
+    the readings back for ``STALL_S`` of wall time, then delivers them all at
+    once (and the next ones as usual).  The plant's physics, its load cell and
+    the current each reading reports are never touched: a lying sensor, as
+    :func:`rfsea_core.safety_simulation.simulate_fault` has it.
+    """
+
+    def __init__(
+        self, fault: str, axis: str, at_s: float, warn: Callable[[str], Any] | None = None
+    ) -> None:
+        self.fault, self.axis, self.at_s = fault, axis, at_s
+        self._warn = warn
+        self._start: Reading | None = None
+        self._held: list[Delivery] = []
+        self._stall_from: float | None = None  # steady s
+        self._stall_over = False
+
+    @classmethod
+    def from_values(
+        cls, values: dict[str, Any], axes: list[str], warn: Callable[[str], Any] | None = None
+    ) -> "SensorFaultInjection":
+        """The injection the parameters ask for; ParameterError naming a bad one."""
+        axis = axis_name(values["fault_axis"], "fault_axis")
+        at_s = number(values["fault_at_s"], "fault_at_s", minimum=0.0)
+        fault = str(values["fault"])
+        if fault != "none" and axis not in axes:
+            raise ParameterError(
+                f"parameter 'fault_axis' is {axis!r}, but sim_plant simulates only "
+                f"{', '.join(axes)}"
+            )
+        return cls(fault, axis, at_s, warn)
+
+    @property
+    def started(self) -> bool:
+        """Whether the fault has begun."""
+        return self._start is not None
+
+    def deliver(self, axis: str, t: float, reading: Reading, current: float) -> list[Delivery]:
+        """What the axis's encoders deliver now for its true ``reading`` at simulated ``t``, s."""
+        if self.fault == "none" or axis != self.axis or t < self.at_s:
+            return [(reading, current)]
+        if self._start is None:
+            self._start = reading
+            if self._warn is not None:
+                self._warn(f"axis {axis}: fault '{self.fault}' injected at {t:.3f} s (simulated)")
+        if self.fault != STALL_FAULT:
+            return [(FAULTS[self.fault].corrupt(reading, self._start), current)]
+        if self._stall_over:
+            return [(reading, current)]
+        now = time.monotonic()
+        if self._stall_from is None:
+            self._stall_from = now
+        self._held.append((reading, current))
+        if now - self._stall_from < STALL_S:
+            return []
+        self._stall_over = True
+        burst, self._held = self._held, []
+        return burst
 
 
 def main(argv: list[str] | None = None) -> int:

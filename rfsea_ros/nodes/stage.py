@@ -48,6 +48,7 @@ from .actuator_driver import ActuatorDriver
 from .backends import InProcessPlantBackend
 from .force_estimator import ForceEstimator
 from .sim_plant import PROFILES, SimPlant
+from .sim_plant import SETTINGS as SIM_PLANT_SETTINGS
 from .torque_profile import TorqueProfile
 
 SUMMARY = __doc__.split("\n\n", 1)[1]
@@ -229,6 +230,9 @@ def build_stage(values: dict[str, Any]) -> Stage:
             Parameter("hand", value=values["hand"]),
             Parameter("hand_stiffness", value=float(values["hand_stiffness"])),
             Parameter("hand_damping", value=float(values["hand_damping"])),
+            Parameter("fault", value=values["fault"]),
+            Parameter("fault_axis", value=values["fault_axis"]),
+            Parameter("fault_at_s", value=float(values["fault_at_s"])),
         ],
     )
     drivers = [
@@ -337,6 +341,7 @@ SETTINGS = (
     Setting("hand_damping", 50.0, "the hand's grip damping, N s/m"),
     Setting("drive", True, "drive the motors (the thesis's 2 A at 8 Hz; off with a controller)"),
     Setting("print_period_s", 0.75, "live view period, s"),
+    *(s for s in SIM_PLANT_SETTINGS if s.name in ("fault", "fault_axis", "fault_at_s")),
 )
 
 
