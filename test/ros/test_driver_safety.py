@@ -369,7 +369,7 @@ def test_a_fault_free_run_never_stops_and_a_reset_says_there_is_no_stop(graph):
 class Source:
     """A node publishing a constant torque on /stage/x/torque_command from a thread (200 Hz)."""
 
-    def __init__(self, graph: Graph, name: str, torque: float) -> None:
+    def __init__(self, graph: Graph, name: str, torque: float, period_s: float = 0.005) -> None:
         from rclpy.node import Node
 
         self.node = graph.add(Node(name))
@@ -377,6 +377,7 @@ class Source:
             Float64, "/stage/x/torque_command", sensor_qos()
         )
         self.torque = torque
+        self.period_s = period_s
         self.sent = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -389,7 +390,7 @@ class Source:
         while not self._stop.is_set():
             self.publisher.publish(Float64(data=self.torque))
             self.sent += 1
-            time.sleep(0.005)
+            time.sleep(self.period_s)
 
     def stop(self) -> None:
         self._stop.set()
@@ -463,12 +464,11 @@ def test_disabled_the_driver_controller_stops_and_external_commands_take_over(gr
     assert set(applied[:first]) == {0.0}
 
 
-def test_a_second_command_source_is_refused_and_counted(graph):
-    """A second publisher starting while a first publishes: refused, counted, the owner kept.
+def commanded_axis(graph: Graph) -> tuple[SimPlant, Any, SafetyProbe, CurrentRecord]:
+    """The plant (the hand) and a driver taking external commands, in-process as in the stage.
 
-    The plant and a driver taking external commands (no controller in it), in-process as in
-    the stage; the driver's watchdog is 0.5 s, so that a first source starved for a moment on
-    a busy machine does not let the axis go (a silent holder loses it: by design).
+    No controller in the driver; its watchdog is 0.5 s, so that a first source starved for a
+    moment on a busy machine does not let the axis go (a silent holder loses it: by design).
     """
     plant = SimPlant(
         start=False,
@@ -495,6 +495,12 @@ def test_a_second_command_source_is_refused_and_counted(graph):
     graph.add(driver)
     graph.add(plant)
     plant.start()
+    return plant, driver, probe, currents
+
+
+def test_a_second_command_source_is_refused_and_counted(graph):
+    """A second publisher starting while a first publishes: refused, counted, the owner kept."""
+    plant, driver, probe, currents = commanded_axis(graph)
     first_torque, second_torque = 0.002, 0.004
     first = Source(graph, "first_source", first_torque).start()
     second = None
@@ -533,6 +539,36 @@ def test_a_second_command_source_is_refused_and_counted(graph):
     assert pytest.approx(second_torque / KT, rel=1e-12) not in applied
     assert driver._lease_holders == 1  # the first source held the axis throughout
     assert not driver.monitor.stopped
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "ActuatorDriver._lease_allows tells sources apart by publication sequence numbers "
+        "only: a second source publishing faster than the holder catches up with its numbers, "
+        "enters the window (held, held + 200] and is applied; the lease then moves back and "
+        "forth, with no new holder counted and command_owner naming both publishers"
+    ),
+)
+def test_a_faster_second_command_source_is_refused_too(graph):
+    plant, driver, probe, currents = commanded_axis(graph)
+    first_torque, second_torque = 0.002, 0.004
+    first = Source(graph, "first_source", first_torque).start()
+    second = Source(graph, "second_source", second_torque, period_s=0.001)
+    try:
+        wait_for(lambda: first.sent > 300, 10, "the first source publishing for a while")
+        wait_for(
+            lambda: second.publisher.get_subscription_count() >= 1, 10, "the driver subscribed"
+        )
+        mark = plant.samples
+        second.start()
+        wait_for(lambda: second.sent > 1500, 20, "1.5 s of the second source")
+        applied = currents.since(mark)
+    finally:
+        first.stop()
+        second.stop()
+    assert pytest.approx(first_torque / KT, rel=1e-12) in applied
+    assert pytest.approx(second_torque / KT, rel=1e-12) not in applied
 
 
 # -- bumpless activation -------------------------------------------------------------------------
