@@ -64,6 +64,7 @@ from rfsea_core.plant import (
     SensorModel,
     StageImperfections,
 )
+from rfsea_core.safety_simulation import FAULTS, STALL_FAULT, STALL_S, Reading
 from rfsea_core.scenarios import SCENARIOS
 
 from ..canopen.settings import SETTINGS as CANOPEN_SETTINGS
@@ -83,6 +84,7 @@ from ..ros.parameters import (
     Setting,
     axis_help_rows,
     axis_list,
+    axis_name,
     axis_params,
     current_values,
     declare_axis_parameters,
@@ -189,6 +191,14 @@ SETTINGS = (
     ),
     *DRIVE_BUS_SETTINGS,
     *PLANT_SETTINGS,
+    Setting(
+        "fault",
+        "none",
+        "from fault_at_s on, the readings of fault_axis lie this way (the physics does not)",
+        choices=("none", *FAULTS, STALL_FAULT),
+    ),
+    Setting("fault_axis", "x", "the axis whose readings the fault corrupts", dynamic_typing=True),
+    Setting("fault_at_s", 2.0, "the fault starts at this simulated time, s"),
 )
 
 
@@ -259,6 +269,7 @@ class SimPlant(Node):
             for a, s in zip(axes, seeds)
         }
         self._quantize = bool(values["quantize"])
+        self._fault = SensorFaultInjection.from_values(values, axes, self.get_logger().warning)
         self._current = {a: 0.0 for a in axes}
         self._current_at = {a: -math.inf for a in axes}  # steady-clock time of the last command
         self._watchdog_zeroed = {a: 0 for a in axes}
@@ -512,14 +523,38 @@ class SimPlant(Node):
                 self._watchdog_zeroed[axis] += 1
             current = self._current[axis]
             counts = self._step_axis(axis, stamp, t, scripted, current)
-            reader = self._readers.get(axis)
-            if reader is None:
-                self._encoder_pubs[axis].publish(
-                    stamp, [float(counts[0]), float(counts[1])], [current, 0.0]
-                )
-            else:
-                reader(EncoderReading(stamp, float(counts[0]), float(counts[1]), current))
+            reading = self._reading(axis, stamp, counts)
+            for seen, seen_current in self._fault.deliver(axis, t, reading, current):
+                self._deliver(axis, seen, seen_current)
         self._samples += 1
+
+    def _reading(self, axis: str, stamp: int, counts: tuple[float, float]) -> Reading:
+        """The reading the encoders' counts say (stamp ns, motor angle rad, spring m)."""
+        geometry = self.geometry[axis]
+        return (
+            stamp,
+            counts[0] * geometry.motor_angle_per_count,
+            counts[1] * geometry.spring_deformation_per_count,
+        )
+
+    def _deliver(self, axis: str, reading: Reading, current: float) -> None:
+        """Hand one reading to the axis's driver: counts, on hw/encoders or by direct call."""
+        stamp, angle, deformation = reading
+        geometry = self.geometry[axis]
+        if self._quantize:
+            counts = geometry.to_counts(angle, deformation)
+        else:
+            counts = (
+                angle / geometry.motor_angle_per_count,
+                deformation / geometry.spring_deformation_per_count,
+            )
+        reader = self._readers.get(axis)
+        if reader is None:
+            self._encoder_pubs[axis].publish(
+                stamp, [float(counts[0]), float(counts[1])], [current, 0.0]
+            )
+        else:
+            reader(EncoderReading(stamp, float(counts[0]), float(counts[1]), current))
 
     def _step_axis(
         self, axis: str, stamp: int, t: float, scripted: float, current: float
@@ -625,6 +660,74 @@ class _DriveAxis:
     def step(self, torque_nm: float) -> tuple[int, int]:
         motor, spring = self._plant.step_on_sync(self._axis, torque_nm)
         return int(round(motor)), int(round(spring))
+
+
+Delivery = tuple[Reading, float]  # a reading (stamp ns, motor angle rad, spring m) and its A
+
+
+class SensorFaultInjection:
+    """The ``fault`` parameters: one axis's readings lie from ``fault_at_s`` (simulated) on.
+
+    A fault of :data:`rfsea_core.safety_simulation.FAULTS` maps each reading
+    (stamp ns, motor angle rad, spring deformation m, before the encoders
+    count it) with the one at the fault's start; ``stall_then_burst`` holds
+    the readings back for ``STALL_S`` of wall time, then delivers them all at
+    once (and the next ones as usual).  The plant's physics, its load cell and
+    the current each reading reports are never touched: a lying sensor, as
+    :func:`rfsea_core.safety_simulation.simulate_fault` has it.
+    """
+
+    def __init__(
+        self, fault: str, axis: str, at_s: float, warn: Callable[[str], Any] | None = None
+    ) -> None:
+        self.fault, self.axis, self.at_s = fault, axis, at_s
+        self._warn = warn
+        self._start: Reading | None = None
+        self._held: list[Delivery] = []
+        self._stall_from: float | None = None  # steady s
+        self._stall_over = False
+
+    @classmethod
+    def from_values(
+        cls, values: dict[str, Any], axes: list[str], warn: Callable[[str], Any] | None = None
+    ) -> "SensorFaultInjection":
+        """The injection the parameters ask for; ParameterError naming a bad one."""
+        axis = axis_name(values["fault_axis"], "fault_axis")
+        at_s = number(values["fault_at_s"], "fault_at_s", minimum=0.0)
+        fault = str(values["fault"])
+        if fault != "none" and axis not in axes:
+            raise ParameterError(
+                f"parameter 'fault_axis' is {axis!r}, but sim_plant simulates only "
+                f"{', '.join(axes)}"
+            )
+        return cls(fault, axis, at_s, warn)
+
+    @property
+    def started(self) -> bool:
+        """Whether the fault has begun."""
+        return self._start is not None
+
+    def deliver(self, axis: str, t: float, reading: Reading, current: float) -> list[Delivery]:
+        """What the axis's encoders deliver now for its true ``reading`` at simulated ``t``, s."""
+        if self.fault == "none" or axis != self.axis or t < self.at_s:
+            return [(reading, current)]
+        if self._start is None:
+            self._start = reading
+            if self._warn is not None:
+                self._warn(f"axis {axis}: fault '{self.fault}' injected at {t:.3f} s (simulated)")
+        if self.fault != STALL_FAULT:
+            return [(FAULTS[self.fault].corrupt(reading, self._start), current)]
+        if self._stall_over:
+            return [(reading, current)]
+        now = time.monotonic()
+        if self._stall_from is None:
+            self._stall_from = now
+        self._held.append((reading, current))
+        if now - self._stall_from < STALL_S:
+            return []
+        self._stall_over = True
+        burst, self._held = self._held, []
+        return burst
 
 
 def main(argv: list[str] | None = None) -> int:
