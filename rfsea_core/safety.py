@@ -86,6 +86,8 @@ SAFETY_DOCS: dict[str, str] = {
     "motion_filter_hz": "cut-off of the filter giving velocities and accelerations, Hz",
     "max_rejected_share": "protective stop: estimator refuses more than this share of samples",
     "rejected_window": "samples over which the estimator's refusals are counted",
+    "settle_s": "after a (re)start the encoder check waits this long for its filter to settle, s",
+    "reset_clean_s": "a reset needs this long of plausible samples (stamps, encoders), s",
 }
 
 
@@ -115,6 +117,8 @@ class SafetyLimits:
     motion_filter_hz: float = 20.0
     max_rejected_share: float = 0.3
     rejected_window: int = 100
+    settle_s: float = 0.15
+    reset_clean_s: float = 0.1
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -336,6 +340,8 @@ class SafetyMonitor:
         self._rejections.clear()
         self._spring_force = 0.0
         self._load_position = 0.0
+        self._started_s: float | None = None  # the filters' first sample since the restart
+        self._clean_since_s: float | None = None  # plausible samples since then (for a reset)
 
     def arm(self, now_s: float) -> None:
         """Start watching for samples from ``now_s`` (the driver became active)."""
@@ -376,10 +382,19 @@ class SafetyMonitor:
                 f"the load is at {self._load_position:+.4f} m, within "
                 f"{limits.soft_limit_margin_m:g} m of the travel limit: move it back first"
             )
+        clean = self._clean_since_s
+        if clean is None or last - clean < limits.reset_clean_s:
+            return False, (
+                f"the sensors have not been plausible for {limits.reset_clean_s:g} s "
+                "(stamps increasing, the encoders agreeing): the fault is still there"
+            )
         cleared = self._cause
         self._stopped = False
         self._cause = ""
+        last_stamp, previous = self._last_stamp_ns, list(self._previous)
         self.restart()
+        self._last_stamp_ns = last_stamp  # stamps must go on increasing across the reset
+        self._previous = previous
         self._last_accepted_s = now_s
         return True, f"protective stop cleared (was: {cleared})"
 
@@ -403,6 +418,7 @@ class SafetyMonitor:
         limits = self.limits
         last_stamp = self._last_stamp_ns
         if last_stamp is not None and stamp_ns <= last_stamp:
+            self._clean_since_s = None
             self._stamp_faults += 1
             if self._stamp_faults >= limits.max_stamp_faults:
                 self.trip(
@@ -424,6 +440,8 @@ class SafetyMonitor:
             self._filter.reset()
             self._residual_since_s = None
             interval_s = 0.0
+        if not self._filter.started:
+            self._started_s = arrival_s
         p = self.params
         self._spring_force = p.spring_stiffness * spring_deformation
         self._load_position = load_position
@@ -436,6 +454,8 @@ class SafetyMonitor:
         )
         previous[0], previous[1] = motor_angle, spring_deformation
         if self._stopped:
+            # stopped (no torque): the encoders are still cross-checked, for a reset to rely on
+            self._plausible(arrival_s, self._encoder_cause(arrival_s, interval_s) == "")
             return SafetyVerdict(True, True, self._cause)
         cause = (
             self._force_cause(external_force)
@@ -446,7 +466,15 @@ class SafetyMonitor:
         )
         if cause:
             self.trip(cause)
+        self._plausible(arrival_s, not cause)
         return SafetyVerdict(True, self._stopped, self._cause)
+
+    def _plausible(self, now_s: float, plausible: bool) -> None:
+        """Track since when the samples have been plausible (what a reset asks for)."""
+        if not plausible:
+            self._clean_since_s = None
+        elif self._clean_since_s is None:
+            self._clean_since_s = now_s
 
     @property
     def sensing(self) -> bool:
@@ -533,6 +561,11 @@ class SafetyMonitor:
             + p.spring_stiffness * deformation
         )
         residual = motor_side - spring_side
+        started = self._started_s
+        if started is None or now_s - started < limits.settle_s:
+            self._residual = 0.0  # the filter still settles on a load that was moving
+            self._residual_since_s = None
+            return ""
         # a torque constant off and unknown motor friction are learnt (each is tens of N here)
         r1, r2 = n * torque, n * math.tanh(rate / _FRICTION_RATE)
         share, friction = self.torque_error

@@ -135,6 +135,9 @@ SETTINGS = (
 #: How often the driver checks for stalled samples and writes its command without a sample, s.
 TICK_S = 0.01
 
+#: How often the driver looks in the graph for the publishers of its torque command topic, s.
+SOURCES_CHECK_S = 0.1
+
 #: A command whose publication sequence number is this far past the owner's is another source.
 LEASE_SEQUENCE_WINDOW = 200
 
@@ -307,8 +310,8 @@ class ActuatorDriver(LifecycleNode):
             self._driver_services.append(
                 self.create_service(SetBool, "/stage/zero_force/enable", self._on_enable)
             )
-        self._samples_are_the_clock = bool(getattr(backend, "samples_are_the_clock", False))
-        self._last_stamp_s = 0.0
+        clock = getattr(backend, "clock_s", None)
+        self._backend_clock = clock if callable(clock) else None
         try:
             backend.open(loop, self.axis, self._on_reading)
         except RfseaError as err:
@@ -327,6 +330,10 @@ class ActuatorDriver(LifecycleNode):
         self._loop = loop
         loop.start()
         self._diag_timer = self.create_timer(period, self._publish_diagnostics, clock=self._steady)
+        self._command_sources: list[str] = []
+        self._sources_timer = self.create_timer(
+            SOURCES_CHECK_S, self._check_command_sources, clock=self._steady
+        )
         estimating = f", observer {estimator_settings_.observer}" if estimator_settings_ else ""
         if self.controller is not None:
             state = "enabled" if self._controller_enabled else "disabled"
@@ -408,6 +415,7 @@ class ActuatorDriver(LifecycleNode):
         # sees no backend), so that closing, which waits on that thread, cannot deadlock
         backend.close()
         self.destroy_timer(self._diag_timer)
+        self.destroy_timer(self._sources_timer)
         for service in self._driver_services:
             self.destroy_service(service)
         self.destroy_publisher(self._safety_pub)
@@ -437,8 +445,9 @@ class ActuatorDriver(LifecycleNode):
             except RfseaError:
                 self._malformed_commands += 1
                 return
-            if self._controller_enabled:
-                self._refused_commands += 1  # the in-driver controller owns the axis
+            if self._controller_enabled or len(self._command_sources) > 1:
+                # the in-driver controller owns the axis; or two sources: neither is applied
+                self._refused_commands += 1
                 return
             if not self._lease_allows(info.get("publication_sequence_number"), now):
                 self._refused_commands += 1
@@ -483,8 +492,6 @@ class ActuatorDriver(LifecycleNode):
         self._readings += 1
         torque = self.params.torque_constant * reading.motor_current
         # a simulation stepped in this process: no sample is late however slow the machine
-        if self._samples_are_the_clock:
-            self._last_stamp_s = reading.stamp_ns * 1e-9
         arrival = self._monitor_now()
         with self._lock:
             applied = self._reported_torque  # what the drive applied since the last sample
@@ -543,8 +550,8 @@ class ActuatorDriver(LifecycleNode):
             fault = self._backend_fault()
             if fault and self._active:
                 self.monitor.trip(f"drive fault: {fault}")
-            if self._active and not self._samples_are_the_clock:
-                self.monitor.on_tick(self._steady_s())
+            if self._active:
+                self.monitor.on_tick(self._monitor_now())
         self._enforce()
 
     def _backend_fault(self) -> str | None:
@@ -574,8 +581,10 @@ class ActuatorDriver(LifecycleNode):
                             torque=share * command.torque, current=share * command.current
                         )
             self._write(command)
-        state = self._current_safety_state()
-        if state != self._safety_state:
+            state = self._current_safety_state()
+            changed = state != self._safety_state
+            self._safety_state = state
+        if changed:
             if state == STOPPED:
                 self.get_logger().error(
                     f"axis {self.axis}: PROTECTIVE STOP, torque off: {self.monitor.cause}; "
@@ -611,8 +620,9 @@ class ActuatorDriver(LifecycleNode):
             self._backend.write_current(command.current)
 
     def _monitor_now(self) -> float:
-        """The safety monitor's clock: steady s, or the samples' own for an in-process plant."""
-        return self._last_stamp_s if self._samples_are_the_clock else time.monotonic()
+        """The safety monitor's clock: steady s, or the backend's (an in-process plant's time)."""
+        clock = self._backend_clock
+        return clock() if clock is not None else time.monotonic()
 
     def _steady_s(self) -> float:
         """The steady clock, s (the data loop's thread never touches the executor's clocks)."""
@@ -669,7 +679,6 @@ class ActuatorDriver(LifecycleNode):
     def _publish_safety(self) -> None:
         """``/stage/<a>/safety``: the state now (on every change and with the diagnostics)."""
         state = self._current_safety_state()
-        self._safety_state = state
         if state == STOPPED:
             level, cause = ERROR, self.monitor.cause
         elif state == INACTIVE:
@@ -693,6 +702,40 @@ class ActuatorDriver(LifecycleNode):
                 },
             )
         )
+
+    def _check_command_sources(self) -> None:
+        """Two publishers on the torque command topic: take commands from neither (zero torque).
+
+        Messages carry no publisher identity here, so when two sources
+        publish, none can be told apart reliably: the axis takes none until
+        one stops, and the diagnostics name both.
+        """
+        sources = self._command_publishers()
+        with self._lock:
+            conflict = len(sources) > 1
+            was = len(self._command_sources) > 1
+            self._command_sources = sources
+            if conflict and not was:
+                self.guard.reset(now_s=self._steady_s())  # zero torque now, not at the watchdog
+        if conflict and not was:
+            self.get_logger().error(
+                f"axis {self.axis}: two torque command sources ({', '.join(sources)}): "
+                "neither is applied (zero torque) until one stops"
+            )
+        elif was and not conflict:
+            self.get_logger().warning(f"axis {self.axis}: one torque command source again")
+
+    def _controller_values(self) -> dict[str, str]:
+        """The in-driver controller's passivity observer and controller, for the diagnostics."""
+        if self.controller is None:
+            return {}
+        status = self.controller.status
+        return {
+            "passivity_energy_j": f"{status.passivity_energy:.4f}",
+            "passivity_dissipated_j": f"{status.passivity_dissipated:.4f}",
+            "passivity_damping_nsm": f"{status.passivity_damping:.1f}",
+            "controller_saturated": str(status.saturated),
+        }
 
     def _command_owner(self) -> str:
         if self.controller is not None and self._controller_enabled:
@@ -733,6 +776,14 @@ class ActuatorDriver(LifecycleNode):
         self._refused_seen = self._refused_commands
         if self.monitor.stopped:
             level, message = ERROR, f"protective stop: {self.monitor.cause}"
+        elif len(self._command_sources) > 1 and self._active and not self._controller_enabled:
+            level, message = (
+                ERROR,
+                (
+                    f"two torque command sources ({', '.join(self._command_sources)}): "
+                    "neither is applied (zero torque) until one stops"
+                ),
+            )
         elif refused_now and self._active:
             level, message = (
                 WARN,
@@ -780,6 +831,7 @@ class ActuatorDriver(LifecycleNode):
                 "encoder_residual_n": f"{self.monitor.encoder_residual:.2f}",
                 "controller": self.controller.mode if self.controller else "none",
                 "controller_enabled": self._controller_enabled,
+                **self._controller_values(),
             },
         )
         statuses = [status]

@@ -160,13 +160,17 @@ class InProcessPlantBackend(ActuatorBackend):
 
     description = "sim (sim_plant in this process)"
 
-    #: The plant steps only when it delivers a sample: its stamps are the clock (a stall of the
-    #: process stalls the physics too), so the driver's stall and burst checks use them.
-    samples_are_the_clock = True
-
     def __init__(self, plant: Any) -> None:
         self._plant = plant
         self._axis: str | None = None
+
+    def clock_s(self) -> float:
+        """The plant's simulated time, s: the clock of the driver's stall and burst checks.
+
+        A stall of this process stalls the physics too (no sample is late then),
+        while readings held back as the plant steps on are late by this clock.
+        """
+        return float(self._plant.simulated_s)
 
     def open(self, loop: Any, axis: str, on_reading: Callable[[EncoderReading], None]) -> None:
         """Connect to the plant's axis, which then hands each reading to ``on_reading``."""

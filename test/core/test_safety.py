@@ -297,7 +297,9 @@ def test_signals_of_the_model_never_stop(model_run: ModelRun) -> None:
 
 
 def first_large_force(run: ModelRun, force_n: float = 20.0) -> int:
-    return int(np.flatnonzero(np.abs(KS * run.deformation) > force_n)[0])
+    """The first sample above ``force_n`` of spring force after the encoder check has settled."""
+    settled = run.t >= SafetyLimits().settle_s
+    return int(np.flatnonzero((np.abs(KS * run.deformation) > force_n) & settled)[0])
 
 
 def test_a_sign_flipped_spring_encoder_stops_within_a_tenth_of_a_second(
@@ -591,13 +593,17 @@ def test_reset_is_refused_while_unsafe_and_accepted_when_safe() -> None:
         static(m, k, 40.0)
     done, why = m.reset(99 * DT + 0.2)  # stale
     assert not done and "no recent accepted sample" in why and m.stopped
-    done, why = m.reset(99 * DT)
+    done, why = m.reset(99 * DT)  # safe, but the sensors not yet plausible for long enough
+    assert not done and "plausible" in why and m.stopped
+    for k in range(100, 300):
+        static(m, k, 40.0)
+    done, why = m.reset(299 * DT)
     assert done and "spring force" in why and not m.stopped and m.cause == ""
     # it runs again: good samples pass, a new fault stops it again
-    for k in range(100, 400):
+    for k in range(300, 600):
         assert not static(m, k, 40.0).stopped
         assert not m.on_tick(k * DT).stopped
-    assert static(m, 400, -130.0).stopped and m.stops == 2
+    assert static(m, 600, -130.0).stopped and m.stops == 2
 
 
 def test_reset_is_refused_at_the_travel_limit() -> None:
@@ -607,9 +613,9 @@ def test_reset_is_refused_at_the_travel_limit() -> None:
         static(m, k, 0.0, load=0.095)
     done, why = m.reset(19 * DT)
     assert not done and "travel limit" in why
-    for k in range(20, 40):
+    for k in range(20, 200):
         static(m, k, 0.0, load=0.05)
-    assert m.reset(39 * DT)[0]
+    assert m.reset(199 * DT)[0]
 
 
 def test_reset_is_refused_while_the_load_moves(pushed: ModelRun) -> None:
@@ -618,3 +624,60 @@ def test_reset_is_refused_while_the_load_moves(pushed: ModelRun) -> None:
     feed(m, pushed, until_stop=False)
     done, why = m.reset(float(pushed.t[-1]))
     assert not done and "moves" in why
+
+
+def test_a_reset_is_refused_while_the_stamps_stay_frozen() -> None:
+    m = monitor()
+    for k in range(200):
+        static(m, k, 0.0)
+    for j in range(3):  # frozen: stopped
+        m.on_sample(199 * 1_000_000, (200 + j) * DT, 0.0, 0.0, 0.0, 0.0)
+    assert m.stopped and "stamps" in m.cause
+    for j in range(3, 300):  # still frozen, arriving on time
+        m.on_sample(199 * 1_000_000, (200 + j) * DT, 0.0, 0.0, 0.0, 0.0)
+        done, why = m.reset((200 + j) * DT)
+        assert not done and m.stopped
+    assert "plausible" in why or "no recent accepted sample" in why
+
+
+def test_a_reset_is_refused_while_the_encoders_still_disagree(model_run: ModelRun) -> None:
+    """A sign-flipped motor encoder, still flipped: every reset is refused; fixed, one passes."""
+    k0 = first_large_force(model_run)
+    flipped = model_run.angle.copy()
+    flipped[k0:] = 2 * flipped[k0] - flipped[k0:]
+    m = monitor(SafetyLimits(max_force_n=1e4, max_speed_mps=1e3, soft_limit_margin_m=1e-3))
+    refused = 0
+    for k in range(len(model_run.t)):
+        angle = flipped[k]
+        m.on_sample(
+            int(round(model_run.t[k] * 1e9)),
+            float(model_run.t[k]),
+            float(angle),
+            float(model_run.deformation[k]),
+            float(model_run.applied[k]),
+            0.0,
+        )
+        if m.stopped and k % 50 == 0:
+            done, _ = m.reset(float(model_run.t[k]))
+            refused += not done
+            assert not done, f"reset granted at {model_run.t[k]:.3f} s with the encoder still flipped"
+    assert m.stopped and refused > 3
+
+
+def test_the_encoder_check_settles_before_judging_a_load_already_moving(
+    model_run: ModelRun,
+) -> None:
+    """Armed while the load moves (the driver activated mid-motion): no false stop."""
+    for start in (0.3, 0.6, 0.9):
+        m = monitor(SafetyLimits(max_force_n=1e4, max_speed_mps=1e3))
+        k0 = int(np.flatnonzero(model_run.t >= start)[0])
+        for k in range(k0, len(model_run.t)):
+            m.on_sample(
+                int(round(model_run.t[k] * 1e9)),
+                float(model_run.t[k]),
+                float(model_run.angle[k]),
+                float(model_run.deformation[k]),
+                float(model_run.applied[k]),
+                0.0,
+            )
+        assert not m.stopped, f"armed at {start} s: {m.cause}"
