@@ -38,6 +38,7 @@ after a reset the torque ramps in from zero over ``activation_ramp_s``.
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -134,6 +135,12 @@ SETTINGS = (
 
 #: How often the driver checks for stalled samples and writes its command without a sample, s.
 TICK_S = 0.01
+
+#: How often the driver looks in the graph for the publishers of its torque command topic, s.
+SOURCES_CHECK_S = 0.1
+
+#: A command from another stream looks the publishers up at most this often, s.
+SOURCES_REFRESH_S = 0.02
 
 #: A command whose publication sequence number is this far past the owner's is another source.
 LEASE_SEQUENCE_WINDOW = 200
@@ -307,8 +314,8 @@ class ActuatorDriver(LifecycleNode):
             self._driver_services.append(
                 self.create_service(SetBool, "/stage/zero_force/enable", self._on_enable)
             )
-        self._samples_are_the_clock = bool(getattr(backend, "samples_are_the_clock", False))
-        self._last_stamp_s = 0.0
+        clock = getattr(backend, "clock_s", None)
+        self._backend_clock = clock if callable(clock) else None
         try:
             backend.open(loop, self.axis, self._on_reading)
         except RfseaError as err:
@@ -327,6 +334,12 @@ class ActuatorDriver(LifecycleNode):
         self._loop = loop
         loop.start()
         self._diag_timer = self.create_timer(period, self._publish_diagnostics, clock=self._steady)
+        self._command_sources: list[str] = []
+        self._last_foreign_s = self._sources_refreshed_s = -math.inf
+        self._conflict = self._conflict_logged = False
+        self._sources_timer = self.create_timer(
+            SOURCES_CHECK_S, self._check_command_sources, clock=self._steady
+        )
         estimating = f", observer {estimator_settings_.observer}" if estimator_settings_ else ""
         if self.controller is not None:
             state = "enabled" if self._controller_enabled else "disabled"
@@ -408,6 +421,7 @@ class ActuatorDriver(LifecycleNode):
         # sees no backend), so that closing, which waits on that thread, cannot deadlock
         backend.close()
         self.destroy_timer(self._diag_timer)
+        self.destroy_timer(self._sources_timer)
         for service in self._driver_services:
             self.destroy_service(service)
         self.destroy_publisher(self._safety_pub)
@@ -440,7 +454,18 @@ class ActuatorDriver(LifecycleNode):
             if self._controller_enabled:
                 self._refused_commands += 1  # the in-driver controller owns the axis
                 return
-            if not self._lease_allows(info.get("publication_sequence_number"), now):
+            continues = self._lease_allows(info.get("publication_sequence_number"), now)
+            if not continues:
+                self._last_foreign_s = now
+                if now - self._sources_refreshed_s > SOURCES_REFRESH_S:
+                    self._sources_refreshed_s = now  # who else publishes: ask the graph now
+                    self._command_sources = self._command_publishers()
+            two = self._two_sources(now)
+            if two and not self._conflict:
+                self.guard.reset(now_s=now)  # zero torque now, not at the watchdog
+            self._conflict = two
+            if not continues or two:
+                # another stream, or two at once (they cannot be told apart): neither applied
                 self._refused_commands += 1
                 return
             self._commands += 1
@@ -483,8 +508,6 @@ class ActuatorDriver(LifecycleNode):
         self._readings += 1
         torque = self.params.torque_constant * reading.motor_current
         # a simulation stepped in this process: no sample is late however slow the machine
-        if self._samples_are_the_clock:
-            self._last_stamp_s = reading.stamp_ns * 1e-9
         arrival = self._monitor_now()
         with self._lock:
             applied = self._reported_torque  # what the drive applied since the last sample
@@ -513,11 +536,8 @@ class ActuatorDriver(LifecycleNode):
             )
             with self._lock:
                 self.monitor.on_estimator_verdict(estimate is None)
-                if estimate is not None and abs(estimate) > self.monitor.limits.max_force_n:
-                    self.monitor.trip(
-                        f"estimated external force {estimate:+.1f} N beyond "
-                        f"{self.monitor.limits.max_force_n:g} N"
-                    )
+                if estimate is not None:
+                    self.monitor.on_external_force(estimate)
         controller = self.controller
         if controller is not None:
             with self._lock:
@@ -543,8 +563,8 @@ class ActuatorDriver(LifecycleNode):
             fault = self._backend_fault()
             if fault and self._active:
                 self.monitor.trip(f"drive fault: {fault}")
-            if self._active and not self._samples_are_the_clock:
-                self.monitor.on_tick(self._steady_s())
+            if self._active:
+                self.monitor.on_tick(self._monitor_now())
         self._enforce()
 
     def _backend_fault(self) -> str | None:
@@ -574,8 +594,10 @@ class ActuatorDriver(LifecycleNode):
                             torque=share * command.torque, current=share * command.current
                         )
             self._write(command)
-        state = self._current_safety_state()
-        if state != self._safety_state:
+            state = self._current_safety_state()
+            changed = state != self._safety_state
+            self._safety_state = state
+        if changed:
             if state == STOPPED:
                 self.get_logger().error(
                     f"axis {self.axis}: PROTECTIVE STOP, torque off: {self.monitor.cause}; "
@@ -611,8 +633,9 @@ class ActuatorDriver(LifecycleNode):
             self._backend.write_current(command.current)
 
     def _monitor_now(self) -> float:
-        """The safety monitor's clock: steady s, or the samples' own for an in-process plant."""
-        return self._last_stamp_s if self._samples_are_the_clock else time.monotonic()
+        """The safety monitor's clock: steady s, or the backend's (an in-process plant's time)."""
+        clock = self._backend_clock
+        return clock() if clock is not None else time.monotonic()
 
     def _steady_s(self) -> float:
         """The steady clock, s (the data loop's thread never touches the executor's clocks)."""
@@ -669,7 +692,6 @@ class ActuatorDriver(LifecycleNode):
     def _publish_safety(self) -> None:
         """``/stage/<a>/safety``: the state now (on every change and with the diagnostics)."""
         state = self._current_safety_state()
-        self._safety_state = state
         if state == STOPPED:
             level, cause = ERROR, self.monitor.cause
         elif state == INACTIVE:
@@ -693,6 +715,34 @@ class ActuatorDriver(LifecycleNode):
                 },
             )
         )
+
+    def _two_sources(self, now_s: float) -> bool:
+        """Two publishers in the graph, and commands outside the holder's stream lately.
+
+        Messages carry no publisher identity here, so when two sources
+        publish, their streams cannot be told apart for sure (a faster one
+        catches up with the holder's sequence numbers): the axis takes
+        neither until one has been silent for the watchdog timeout, and the
+        diagnostics name both.  A second publisher that stays silent (a
+        disabled zero_force_controller) is no conflict.
+        """
+        recent = now_s - self._last_foreign_s < self.guard.limits.watchdog_timeout_s
+        return recent and len(self._command_sources) > 1
+
+    def _check_command_sources(self) -> None:
+        """The publishers of the torque command topic, from the graph; log a conflict's changes."""
+        sources = self._command_publishers()
+        with self._lock:
+            self._command_sources = sources
+            conflict = self._active and self._two_sources(self._steady_s())
+            was, self._conflict_logged = self._conflict_logged, conflict
+        if conflict and not was:
+            self.get_logger().error(
+                f"axis {self.axis}: two torque command sources at once ({', '.join(sources)}): "
+                "neither is applied (zero torque) until one stops"
+            )
+        elif was and not conflict:
+            self.get_logger().warning(f"axis {self.axis}: one torque command source again")
 
     def _controller_values(self) -> dict[str, str]:
         """The in-driver controller's passivity observer and controller, for the diagnostics."""
@@ -745,6 +795,14 @@ class ActuatorDriver(LifecycleNode):
         self._refused_seen = self._refused_commands
         if self.monitor.stopped:
             level, message = ERROR, f"protective stop: {self.monitor.cause}"
+        elif self._active and not self._controller_enabled and self._two_sources(self._steady_s()):
+            level, message = (
+                ERROR,
+                (
+                    f"two torque command sources ({', '.join(self._command_sources)}): "
+                    "neither is applied (zero torque) until one stops"
+                ),
+            )
         elif refused_now and self._active:
             level, message = (
                 WARN,
