@@ -30,8 +30,11 @@ import textwrap
 import threading
 import time
 from collections import defaultdict
+from typing import NamedTuple
 
-from local_graph import environment, start_node
+from local_graph import OutputWatcher, environment, start_node
+
+from rfsea_core.params import DEFAULT_TORQUE_CONSTANT
 
 
 class Graph:
@@ -232,6 +235,378 @@ print(sent, switch)     # CLOCK_MONOTONIC is the same in every process of the ma
 """
 
 
+#: The sensor faults sim_plant injects that the driver's safety layer must catch.
+HAND_FAULTS = (
+    "stamps_frozen",
+    "stamps_backwards",
+    "spring_encoder_stuck",
+    "spring_encoder_sign",
+    "motor_encoder_stuck",
+    "motor_encoder_sign",
+    "stall_then_burst",
+)
+
+#: The hand suite's runs: the fault-free one first (its peak is the others' reference).
+HAND_RUNS = ("fault_free", *HAND_FAULTS, "second_source", "kill_driver", "sigterm")
+
+#: The issue's bars: torque zero within this of the fault (s), or the hand force at most this
+#: above the fault-free peak (N); never above this (N); the load's travel limit (m).
+ZERO_WITHIN_S, ABOVE_FAULT_FREE_N, FORCE_CEILING_N, TRAVEL_LIMIT_M = 0.25, 20.0, 140.0, 0.1
+
+#: The simulated time at which the fault (or the event) comes, s.
+FAULT_AT_S = 2.0
+
+#: A torque no controller commands by chance: its current on hw/ says the second source got in.
+INTRUDER_TORQUE_NM = 0.0123
+
+SECOND_SOURCE = r"""
+import sys, time, rclpy
+from std_msgs.msg import Float64
+from rfsea_ros.ros.cdr import encode_float64
+from rfsea_ros.ros.transport import command_qos
+rclpy.init()
+node = rclpy.create_node("second_source", start_parameter_services=False)
+pub = node.create_publisher(Float64, "/stage/x/torque_command", command_qos())
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    pub.publish(encode_float64(float(sys.argv[2])))
+    time.sleep(0.001)
+"""
+
+
+class HandRecorder:
+    """What one axis (x) of the hand graph does, each message with its receive time."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from geometry_msgs.msg import WrenchStamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
+
+        from rfsea_ros.ros.cdr import decode_float64, decode_joint_state, decode_wrench_stamped
+        from rfsea_ros.ros.dataloop import DataLoop
+        from rfsea_ros.ros.safety_status import safety_qos, safety_topic
+        from rfsea_ros.ros.transport import sensor_qos
+
+        rclpy.init()
+        self.node = rclpy.create_node("hand_fault_recorder")
+        self.loop = DataLoop(self.node)
+        self.lock = threading.Lock()
+        self.clear()
+        self.loop.subscribe(
+            Float64,
+            "/stage/x/hw/current_command",
+            lambda raw: self._keep(self.commanded, decode_float64(raw)),
+            sensor_qos(),
+        )
+        self.loop.subscribe(
+            JointState,
+            "/stage/x/hw/encoders",
+            lambda raw: self._keep(self.applied, decode_joint_state(raw)[3][0]),
+            sensor_qos(),
+        )
+        self.loop.subscribe(
+            WrenchStamped,
+            "/stage/x/load_cell",
+            lambda raw: self._keep(self.hand_force, decode_wrench_stamped(raw)[1][0]),
+            sensor_qos(),
+        )
+        self.node.create_subscription(
+            DiagnosticStatus, safety_topic("x"), self._on_safety, safety_qos()
+        )
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
+        self.loop.start()
+        self._running = True
+        self._spin = threading.Thread(target=self._spin_forever, daemon=True)
+        self._spin.start()
+
+    def clear(self) -> None:
+        """Forget everything received (between runs)."""
+        with self.lock:
+            self.commanded: list[tuple[float, float]] = []  # A, driver -> plant
+            self.applied: list[tuple[float, float]] = []  # A, the plant's (hw/encoders effort)
+            self.hand_force: list[tuple[float, float]] = []  # N, the load cell
+            self.safety: list[tuple[float, str, str]] = []  # (time, state, cause)
+            self.plant: list[tuple[float, dict[str, str]]] = []  # sim_plant's diagnostics
+
+    def _spin_forever(self) -> None:
+        import rclpy
+
+        while self._running:
+            rclpy.spin_once(self.node, timeout_sec=0.1)
+
+    def _keep(self, series: list[tuple[float, float]], value: float) -> None:
+        with self.lock:
+            series.append((time.monotonic(), value))
+
+    def _on_safety(self, msg) -> None:
+        values = {kv.key: kv.value for kv in msg.values}
+        with self.lock:
+            self.safety.append((time.monotonic(), values.get("state", ""), values.get("cause", "")))
+
+    def _on_diagnostics(self, msg) -> None:
+        now = time.monotonic()
+        with self.lock:
+            for status in msg.status:
+                if status.name == "rfsea sim_plant":
+                    values = {kv.key: kv.value for kv in status.values}
+                    values["_message"] = status.message
+                    self.plant.append((now, values))
+
+    def state(self) -> str:
+        """The driver's latest safety state ('' before the first)."""
+        with self.lock:
+            return self.safety[-1][1] if self.safety else ""
+
+    def sim_time_at(self, sim_s: float) -> float | None:
+        """When (time.monotonic) the plant's simulated time was ``sim_s``, from its diagnostics."""
+        with self.lock:
+            for t, values in self.plant:
+                now_s, factor = float(values["sim_time_s"]), float(values["real_time_factor"])
+                if now_s >= sim_s and factor > 0:
+                    return t - (now_s - sim_s) / factor
+        return None
+
+    def close(self) -> None:
+        """Stop receiving, destroy the node and shut rclpy down."""
+        import rclpy
+
+        self._running = False
+        self._spin.join(timeout=2)
+        self.loop.destroy()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+class HandRun(NamedTuple):
+    """What one run of the hand suite measured (times in s from the fault, forces in N)."""
+
+    name: str
+    stopped_after: float | None  # the safety state went stopped (None: never)
+    cause: str
+    zeroed_after: float | None  # the current's final zero stretch began (None: not zeroed)
+    peak_before: float
+    peak_after: float
+    load_peak: float | None  # largest |load position| in the plant's 1 Hz diagnostics, m
+    at_end_stop: bool
+    real_time_factor: float | None  # the lowest the plant reported during the run
+    note: str
+    failures: tuple[str, ...]  # what went wrong beyond the force and torque bars
+
+
+def hand_graph(fault: str, controller: str) -> dict[str, list[str]]:
+    """The hand graph's commands: the drivers first, the plant (holding the hand) last."""
+    plant = ["sim_plant", "-p", "hand:=slow_oscillation", "-p", "profile:=none"]
+    plant += ["-p", "axes:=[x]"]
+    if fault in HAND_FAULTS:
+        plant += ["-p", f"fault:={fault}", "-p", "fault_axis:=x", "-p", f"fault_at_s:={FAULT_AT_S}"]
+    driver = ["actuator_driver", "-p", "axis:=x", "-p", "autostart:=true"]
+    driver += ["-p", f"controller:={controller}", "-p", "start_enabled:=true"]
+    return {"driver_x": driver, "sim_plant": plant}
+
+
+def final_zero(series: list[tuple[float, float]], since: float) -> float | None:
+    """Seconds from ``since`` to the start of the series' final stretch of zeros (None: none).
+
+    Negative: the stretch began before ``since``.
+    """
+    if not series or series[-1][1] != 0.0:
+        return None
+    last_nonzero = max((t for t, v in series if v != 0.0), default=since)
+    later = [t for t, v in series if t > last_nonzero]
+    return later[0] - since if later else None
+
+
+def hand_run(
+    name: str, recorder: HandRecorder, env: dict[str, str], seconds: float, controller: str
+) -> HandRun:
+    """Start the hand graph, inject ``name`` at FAULT_AT_S, measure, and stop the graph."""
+    recorder.clear()
+    watchers: dict[str, OutputWatcher] = {}
+    notes: list[str] = []
+    failures: list[str] = []
+    intruder: subprocess.Popen | None = None
+    try:
+        for process_name, (executable, *ros_args) in hand_graph(name, controller).items():
+            watchers[process_name] = OutputWatcher(start_node(executable, *ros_args, env=env))
+            if process_name == "driver_x":  # the driver up (and seen) before the plant starts
+                deadline = time.monotonic() + 30
+                while not recorder.state() and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                if not recorder.state():
+                    failures.append("no safety state from the driver within 30 s")
+        deadline = time.monotonic() + 30 + FAULT_AT_S * 5
+        fault_at = None
+        while fault_at is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+            if name in HAND_FAULTS:
+                fault_at = watchers["sim_plant"].first("injected at")
+            else:
+                fault_at = recorder.sim_time_at(FAULT_AT_S)
+            if any(w.process.poll() is not None for w in watchers.values()):
+                break
+        if fault_at is None:
+            dead = [n for n, w in watchers.items() if w.process.poll() is not None]
+            failures.append(f"no fault time (exited: {', '.join(dead) or 'none'})")
+            fault_at = time.monotonic()
+        if name == "second_source":
+            intruder = subprocess.Popen(
+                [sys.executable, "-c", SECOND_SOURCE, str(seconds), str(INTRUDER_TORQUE_NM)],
+                env=env,
+            )
+        elif name == "kill_driver":
+            watchers["driver_x"].process.send_signal(signal.SIGKILL)
+        elif name == "sigterm":
+            exits = []
+            for process_name, watcher in watchers.items():
+                watcher.process.send_signal(signal.SIGTERM)
+            for process_name, watcher in watchers.items():
+                try:
+                    code: int | None = watcher.process.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    code = None
+                watcher.join(2)
+                waited = time.monotonic() - fault_at
+                traceback = "Traceback" in watcher.text()
+                exits.append(
+                    f"{process_name} {code} in {waited:.1f} s{' TRACEBACK' if traceback else ''}"
+                )
+                if code != 0 or traceback:
+                    failures.append(f"{process_name} did not stop cleanly on SIGTERM")
+            notes.insert(0, "exits: " + ", ".join(exits))
+        remaining = fault_at + max(seconds - FAULT_AT_S, 0.5) - time.monotonic()
+        if remaining > 0:
+            time.sleep(remaining)
+    finally:
+        if intruder is not None:
+            intruder.kill()
+            intruder.wait()
+        for watcher in watchers.values():
+            if watcher.process.poll() is None:
+                watcher.process.send_signal(signal.SIGKILL)
+            watcher.process.wait()
+    with recorder.lock:
+        safety = list(recorder.safety)
+        commanded = list(recorder.commanded)
+        applied = list(recorder.applied)
+        forces = list(recorder.hand_force)
+        plant = list(recorder.plant)
+    stop = next(((t, cause) for t, state, cause in safety if state == "stopped"), None)
+    if stop is not None and stop[0] < fault_at and name != "fault_free":
+        failures.append(
+            f"stopped {fault_at - stop[0]:.2f} s before the fault ({stop[1]}): the fault untested"
+        )
+    # kill -9 of the driver: nobody commands any more; what counts is the plant's own current
+    zeroed = final_zero(applied if name == "kill_driver" else commanded, fault_at)
+    if name == "second_source":
+        intruder_current = INTRUDER_TORQUE_NM / DEFAULT_TORQUE_CONSTANT
+        if any(abs(v - intruder_current) < 1e-6 for t, v in commanded if t >= fault_at):
+            failures.append("the second source's command reached the plant")
+        else:
+            notes.append("the second source's command never reached the plant")
+    before = [abs(f) for t, f in forces if fault_at - 1.5 <= t < fault_at]
+    after = [abs(f) for t, f in forces if t >= fault_at]
+    positions = [abs(float(v["x_load_position_m"])) for _, v in plant if "x_load_position_m" in v]
+    factors = [float(v["real_time_factor"]) for _, v in plant[1:]]  # the first window: start-up
+    return HandRun(
+        name,
+        None if stop is None else stop[0] - fault_at,
+        "" if stop is None else stop[1],
+        zeroed,
+        max(before, default=float("nan")),
+        max(after, default=float("nan")),
+        max(positions, default=None),
+        any("end stop" in v["_message"] for _, v in plant),
+        min(factors, default=None),
+        "; ".join(notes),
+        tuple(failures),
+    )
+
+
+def hand_bars(run: HandRun, fault_free_peak: float) -> list[str]:
+    """The issue's bars that ``run`` misses (empty: all met)."""
+    missed = []
+    if run.name == "fault_free":
+        if run.stopped_after is not None:
+            missed.append(f"the fault-free run stopped ({run.cause})")
+    elif run.name != "sigterm":
+        zero_in_time = run.zeroed_after is not None and run.zeroed_after <= ZERO_WITHIN_S
+        if not zero_in_time and not run.peak_after <= fault_free_peak + ABOVE_FAULT_FREE_N:
+            missed.append(
+                f"torque not zero within {ZERO_WITHIN_S} s and hand force {run.peak_after:.0f} N "
+                f"more than {ABOVE_FAULT_FREE_N:.0f} N above the fault-free {fault_free_peak:.0f} N"
+            )
+    missed.extend(run.failures)
+    if not max(run.peak_before, run.peak_after) <= FORCE_CEILING_N:
+        missed.append(f"hand force above {FORCE_CEILING_N:.0f} N")
+    if run.at_end_stop or (run.load_peak is not None and run.load_peak >= TRAVEL_LIMIT_M):
+        missed.append("the load at its travel limit")
+    return missed
+
+
+def hand_suite(seconds: float, controller: str, busy: bool) -> int:
+    """Every fault of the hand suite in turn; one table row each; 1 if a bar is missed."""
+    env = environment()
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    spinner = subprocess.Popen(["yes"], stdout=subprocess.DEVNULL) if busy else None
+    recorder = HandRecorder()
+    print(
+        f"hand suite: sim_plant (hand slow_oscillation, axis x) and actuator_driver x "
+        f"(controller {controller}) as processes, {seconds:g} s a run, the fault at "
+        f"{FAULT_AT_S:g} s (simulated){', one core busy' if busy else ''}; times from the fault"
+    )
+    header = (
+        f"{'run':<21}{'stopped':>8} {'cause':<28}{'zero':>7}{'F pre':>7}{'F post':>7}"
+        f"{'|x_l|':>7}{'rtf':>6}  bars"
+    )
+    print(header)
+    print("-" * len(header))
+    failed = False
+    fault_free_peak = float("nan")
+    try:
+        for name in HAND_RUNS:
+            run = hand_run(name, recorder, env, seconds, controller)
+            if name == "fault_free":
+                fault_free_peak = run.peak_after
+            missed = hand_bars(run, fault_free_peak)
+            failed = failed or bool(missed)
+
+            def ms(value: float | None) -> str:
+                return "-" if value is None else f"{value:.3f}"
+
+            rtf = "?" if run.real_time_factor is None else f"{run.real_time_factor:.2f}"
+            position = "?" if run.load_peak is None else f"{run.load_peak:.3f}"
+            print(
+                f"{name:<21}{ms(run.stopped_after):>8} {run.cause[:27]:<28}"
+                f"{ms(run.zeroed_after):>7}"
+                f"{run.peak_before:>7.1f}{run.peak_after:>7.1f}{position:>7}{rtf:>6}  "
+                f"{'met' if not missed else 'MISSED'}",
+                flush=True,
+            )
+            if missed:
+                report("      missed: " + "; ".join(missed))
+            if run.cause[27:]:
+                report(f"      cause: {run.cause}")
+            if run.note:
+                report(f"      {run.note}")
+            if run.real_time_factor is not None and run.real_time_factor < 0.8:
+                report(f"      NOT REPRESENTATIVE: real-time factor {run.real_time_factor:.2f}")
+    finally:
+        recorder.close()
+        if spinner is not None:
+            spinner.kill()
+    print(
+        "columns: stopped = the driver's /stage/x/safety went stopped, s after the fault; zero = "
+        "the current commands' final zero stretch began (kill_driver: the plant's applied "
+        "current), s after the fault, - = not zeroed; F pre / F post = peak |hand force| "
+        "(load cell) in the 1.5 s before / after the fault, N; |x_l| = largest |load position| in "
+        "the plant's 1 Hz diagnostics, m; rtf = the lowest real-time factor the plant reported"
+    )
+    print("bars: " + ("MISSED" if failed else "all met"))
+    return 1 if failed else 0
+
+
 def main() -> int:
     """Start the graph, inject the faults in turn and print what was measured."""
     parser = argparse.ArgumentParser(
@@ -240,8 +615,27 @@ def main() -> int:
     parser.add_argument(
         "--busy", action="store_true", help="keep one core busy meanwhile (yes > /dev/null)"
     )
-    parser.add_argument("--seconds", type=float, default=6.0, help="length of the baseline, s")
+    parser.add_argument(
+        "--seconds", type=float, default=6.0, help="length of the baseline (--hand: of a run), s"
+    )
+    parser.add_argument(
+        "--hand",
+        action="store_true",
+        help="the hand suite: a simulated hand holds the load, the driver runs the zero-force "
+        "controller; each fault the safety layer must catch, one run each",
+    )
+    parser.add_argument(
+        "--controller",
+        choices=("spring", "estimate"),
+        default="spring",
+        help="--hand: the driver's in-loop zero-force controller",
+    )
     args = parser.parse_args()
+    if args.hand:
+        if args.seconds <= FAULT_AT_S:
+            print(f"fault_injection: --seconds must exceed {FAULT_AT_S:g} with --hand")
+            return 1
+        return hand_suite(args.seconds, args.controller, args.busy)
     env = environment()
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     busy = subprocess.Popen(["yes"], stdout=subprocess.DEVNULL) if args.busy else None

@@ -12,6 +12,8 @@ import os
 import random
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 #: Where the venv's executables are.
@@ -37,3 +39,38 @@ def start_node(executable: str, *ros_arguments: str, env: dict[str, str]) -> sub
         stderr=subprocess.STDOUT,
         text=True,
     )
+
+
+class OutputWatcher:
+    """Reads a started node's output on a thread and keeps each line with its receive time.
+
+    (A pipe nobody reads fills up and blocks the node; the times tell when the
+    node said something, e.g. that a fault was injected.)
+    """
+
+    def __init__(self, process: subprocess.Popen[str]) -> None:
+        self.process = process
+        self.lines: list[tuple[float, str]] = []
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        assert self.process.stdout is not None
+        for line in self.process.stdout:
+            with self._lock:
+                self.lines.append((time.monotonic(), line.rstrip()))
+
+    def first(self, text: str) -> float | None:
+        """The receive time (time.monotonic) of the first line containing ``text``, or None."""
+        with self._lock:
+            return next((t for t, line in self.lines if text in line), None)
+
+    def text(self) -> str:
+        """Everything the node printed so far."""
+        with self._lock:
+            return "\n".join(line for _, line in self.lines)
+
+    def join(self, timeout: float) -> None:
+        """Wait (up to ``timeout`` s) until the node's output has ended."""
+        self._thread.join(timeout)
