@@ -22,6 +22,7 @@ Run:  .venv/bin/python scripts/fault_injection.py [--busy] [--seconds 6]
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import subprocess
@@ -284,7 +285,7 @@ class HandRecorder:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
-        from rfsea_ros.ros.cdr import decode_float64, decode_joint_state, decode_wrench_stamped
+        from rfsea_ros.ros.cdr import decode_float64, decode_joint_state
         from rfsea_ros.ros.dataloop import DataLoop
         from rfsea_ros.ros.safety_status import safety_qos, safety_topic
         from rfsea_ros.ros.transport import sensor_qos
@@ -309,7 +310,7 @@ class HandRecorder:
         self.loop.subscribe(
             WrenchStamped,
             "/stage/x/load_cell",
-            lambda raw: self._keep(self.hand_force, decode_wrench_stamped(raw)[1][0]),
+            self._on_load_cell,
             sensor_qos(),
         )
         self.node.create_subscription(
@@ -327,8 +328,10 @@ class HandRecorder:
             self.commanded: list[tuple[float, float]] = []  # A, driver -> plant
             self.applied: list[tuple[float, float]] = []  # A, the plant's (hw/encoders effort)
             self.hand_force: list[tuple[float, float]] = []  # N, the load cell
+            self.load_cell_stamps: list[tuple[float, int]] = []  # (receive time, stamp ns)
             self.safety: list[tuple[float, str, str]] = []  # (time, state, cause)
             self.plant: list[tuple[float, dict[str, str]]] = []  # sim_plant's diagnostics
+            self.plant_wall_ns: list[int] = []  # time.time_ns() at each of them
 
     def _spin_forever(self) -> None:
         import rclpy
@@ -340,19 +343,29 @@ class HandRecorder:
         with self.lock:
             series.append((time.monotonic(), value))
 
+    def _on_load_cell(self, raw: bytes) -> None:
+        from rfsea_ros.ros.cdr import decode_wrench_stamped
+
+        stamp, xyz = decode_wrench_stamped(raw)
+        now = time.monotonic()
+        with self.lock:
+            self.hand_force.append((now, xyz[0]))
+            self.load_cell_stamps.append((now, stamp))
+
     def _on_safety(self, msg) -> None:
         values = {kv.key: kv.value for kv in msg.values}
         with self.lock:
             self.safety.append((time.monotonic(), values.get("state", ""), values.get("cause", "")))
 
     def _on_diagnostics(self, msg) -> None:
-        now = time.monotonic()
+        now, wall_ns = time.monotonic(), time.time_ns()
         with self.lock:
             for status in msg.status:
                 if status.name == "rfsea sim_plant":
                     values = {kv.key: kv.value for kv in status.values}
                     values["_message"] = status.message
                     self.plant.append((now, values))
+                    self.plant_wall_ns.append(wall_ns)
 
     def state(self) -> str:
         """The driver's latest safety state ('' before the first)."""
@@ -360,13 +373,20 @@ class HandRecorder:
             return self.safety[-1][1] if self.safety else ""
 
     def sim_time_at(self, sim_s: float) -> float | None:
-        """When (time.monotonic) the plant's simulated time was ``sim_s``, from its diagnostics."""
+        """When (time.monotonic) the load cell sample of simulated time ``sim_s`` arrived.
+
+        The plant stamps sample k with its start (wall clock) + k dt; its
+        diagnostics say how far behind that schedule it is (``lag_s``), which
+        gives its start: the wall clock at a diagnostic, less the simulated
+        time and the lag.  None until that sample has arrived.
+        """
         with self.lock:
-            for t, values in self.plant:
-                now_s, factor = float(values["sim_time_s"]), float(values["real_time_factor"])
-                if now_s >= sim_s and factor > 0:
-                    return t - (now_s - sim_s) / factor
-        return None
+            if not self.plant:
+                return None
+            values, wall_ns = self.plant[0][1], self.plant_wall_ns[0]
+            start_ns = wall_ns - (float(values["sim_time_s"]) + float(values["lag_s"])) * 1e9
+            due = start_ns + sim_s * 1e9
+            return next((t for t, stamp in self.load_cell_stamps if stamp >= due), None)
 
     def close(self) -> None:
         """Stop receiving, destroy the node and shut rclpy down."""
@@ -388,6 +408,7 @@ class HandRun(NamedTuple):
     zeroed_after: float | None  # the current's final zero stretch began (None: not zeroed)
     peak_before: float
     peak_after: float
+    current_before: float  # peak |commanded current| in the 1.5 s before the fault, A
     load_peak: float | None  # largest |load position| in the plant's 1 Hz diagnostics, m
     at_end_stop: bool
     real_time_factor: float | None  # the lowest the plant reported during the run
@@ -505,8 +526,8 @@ def hand_run(
             failures.append("the second source's command reached the plant")
         else:
             notes.append("the second source's command never reached the plant")
-    before = [abs(f) for t, f in forces if fault_at - 1.5 <= t < fault_at]
-    after = [abs(f) for t, f in forces if t >= fault_at]
+    before = [abs(f) for t, f in forces if fault_at - 1.5 <= t < fault_at] or [float("nan")]
+    after = [abs(f) for t, f in forces if t >= fault_at] or [float("nan")]
     positions = [abs(float(v["x_load_position_m"])) for _, v in plant if "x_load_position_m" in v]
     factors = [float(v["real_time_factor"]) for _, v in plant[1:]]  # the first window: start-up
     return HandRun(
@@ -514,8 +535,9 @@ def hand_run(
         None if stop is None else stop[0] - fault_at,
         "" if stop is None else stop[1],
         zeroed,
-        max(before, default=float("nan")),
-        max(after, default=float("nan")),
+        max(before),
+        max(after),
+        max((abs(v) for t, v in commanded if fault_at - 1.5 <= t < fault_at), default=float("nan")),
         max(positions, default=None),
         any("end stop" in v["_message"] for _, v in plant),
         min(factors, default=None),
@@ -538,7 +560,9 @@ def hand_bars(run: HandRun, fault_free_peak: float) -> list[str]:
                 f"more than {ABOVE_FAULT_FREE_N:.0f} N above the fault-free {fault_free_peak:.0f} N"
             )
     missed.extend(run.failures)
-    if not max(run.peak_before, run.peak_after) <= FORCE_CEILING_N:
+    if not (run.peak_before <= FORCE_CEILING_N or math.isnan(run.peak_before)):
+        missed.append(f"hand force above {FORCE_CEILING_N:.0f} N before the fault")
+    if not run.peak_after <= FORCE_CEILING_N:
         missed.append(f"hand force above {FORCE_CEILING_N:.0f} N")
     if run.at_end_stop or (run.load_peak is not None and run.load_peak >= TRAVEL_LIMIT_M):
         missed.append("the load at its travel limit")
@@ -557,7 +581,7 @@ def hand_suite(seconds: float, controller: str, busy: bool) -> int:
         f"{FAULT_AT_S:g} s (simulated){', one core busy' if busy else ''}; times from the fault"
     )
     header = (
-        f"{'run':<21}{'stopped':>8} {'cause':<28}{'zero':>7}{'F pre':>7}{'F post':>7}"
+        f"{'run':<21}{'stopped':>8} {'cause':<28}{'zero':>7}{'I pre':>6}{'F pre':>7}{'F post':>7}"
         f"{'|x_l|':>7}{'rtf':>6}  bars"
     )
     print(header)
@@ -579,7 +603,7 @@ def hand_suite(seconds: float, controller: str, busy: bool) -> int:
             position = "?" if run.load_peak is None else f"{run.load_peak:.3f}"
             print(
                 f"{name:<21}{ms(run.stopped_after):>8} {run.cause[:27]:<28}"
-                f"{ms(run.zeroed_after):>7}"
+                f"{ms(run.zeroed_after):>7}{run.current_before:>6.2f}"
                 f"{run.peak_before:>7.1f}{run.peak_after:>7.1f}{position:>7}{rtf:>6}  "
                 f"{'met' if not missed else 'MISSED'}",
                 flush=True,
@@ -599,7 +623,8 @@ def hand_suite(seconds: float, controller: str, busy: bool) -> int:
     print(
         "columns: stopped = the driver's /stage/x/safety went stopped, s after the fault; zero = "
         "the current commands' final zero stretch began (kill_driver: the plant's applied "
-        "current), s after the fault, - = not zeroed; F pre / F post = peak |hand force| "
+        "current), s after the fault, - = not zeroed; I pre = peak |current command| in the "
+        "1.5 s before the fault, A; F pre / F post = peak |hand force| "
         "(load cell) in the 1.5 s before / after the fault, N; |x_l| = largest |load position| in "
         "the plant's 1 Hz diagnostics, m; rtf = the lowest real-time factor the plant reported"
     )
