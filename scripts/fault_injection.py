@@ -16,7 +16,22 @@ busy (``--busy``), and measures from a recorder process of its own:
 5. kill -9 force_estimator, kill -9 sim_plant: what the others report;
 6. SIGTERM to every process: exit status and time to exit.
 
+With ``--hand`` instead: sim_plant with a simulated hand holding the load
+(``hand:=slow_oscillation``, axis x) and actuator_driver x running the
+zero-force controller in its sampling loop (``--controller spring|estimate``),
+the driver started first and the plant once the driver is up; one run of
+``--seconds`` per fault the driver's safety layer must catch, injected at 2 s
+(simulated) through sim_plant's ``fault`` parameters, then a second command
+source, kill -9 of the driver and SIGTERM of every process at 2 s, and the
+fault-free run (first: its peak hand force is the others' reference).  One
+table row each against the issue's bars (torque zero within 0.25 s of the
+fault or the hand force at most 20 N above the fault-free peak; never above
+140 N; the load never at its 0.1 m travel limit); a run stopped before its
+fault tested nothing and counts as missed.  Exit status 1 if a bar is missed.
+
 Run:  .venv/bin/python scripts/fault_injection.py [--busy] [--seconds 6]
+      .venv/bin/python scripts/fault_injection.py --hand [--controller estimate] [--busy]
+          [--seconds 5]
 """
 
 from __future__ import annotations
@@ -514,7 +529,7 @@ def hand_run(
         forces = list(recorder.hand_force)
         plant = list(recorder.plant)
     stop = next(((t, cause) for t, state, cause in safety if state == "stopped"), None)
-    if stop is not None and stop[0] < fault_at and name != "fault_free":
+    if stop is not None and stop[0] < fault_at and name not in ("fault_free", "sigterm"):
         failures.append(
             f"stopped {fault_at - stop[0]:.2f} s before the fault ({stop[1]}): the fault untested"
         )
