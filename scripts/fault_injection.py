@@ -575,6 +575,11 @@ def hand_bars(run: HandRun, fault_free_peak: float) -> list[str]:
                 f"more than {ABOVE_FAULT_FREE_N:.0f} N above the fault-free {fault_free_peak:.0f} N"
             )
     missed.extend(run.failures)
+    if run.name not in ("fault_free", "sigterm") and not run.current_before > 0.0:
+        missed.append(
+            "no current commanded in the 1.5 s before the fault (or none received): "
+            "the controller was not driving the axis, the fault untested"
+        )
     if not (run.peak_before <= FORCE_CEILING_N or math.isnan(run.peak_before)):
         missed.append(f"hand force above {FORCE_CEILING_N:.0f} N before the fault")
     if not run.peak_after <= FORCE_CEILING_N:
@@ -625,6 +630,8 @@ def hand_suite(seconds: float, controller: str, busy: bool) -> int:
             )
             if missed:
                 report("      missed: " + "; ".join(missed))
+            if name == "fault_free" and not run.current_before > 0.0:
+                report("      no current commanded before the fault: a passive baseline")
             if run.cause[27:]:
                 report(f"      cause: {run.cause}")
             if run.note:
