@@ -235,7 +235,9 @@ def check_skipped_commands(block: Block, env: dict[str, str]) -> None:
             module = __import__(f"{package}.srv", fromlist=[name])
             assert hasattr(module, name), type_name
             sources = (workspace / "install").rglob("rfsea_ros/nodes/*.py")
-            assert any(f'"{service}"' in source.read_text() for source in sources), service
+            # a per-axis service is named with the axis as a placeholder in the node's source
+            names = {f'"{service}"', 'f"' + service.replace("/x/", "/{self.axis}/") + '"'}
+            assert any(name in source.read_text() for source in sources for name in names), service
             checked += 1
     assert checked, f"README line {block.line}: nothing in a skipped block could be checked"
 

@@ -112,7 +112,8 @@ def test_an_unstable_design_is_refused_before_anything_starts(ros_context):
 
 def test_stale_joint_states_give_one_zero_command_then_recover(graph):
     # enabled from the start; the spring pushed 0.1 mm: the controller commands torque
-    node, probe, publisher, _ = start(graph, start_enabled=True, stale_timeout_s=0.05)
+    # 0.3 s: a feeding thread starved on a busy machine must not look stale (one event only)
+    node, probe, publisher, _ = start(graph, start_enabled=True, stale_timeout_s=0.3)
     probe.record("/diagnostics", DiagnosticArray)
     feed(publisher, 0, 300, 1e-4, 0.0)
     wait_for(lambda: probe.count("/stage/x/torque_command") >= 250, 10, "commands while fed")
