@@ -182,7 +182,8 @@ def test_report_many_bags_sums_up_errors_and_lags(three_bags, tmp_path):
 
 
 def test_local_dask_cluster_gives_what_the_pool_gives(three_bags, tmp_path):
-    distributed = pytest.importorskip("distributed")  # the test extra installs it
+    import distributed  # the test extra installs it: CI must not skip this silently
+
     pool = run_batch("replay", three_bags, tmp_path / "pool", workers=2)
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
@@ -198,7 +199,8 @@ def test_local_dask_cluster_gives_what_the_pool_gives(three_bags, tmp_path):
 
 
 def test_an_unreachable_scheduler_is_one_line(three_bags, tmp_path, capsys):
-    pytest.importorskip("distributed")
+    import distributed  # noqa: F401  (the test extra installs it)
+
     args = ["batch", "replay", str(three_bags[0]), "-o", str(tmp_path / "o")]
     status = main([*args, "--scheduler", "tcp://127.0.0.1:9"])
     err = capsys.readouterr().err.strip()
