@@ -82,6 +82,7 @@ SAFETY_DOCS: dict[str, str] = {
     "residual_motor_share": "encoder check: Jm and Bm are known to this share",
     "residual_friction_nm": "encoder check: largest unknown motor Coulomb friction it learns, N m",
     "residual_memory_s": "encoder check: memory of its torque-error fit, s",
+    "residual_learn_s": "encoder check: after a (re)start it learns the torque error so long, s",
     "residual_time_s": "the encoders must disagree this long to stop, s",
     "motion_filter_hz": "cut-off of the filter giving velocities and accelerations, Hz",
     "max_rejected_share": "protective stop: estimator refuses more than this share of samples",
@@ -113,6 +114,7 @@ class SafetyLimits:
     residual_motor_share: float = 0.1
     residual_friction_nm: float = 0.005
     residual_memory_s: float = 10.0
+    residual_learn_s: float = 1.0
     residual_time_s: float = 0.03
     motion_filter_hz: float = 20.0
     max_rejected_share: float = 0.3
@@ -585,7 +587,10 @@ class SafetyMonitor:
         share, friction = self.torque_error
         unexplained = residual + r1 * share + r2 * friction
         self._residual = unexplained
-        if abs(unexplained) < 0.5 * limits.max_residual_n and interval_s > 0.0:
+        learning = self._started_s is not None and now_s - self._started_s < (
+            limits.settle_s + limits.residual_learn_s
+        )
+        if (learning or abs(unexplained) < 0.5 * limits.max_residual_n) and interval_s > 0.0:
             forget = math.exp(-interval_s / limits.residual_memory_s)
             s11, s12, s22, m1, m2 = self._fit
             s11 = forget * s11 + r1 * r1
@@ -603,6 +608,9 @@ class SafetyMonitor:
                 max(-bound_share, min(bound_share, share)),
                 max(-bound_friction, min(bound_friction, friction)),
             )
+        if learning:  # a torque constant off or friction is learnt before it is judged
+            self._residual_since_s = None
+            return ""
         # what the declared uncertainty of Jm and Bm may explain
         allowed = limits.max_residual_n + limits.residual_motor_share * n * (
             p.motor_inertia * abs(accel) + p.motor_damping * abs(rate)

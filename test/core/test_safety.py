@@ -274,7 +274,7 @@ def driven(duration_s: float = 2.0) -> ModelRun:
 
 @pytest.fixture(scope="module")
 def model_run() -> ModelRun:
-    return driven()
+    return driven(3.5)
 
 
 def test_signals_of_the_model_never_stop(model_run: ModelRun) -> None:
@@ -297,8 +297,12 @@ def test_signals_of_the_model_never_stop(model_run: ModelRun) -> None:
 
 
 def first_large_force(run: ModelRun, force_n: float = 20.0) -> int:
-    """The first sample above ``force_n`` of spring force after the encoder check has settled."""
-    settled = run.t >= SafetyLimits().settle_s
+    """The first sample above ``force_n`` of spring force once the encoder check judges.
+
+    After a (re)start it settles and learns the torque error first.
+    """
+    limits = SafetyLimits()
+    settled = run.t >= limits.settle_s + limits.residual_learn_s
     return int(np.flatnonzero((np.abs(KS * run.deformation) > force_n) & settled)[0])
 
 
@@ -349,7 +353,8 @@ def test_a_stuck_spring_encoder_stops_soon_after_the_uncertainty_cannot_explain_
 
 def test_a_stuck_motor_encoder_stops_within_a_tenth_of_a_second(model_run: ModelRun) -> None:
     speed = np.abs(np.gradient(model_run.angle, DT))
-    k0 = int(np.flatnonzero((model_run.t > 0.3) & (speed > 0.5 * speed.max()))[0])
+    judged = SafetyLimits().settle_s + SafetyLimits().residual_learn_s
+    k0 = int(np.flatnonzero((model_run.t > judged) & (speed > 0.5 * speed.max()))[0])
     seen = model_run.angle.copy()
     seen[k0:] = seen[k0]
     m = monitor()
