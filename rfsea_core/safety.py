@@ -505,9 +505,9 @@ class SafetyMonitor:
     def on_external_force(self, force_n: float) -> SafetyVerdict:
         """The estimated external force at the last sample, N (the force check; a reset)."""
         self._external_force = force_n
-        limit = self.limits.max_force_n
-        if not self._stopped and abs(force_n) > limit:
-            self.trip(f"estimated external force {force_n:+.1f} N beyond {limit:g} N")
+        cause = self._external_force_cause()
+        if cause and not self._stopped:
+            self.trip(cause)
         return self.verdict
 
     def on_estimator_verdict(self, rejected: bool) -> SafetyVerdict:
@@ -528,8 +528,15 @@ class SafetyMonitor:
         limit = self.limits.max_force_n
         if abs(self._spring_force) > limit:
             return f"spring force {self._spring_force:+.1f} N beyond {limit:g} N"
-        if external_force is not None and abs(external_force) > limit:
-            return f"estimated external force {external_force:+.1f} N beyond {limit:g} N"
+        if external_force is not None:
+            self._external_force = external_force
+            return self._external_force_cause()
+        return ""
+
+    def _external_force_cause(self) -> str:
+        force, limit = self._external_force, self.limits.max_force_n
+        if abs(force) > limit:
+            return f"estimated external force {force:+.1f} N beyond {limit:g} N"
         return ""
 
     def _motion_cause(self, load_position: float) -> str:

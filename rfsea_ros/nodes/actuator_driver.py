@@ -297,7 +297,6 @@ class ActuatorDriver(LifecycleNode):
         self._zero_position: float | None = None
         self._load_position = 0.0
         self._last_command = _NO_COMMAND
-        self._applied_torque = 0.0
         self._reported_torque = 0.0
         self._ramp_start_s: float | None = None
         self._lease_sequence: int | None = None
@@ -628,7 +627,6 @@ class ActuatorDriver(LifecycleNode):
 
     def _write(self, command: GuardedCommand) -> None:
         self._last_command = command
-        self._applied_torque = command.torque
         if self._backend is not None:
             self._backend.write_current(command.current)
 
@@ -761,7 +759,9 @@ class ActuatorDriver(LifecycleNode):
             return f"{self.controller.mode} controller in this driver"
         if self._lease_sequence is None:
             return "none"
-        publishers = self._command_publishers()
+        publishers = self._command_sources  # the graph as the sources timer last saw it
+        if not publishers:
+            return "a publisher not yet seen in the graph"
         return publishers[0] if len(publishers) == 1 else "a publisher of " + ", ".join(publishers)
 
     def _command_publishers(self) -> list[str]:
@@ -790,7 +790,7 @@ class ActuatorDriver(LifecycleNode):
         rate = (self._readings - self._diag_readings) / max(now - self._diag_time, 1e-9)
         self._diag_readings, self._diag_time = self._readings, now
         command = self._last_command
-        publishers = self._command_publishers()
+        publishers = self._command_sources
         refused_now = self._refused_commands - self._refused_seen
         self._refused_seen = self._refused_commands
         if self.monitor.stopped:
