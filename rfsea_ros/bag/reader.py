@@ -259,6 +259,17 @@ class JointRecord(NamedTuple):
     rejected: str | None
     log_time: int
 
+    def sample(self) -> tuple[int, float, float, float, bool, int]:
+        """The row a column store keeps of it (:data:`SAMPLE`'s fields, in order)."""
+        return (
+            self.stamp,
+            self.motor_angle,
+            self.spring_deformation,
+            self.motor_torque,
+            self.rejected is None,
+            self.sequence,
+        )
+
 
 class ForceRecord(NamedTuple):
     """One WrenchStamped of a bag: its topic, stamp and force (x, y, z) in N.
@@ -419,16 +430,7 @@ def read_stage_bag(
             if record.rejected is not None:
                 counts = rejected[record.axis]
                 counts[record.rejected] = counts.get(record.rejected, 0) + 1
-            columns[record.axis].append(
-                (
-                    record.stamp,
-                    record.motor_angle,
-                    record.spring_deformation,
-                    record.motor_torque,
-                    record.rejected is None,
-                    record.sequence,
-                )
-            )
+            columns[record.axis].append(record.sample())
         message_count = bag.message_count
         types = dict(bag.types)
     records = {}
@@ -557,16 +559,7 @@ def scan_stage_bag(
                 if before is not None and abs(stamp - before) > reset_after_ns:
                     scan.jump_steps.append((last_index[axis], stamp - before))
                 last_stamp[axis], last_index[axis] = stamp, len(scan.samples)
-            scan.samples.append(
-                (
-                    stamp,
-                    record.motor_angle,
-                    record.spring_deformation,
-                    record.motor_torque,
-                    record.rejected is None,
-                    record.sequence,
-                )
-            )
+            scan.samples.append(record.sample())
         message_count = bag.message_count
         types = dict(bag.types)
     for table in (*(s.samples for s in scans.values()), *references.values()):
