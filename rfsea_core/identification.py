@@ -63,7 +63,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple
+from typing import Any, Collection, Mapping, NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -558,6 +558,46 @@ class Identification(NamedTuple):
     method: str = "frequency responses"
 
 
+def _identification(
+    base: ActuatorParams,
+    values: NDArray[np.float64],
+    free: Sequence[int],
+    fixed: Collection[str],
+    jac: NDArray[np.float64],
+    scale: float,
+    residual_variance: float,
+    lines: int,
+    method: str = "frequency responses",
+) -> Identification:
+    """The :class:`Identification` of a least-squares fit in the parameters' logarithms.
+
+    ``values`` are all :data:`IDENTIFIED` values, ``free`` the indices fitted,
+    ``jac`` the residuals' Jacobian in their logarithms, and the covariance is
+    ``inv(J^T J) * scale`` (the residual variance, inflated for correlated
+    residuals where they are).
+    """
+    try:
+        covariance = np.linalg.inv(jac.T @ jac) * scale
+    except np.linalg.LinAlgError:
+        covariance = np.full((len(free), len(free)), np.inf)
+    log_std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    std = {name: 0.0 for name in IDENTIFIED}
+    for k, index in enumerate(free):
+        std[IDENTIFIED[index]] = float(values[index] * log_std[k])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        correlation = covariance / np.outer(log_std, log_std)
+    identified = base.replace(**{name: float(v) for name, v in zip(IDENTIFIED, values)})
+    return Identification(
+        identified,
+        std,
+        tuple(name for name in IDENTIFIED if name in fixed),
+        correlation,
+        math.sqrt(residual_variance),
+        lines,
+        method,
+    )
+
+
 def fit_parameters(
     response: FrequencyResponse,
     nominal: ActuatorParams,
@@ -627,24 +667,8 @@ def fit_parameters(
     dof = max(best.fun.size - len(free), 1)
     residual_variance = float(2.0 * best.cost / dof)
     jac = np.asarray(best.jac, dtype=np.float64)
-    try:
-        covariance = np.linalg.inv(jac.T @ jac) * residual_variance
-    except np.linalg.LinAlgError:
-        covariance = np.full((len(free), len(free)), np.inf)
-    log_std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
-    std = {name: 0.0 for name in IDENTIFIED}
-    for k, index in enumerate(free):
-        std[IDENTIFIED[index]] = float(values[index] * log_std[k])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        correlation = covariance / np.outer(log_std, log_std)
-    identified = nominal.replace(**{name: float(v) for name, v in zip(IDENTIFIED, values)})
-    return Identification(
-        identified,
-        std,
-        tuple(name for name in IDENTIFIED if name in fixed),
-        correlation,
-        math.sqrt(residual_variance),
-        int(lines),
+    return _identification(
+        nominal, values, free, fixed, jac, residual_variance, residual_variance, int(lines)
     )
 
 
@@ -1234,23 +1258,14 @@ def fit_time_domain(
     residual_variance = float(np.sum(e_theta**2) + np.sum(e_xs**2)) / dof
     inflation = max(_correlation_time(e_theta), _correlation_time(e_xs))
     jac = np.asarray(solution.jac, dtype=np.float64) * root_n
-    try:
-        covariance = np.linalg.inv(jac.T @ jac) * residual_variance * inflation
-    except np.linalg.LinAlgError:
-        covariance = np.full((len(free), len(free)), np.inf)
-    log_std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
-    std = {name: 0.0 for name in IDENTIFIED}
-    for k, index in enumerate(free):
-        std[IDENTIFIED[index]] = float(values[index] * log_std[k])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        correlation = covariance / np.outer(log_std, log_std)
-    identified = start.replace(**{name: float(v) for name, v in zip(IDENTIFIED, values)})
-    return Identification(
-        identified,
-        std,
-        tuple(name for name in IDENTIFIED if name in fixed),
-        correlation,
-        math.sqrt(residual_variance),
+    return _identification(
+        start,
+        values,
+        free,
+        fixed,
+        jac,
+        residual_variance * inflation,
+        residual_variance,
         int(lines),
         "time-domain fit",
     )
