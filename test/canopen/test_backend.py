@@ -129,7 +129,8 @@ def test_enable_walks_the_state_machine_and_torque_round_trips(make_drive, make_
     # what the drive reports back is the per mille it applies, in A through Kt
     assert recorder.readings[-1].motor_current == pytest.approx(per_mille * 0.1e-3 / KT)
     assert recorder.readings[-1].motor_current == pytest.approx(amperes, abs=0.5e-4 / KT)
-    # the plant got the torque, N m, from the SYNC after the first non-zero reading
+    # the plant gets the torque, N m, from the SYNC after the first non-zero reading
+    wait_for(lambda: plant.torques and max(plant.torques) > 0.0, what="the plant's torque")
     assert max(plant.torques) == pytest.approx(per_mille * 0.1e-3)
     backend.disable()
     wait_for(lambda: drive.state is State.READY_TO_SWITCH_ON, what="disabled")
